@@ -656,6 +656,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
+    p.add_argument("--pairs", type=str, default=None,
+                   help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
+
+
+def select_pairs(spec: str | None) -> list[ObjectTask]:
+    """The hardware-table pairs matching ``spec`` ("bottle,screwdriver/hammer"); all for None."""
+    pairs = hardware_pairs()
+    if not spec:
+        return pairs
+    out = []
+    for item in (t.strip() for t in spec.split(",") if t.strip()):
+        obj, _, task = item.partition("/")
+        hit = [p for p in pairs if p.object == obj.strip().replace("_", " ") and (not task or p.task == task.strip())]
+        if not hit:
+            raise InputError(f"--pairs: {item!r} is not a pair of the table; pairs: "
+                             + ", ".join(f"{p.object}/{p.task}" for p in pairs))
+        out += [p for p in hit if p not in out]
+    return out
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -676,6 +694,7 @@ def run_cli(args: argparse.Namespace) -> int:
     rep = evaluate(
         mode=args.mode, per_task=args.per_task, data=getattr(args, "data", None), constraints=settings,
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
+        pairs=select_pairs(getattr(args, "pairs", None)),
         progress=lambda s: log.info("%s", s),
     )
     md = markdown_report(rep)
