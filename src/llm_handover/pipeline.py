@@ -47,6 +47,9 @@ class PipelineConfig:
     seed: int = 0
     constraints: bool = True  # task-aware handover orientation constraints
     check_reachability: bool = True  # handover orientations must have a Panda IK solution (PyBullet)
+    # candidates whose hand comes closer than this to the perceived human part slide away within their
+    # contacts (grasping.refine); 0 disables. The success rule's 2 cm plus perceived-boundary uncertainty.
+    clearance_target_m: float = 0.03
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -99,6 +102,7 @@ class PipelineResult:
                 "n_candidates": len(self.candidates),
                 "n_generated": self.n_generated,
                 "selector": getattr(self.selection, "selector", None),
+                "clearance_refinement": list(self.extras.get("clearance_refinement") or []),
             },
             "handover_pose": None if self.handover is None else np.asarray(self.handover.gripper2world).tolist(),
             "handover_constraints": [] if self.handover is None else list(self.handover.constraints),
@@ -294,10 +298,18 @@ def run_pipeline(
             gset.grasps, k=config.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
             regenerate=lambda attempt: _generate(config.seed + 1000 * attempt).grasps,
         )
+        human_pts = part_points_cam.get(human_part)
+        candidates, refined = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
+        clearances = None
+        if human_pts is not None and len(human_pts):
+            from llm_handover.grasping.refine import hand_clearance
+
+            clearances = [hand_clearance(g.pose, g.width, human_pts) for g in candidates]
         sel = selection.select_grasp(
-            list(diverse.grasps), geometries_cam, part_points_cam, object_geometry_cam, human_part,
+            candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
             selector=config.selector, reasoner=reasoner, seed=config.seed, object_name=obj,
             task=task_from_utterance(task), robot_part=resolve_part(reasoning.robot_grasp_part, part_points_cam),
+            hand_clearances=clearances,
         )
 
     # --- stage 6: handover pose in the world frame (needs cam2world)
@@ -323,15 +335,38 @@ def run_pipeline(
 
     result = PipelineResult(
         object_name=obj, task=task, reasoning=reasoning, object_mask=objseg.mask, parts=parts,
-        geometries=geometries, part_report=report, candidates=tuple(diverse.grasps), n_generated=len(gset.grasps),
+        geometries=geometries, part_report=report, candidates=tuple(candidates), n_generated=len(gset.grasps),
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
+                "clearance_refinement": refined, "hand_clearances": clearances,
                 "human_region": None if region is None else region.reason,
                 "objseg": objseg, "part_points_cam": part_points_cam},
     )
     if run_path is not None and config.write_artifacts:
         result = write_run_folder(result, frame, run_path, config)
     return result
+
+
+def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np.ndarray | None,
+                      config: PipelineConfig) -> tuple[list[Grasp], list[dict[str, Any]]]:
+    """Slide every candidate whose hand comes within ``config.clearance_target_m`` of the perceived human
+    part along its pad width / approach, keeping its contacts (:func:`llm_handover.grasping.refine.slide_clear`).
+    Returns the candidates (same order) and one record per moved candidate."""
+    if human_points_cam is None or not len(human_points_cam) or config.clearance_target_m <= 0:
+        return candidates, []
+    from llm_handover.grasping.refine import RefineConfig, slide_clear
+
+    rc = RefineConfig(target_clear_m=config.clearance_target_m)
+    out, moved = [], []
+    for i, g in enumerate(candidates):
+        r = slide_clear(g, objseg.points_cam, human_points_cam, rc, table=objseg.table,
+                        scene_points=getattr(objseg, "scene_points_cam", None))
+        out.append(r.grasp)
+        if r.moved:
+            moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
+                          "clearance_before_m": round(r.clearance_before_m, 4),
+                          "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
+    return out, moved
 
 
 _KINEMATICS: Any = None

@@ -145,3 +145,31 @@ def test_unseen_human_part_keeps_away_from_where_the_parts_meet(hammer):
     # with no human part at all (the LLM-nH ablation) the seam is not a concern: best score near the centre
     assert select_grasp(cands, parts, pts, obj, None, selector="llm", **kw).index == 0
     assert select_grasp(cands, parts, pts, obj, "trigger", selector="llm-nH", **kw).index == 0
+
+
+def test_measured_hand_clearance_reaches_the_query_and_decides(hammer):
+    """With each candidate's measured hand clearance, the offline selector keeps the 2 cm rule: the
+    far-head candidate (5) keeps the handle free as measured; said to touch it, no candidate keeps the
+    handle free any more (4 is within 2.5 cm of the handle's surface); a wrong-length list is an input
+    error."""
+    from llm_handover.errors import InputError
+    from llm_handover.grasping.refine import hand_clearance
+
+    cands, parts, pts, obj = hammer
+    measured = [hand_clearance(g.pose, g.width, pts["handle"]) for g in cands]
+    f = candidate_features(cands, parts, pts)
+    q = build_query(f, parts, obj, "handle", "hammer", "hammer a nail", hand_clearances=measured).render()
+    assert "hand_clearance_to_human_part" in q
+    assert "hand_clearance_to_human_part" not in build_query(f, parts, obj, "handle", "hammer", "x").render()
+    assert 0.01 < measured[5] < 0.03 and measured[0] < 0.002  # the far-head hand, the on-handle hand
+    said = list(measured)
+    said[5] = 0.03
+    base = select_grasp(cands, parts, pts, obj, "handle", object_name="hammer", task="hammer a nail",
+                        hand_clearances=said)
+    assert base.index == 5 and "keep it free" in base.reason
+    said[5] = 0.004  # the far-head hand said to touch the handle
+    s = select_grasp(cands, parts, pts, obj, "handle", object_name="hammer", task="hammer a nail",
+                     hand_clearances=said)
+    assert "no candidate keeps the fingers clearly off it" in s.reason
+    with pytest.raises(InputError):
+        select_grasp(cands, parts, pts, obj, "handle", hand_clearances=measured[:2])

@@ -63,20 +63,39 @@ def test_gt_stapler_handover_succeeds_when_judged_on_the_region():
     assert gripper_clearance_at(whole, g.pose, g.width) < 0.02
 
 
-def test_pipeline_mode_tries_the_next_candidate_after_a_failed_motion_check():
-    """spraying_bottle_00_p0: the selector's first grasp puts a finger into the side of the bottle the
-    camera did not see; the re-selected candidate is executed and the first choice is recorded."""
+def test_pipeline_mode_tries_the_next_candidate_after_a_failed_motion_check(monkeypatch):
+    """When the pre-execution motion check of the selector's grasp fails (here forced on the first
+    attempt: an approach colliding with the side the camera did not see), pipeline mode executes the
+    selector's next choice and records the first one; without fallbacks the failure stands."""
+    import dataclasses
+
+    import llm_handover.simulation as sim
     from llm_handover.evaluation.handover import run_pipeline_case
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
+    real = sim.simulate_handover
+    calls = {"n": 0, "centers": []}
+
+    def first_collides(obj, grasp_world, *a, **k):
+        calls["n"] += 1
+        calls["centers"].append(np.asarray(grasp_world.center))
+        res = real(obj, grasp_world, *a, **k)
+        if calls["n"] == 1:
+            return dataclasses.replace(res, success=False, failure_cause="motion_failure",
+                                       message="the approach to the grasp collides: panda_rightfinger (forced)")
+        return res
+
+    monkeypatch.setattr(sim, "simulate_handover", first_collides)
     case = _case("spraying bottle", "spray", 0)
     cfg = SimulationConfig()
     loaded = case.load()
     with PandaKinematics(cfg) as kin:
         first = run_pipeline_case(case, loaded, True, cfg, kin, 0, max_fallbacks=0)
+        assert first.cause == "motion_failure" and first.fallbacks == 0 and not first.first_choice
+        calls["n"], calls["centers"] = 0, []
         retried = run_pipeline_case(case, loaded, True, cfg, kin, 0)
-    assert first.cause == "motion_failure" and first.fallbacks == 0 and not first.first_choice
-    assert retried.fallbacks >= 1
+    assert retried.fallbacks == 1 and calls["n"] == 2
+    assert np.linalg.norm(calls["centers"][0] - calls["centers"][1]) > 1e-6  # another candidate ran
     assert retried.first_choice["index"] >= 0 and "collides" in retried.first_choice["motion_failure"]
     assert retried.cause != "motion_failure"
     assert np.isfinite(retried.clearance_m)

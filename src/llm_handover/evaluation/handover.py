@@ -191,6 +191,7 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
     from scipy.spatial import cKDTree
 
     from llm_handover import grasping
+    from llm_handover.grasping.refine import RefineConfig, slide_clear
     from llm_handover.simulation.execute import gripper_clearance_at
 
     P, N, L, names = _sample_parts_world(sim_obj, seed=seed)
@@ -213,6 +214,9 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
         if human_mask[idx]:
             continue
         clear = gripper_clearance_at(human_pts, g.pose, g.width) if len(human_pts) else 1.0
+        if clear < min_clear_m and len(human_pts):  # slide it within its contacts away from the part
+            g = slide_clear(g, P, human_pts, RefineConfig(target_clear_m=min_clear_m), table=table).grasp
+            clear = gripper_clearance_at(human_pts, g.pose, g.width)
         if clear >= min_clear_m:
             ranked.append(((L[idx] != ri, -g.score), g))
         else:
@@ -467,11 +471,13 @@ def _next_choice(r: Any, tried: list[int], seed: int) -> int | None:
     if objseg is None:
         return keep[0]
     geometries_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items()}
+    clear = r.extras.get("hand_clearances")
     sel = selection.select_grasp(
         [r.candidates[i] for i in keep], geometries_cam, part_points_cam,
         geometry_in_frame(objseg.points_cam, "object", None), r.extras.get("human_part"),
         selector=getattr(r.selection, "selector", "llm"), seed=seed, object_name=r.object_name,
         task=_task_of(r), robot_part=resolve_part(r.reasoning.robot_grasp_part, part_points_cam),
+        hand_clearances=None if clear is None else [clear[i] for i in keep],
     )
     return keep[int(sel.index)]
 

@@ -56,6 +56,7 @@ def build_query(
     task: str,
     robot_part: str | None = None,
     detail: str = "full",
+    hand_clearances: Sequence[float] | None = None,
 ):
     """The ``grasp_selection`` query for these candidates (``detail``: "full" or "centers")."""
     from llm_handover.llm.queries._common import GeometryInfo, GraspCandidate
@@ -74,6 +75,9 @@ def build_query(
             part=f.nearest_part if full else None,
             distance_to_human_part=(round(f.distances[human_part], 3)
                                     if full and human_part and human_part in f.distances else None),
+            hand_clearance_to_human_part=(round(float(hand_clearances[f.index]), 3)
+                                          if full and human_part and hand_clearances is not None
+                                          and np.isfinite(hand_clearances[f.index]) else None),
         ))
     part_infos = [GeometryInfo.from_part(g, name=n) for n, g in parts.items() if n != "object"]
     return GraspSelectionQuery(
@@ -100,10 +104,14 @@ def select_grasp(
     object_name: str = "",
     task: str = "",
     robot_part: str | None = None,
+    hand_clearances: Sequence[float] | None = None,
 ) -> Selection:
     """Choose one of ``candidates`` (all in the frame of ``parts``/``part_points``).
 
     ``human_part``: the part the person will hold (None: unknown; the LLM-nH ablation ignores it).
+    ``hand_clearances``: per candidate, the distance from the Panda hand closed on the object to the
+    human part's points (the grasping stage's box model; the caller computes it), shown to the ``llm``
+    selector.
     ``reasoner``: for the ``llm*`` selectors (default: the embedded offline reasoner).
     """
     if selector not in SELECTORS:
@@ -146,8 +154,11 @@ def select_grasp(
         # a human part named but not perceived is still named: the reasoner knows the person's part is
         # unseen (small, hidden or merged into a neighbour) rather than unknown
         hp = None if selector == "llm-nH" else (known_human or human_part)
+        if hand_clearances is not None and len(hand_clearances) != len(cands):
+            raise InputError(f"hand_clearances has {len(hand_clearances)} values for {len(cands)} candidates")
         q = build_query(feats, parts, object_geometry, hp, object_name, task,
-                        robot_part=None if selector == "llm-nH" else robot_part, detail=detail)
+                        robot_part=None if selector == "llm-nH" else robot_part, detail=detail,
+                        hand_clearances=hand_clearances if known_human else None)
         before = int(getattr(reasoner, "n_calls", 0))
         ans = reasoner.ask(q)
         calls = int(getattr(reasoner, "n_calls", 0)) - before

@@ -5,7 +5,8 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
 * a candidate on the human grasp part (its nearest part) or closer than 2.5 cm to it is out;
 * the fingers reach past the grasp centre: half the jaw opening plus a finger's thickness along the
   closing axis, the finger length back along the approach, so the distance to the human part must
-  exceed that reach in the direction of the human part (clearance);
+  exceed that reach in the direction of the human part (clearance); when the query gives each
+  candidate's measured hand clearance, that is used instead and must be at least 2 cm;
 * a gripper that comes from the human part's side (approach pointing away from it) puts its body over
   that part, which is worse;
 * among the candidates that keep the human part free, prefer more distance from it (up to 6 cm: part
@@ -34,6 +35,8 @@ FINGER_HALF_WIDTH_M = 0.0105
 FINGER_LENGTH_M = 0.044
 MIN_DISTANCE_M = 0.025
 MIN_CLEARANCE_M = 0.005
+#: when the query gives each candidate's measured hand clearance: the handover rule's 2 cm
+MIN_HAND_CLEARANCE_M = 0.02
 SAFE_DISTANCE_M = 0.06
 #: how the offline solver trades its cues off (see ``solve``)
 WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.15, "score": 0.35, "side": 0.15, "robot_part": 0.1}
@@ -100,11 +103,15 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
                 nearest = min(parts, key=lambda n: _box_distance(p, parts[n].bounds_min, parts[n].bounds_max))
         u = hc - p
         u = u / (np.linalg.norm(u) + 1e-9)
-        clearance = d_h - (0.0 if centers_only else _reach(c, u))
+        if not centers_only and c.hand_clearance_to_human_part is not None:  # measured from the hand model
+            clearance = float(c.hand_clearance_to_human_part)
+        else:
+            clearance = d_h - (0.0 if centers_only else _reach(c, u))
         a = _v(c.approach)
         from_human_side = 0.0 if a is None else max(0.0, -float(a @ u))
         rows.append((nearest, d_h, clearance, from_human_side))
-    min_cl = 0.0 if centers_only else MIN_CLEARANCE_M
+    measured = not centers_only and any(c.hand_clearance_to_human_part is not None for c in cands)
+    min_cl = 0.0 if centers_only else (MIN_HAND_CLEARANCE_M if measured else MIN_CLEARANCE_M)
     away = [k for k, (n, d_h, cl, _) in enumerate(rows) if n != human and d_h >= MIN_DISTANCE_M]
     ok = [k for k in away if rows[k][2] >= min_cl]
 

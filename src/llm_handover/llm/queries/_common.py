@@ -68,6 +68,8 @@ class GraspCandidate(BaseModel):
     score: float | None = None
     part: str | None = None
     distance_to_human_part: float | None = None
+    #: smallest distance from the gripper's fingers and palm (closed on the object) to the human part
+    hand_clearance_to_human_part: float | None = None
 
     def describe(self) -> str:
         d = self.model_dump(exclude_none=True)

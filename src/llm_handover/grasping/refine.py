@@ -1,0 +1,206 @@
+"""Slide a grasp within its contact patch so the hand keeps clear of a part the person will hold.
+
+A grasp generator places the pads where the contacts are best; a handover also needs the fingers away
+from the human's part. Many grasps near a part boundary can move without losing their contacts: along
+the pad width (x) the pads may hang over the end of a short part (holding a toothbrush head by its
+tip), and back along the approach (-z) the pads take less of the object's depth. :func:`slide_clear`
+searches those shifts on a grid and returns the grasp whose hand (pads, finger roots, palm: the box
+model of :mod:`.gripper`) is farthest from the avoided points, up to a target clearance, then the one
+with the most contact points, then the smallest shift -- keeping at least ``min_contacts`` object
+points at each pad, a contact patch of ``min_overlap_m`` along x, the jaw opening within the Panda's, no
+object or scene point inside the hand swept along the approach at the pre-grasp opening, and the hand
+above the table.
+
+This is geometry only (no physics): a shifted grasp holds a smaller patch, which the simulation or a
+real gripper may still lose. Callers decide the target (the success rule's 2 cm plus their uncertainty).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from llm_handover.core.types import Grasp, TablePlane
+from llm_handover.grasping.gripper import PANDA, PandaHand, box_corners, to_grasp_frame
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Search grid and validity limits of :func:`slide_clear` (metres)."""
+
+    target_clear_m: float = 0.025
+    max_shift_x_m: float = 0.024  # along the pad width (the pads may overhang a part's end)
+    max_retreat_m: float = 0.008  # back along the approach (shallower)
+    max_advance_m: float = 0.004  # forward along the approach (deeper)
+    step_m: float = 0.002
+    voxel_m: float = 0.0025  # object and avoided points are voxel-averaged first
+    min_contacts: int = 3  # object points in the pads' footprint on each side
+    min_overlap_m: float = 0.004  # contact patch extent along x
+    contact_band_m: float = 0.003  # points this close to the outermost ones are contacts
+    width_margin_m: float = 0.004  # the contact width must stay <= max_width - margin
+    pregrasp_margin_m: float = 0.01  # jaw clearance on each side while approaching
+    approach_distance_m: float = 0.10
+    collision_margin_m: float = 0.001
+    table_clearance_m: float = 0.003
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """The result of :func:`slide_clear`: the (possibly unchanged) grasp and what changed."""
+
+    grasp: Grasp
+    clearance_before_m: float
+    clearance_m: float
+    shift_m: tuple[float, float]  # (along x, along z) in the original gripper frame
+    n_contacts: int
+
+    @property
+    def moved(self) -> bool:
+        return bool(self.shift_m[0] or self.shift_m[1])
+
+
+def _box_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Distance of (..., 3) points to an axis-aligned box (0 inside)."""
+    d = np.maximum(np.maximum(lo - p, 0.0), p - hi)
+    return np.linalg.norm(d, axis=-1)
+
+
+def hand_clearance_local(points_grasp: np.ndarray, width: float, hand: PandaHand = PANDA) -> np.ndarray:
+    """Per point (..., 3 in the gripper frame): distance to the hand (pads, finger roots, palm) with the
+    jaws at ``width``; 0 for points inside."""
+    boxes = hand.hand_boxes(width)
+    return np.min(np.stack([_box_distance(points_grasp, lo, hi) for lo, hi in boxes]), axis=0)
+
+
+def hand_clearance(grasp2frame: np.ndarray, width: float, points_frame: np.ndarray,
+                   hand: PandaHand = PANDA) -> float:
+    """Smallest distance (m) of ``points_frame`` from the hand at ``grasp2frame`` with the jaws at
+    ``width`` (inf for no points)."""
+    P = np.asarray(points_frame, float).reshape(-1, 3)
+    if not len(P):
+        return float("inf")
+    return float(hand_clearance_local(to_grasp_frame(np.asarray(grasp2frame, float), P), width, hand).min())
+
+
+def _swept_hits(local: np.ndarray, half_open: np.ndarray, cfg: RefineConfig, hand: PandaHand,
+                contact_half: np.ndarray) -> np.ndarray:
+    """(V,) number of points (V, N, 3; variant-local) inside the fingers at the pre-grasp opening swept
+    back along the approach, the fingers' closing sweep in to the contacts, or the palm."""
+    x, y, z = local[..., 0], local[..., 1], local[..., 2]
+    ax, ay = np.abs(x), np.abs(y)
+    m, ad = cfg.collision_margin_m, cfg.approach_distance_m
+    h = half_open[:, None]
+    hc = contact_half[:, None] + cfg.contact_band_m
+    pad_x = ax <= hand.pad_half_x + m
+    pad = pad_x & (ay >= hc) & (ay <= h + hand.pad_thickness + m) & (z <= hand.pad_half_z + m) & (
+        z >= -hand.pad_half_z - ad)
+    root = (ax <= hand.finger_half_x + m) & (ay >= hc + hand.finger_y_lo) & (ay <= h + hand.finger_y_hi + m) & (
+        z <= -hand.pad_half_z) & (z >= hand.finger_z_lo - ad)
+    palm = (ax <= hand.palm_half_x + m) & (ay <= hand.palm_half_y + m) & (z <= hand.palm_z_hi + m) & (
+        z >= hand.palm_z_lo - ad)
+    return (pad | root | palm).sum(-1)
+
+
+def slide_clear(
+    grasp: Grasp,
+    object_points: np.ndarray,
+    avoid_points: np.ndarray,
+    config: RefineConfig | None = None,
+    table: TablePlane | None = None,
+    scene_points: np.ndarray | None = None,
+    hand: PandaHand = PANDA,
+) -> Refinement:
+    """Shift ``grasp`` along its x (pad width) and z (approach) axes so the hand is at least
+    ``config.target_clear_m`` from ``avoid_points`` (or as far as the contacts allow), with the smallest
+    shift. All points in the grasp's frame. Returns the grasp unchanged when it already keeps the target
+    clearance, when no shift improves it, or when ``avoid_points`` is empty."""
+    cfg = config or RefineConfig()
+    A = np.asarray(avoid_points, float).reshape(-1, 3)
+    T = np.asarray(grasp.pose, float)
+    before = hand_clearance(T, grasp.width, A, hand) if len(A) else float("inf")
+    same = Refinement(grasp, before, before, (0.0, 0.0), -1)
+    if not len(A) or before >= cfg.target_clear_m:
+        return same
+    from llm_handover.grasping.antipodal import voxel_downsample
+
+    Pin = np.asarray(object_points, float).reshape(-1, 3)
+    if cfg.voxel_m > 0 and len(Pin) > 1:
+        Pin, _ = voxel_downsample(Pin, cfg.voxel_m)
+        if len(A) > 1:
+            A, _ = voxel_downsample(A, cfg.voxel_m)
+    P = to_grasp_frame(T, Pin)
+    # only points that can come near the hand matter
+    near = (np.abs(P[:, 0]) <= hand.palm_half_x + cfg.max_shift_x_m + 0.01) & (
+        np.abs(P[:, 1]) <= hand.palm_half_y + 0.01) & (P[:, 2] <= hand.pad_half_z + cfg.max_advance_m + 0.01)
+    P = P[near]
+    S = np.zeros((0, 3))
+    if scene_points is not None and len(scene_points):
+        S = to_grasp_frame(T, np.asarray(scene_points, float).reshape(-1, 3))
+        if table is not None:  # the table itself is checked as a plane below
+            S = S[table.signed_distance(np.asarray(scene_points, float).reshape(-1, 3)) > 0.008]
+    Al = to_grasp_frame(T, A)
+    st = cfg.step_m
+    dxs = np.arange(-cfg.max_shift_x_m, cfg.max_shift_x_m + 1e-9, st)
+    dzs = np.arange(-cfg.max_retreat_m, cfg.max_advance_m + 1e-9, st)
+    DX, DZ = np.meshgrid(dxs, dzs, indexing="ij")
+    shifts = np.column_stack([DX.ravel(), np.zeros(DX.size), DZ.ravel()])  # (V, 3)
+    local = P[None, :, :] - shifts[:, None, :]  # (V, N, 3)
+    x, y, z = local[..., 0], local[..., 1], local[..., 2]
+    foot = (np.abs(x) <= hand.pad_half_x) & (np.abs(z) <= hand.pad_half_z) & (np.abs(y) <= 0.5 * hand.max_width)
+    big = 1e3
+    ymin = np.where(foot, y, big).min(-1)
+    ymax = np.where(foot, y, -big).max(-1)
+    xmin = np.where(foot, x, big).min(-1)
+    xmax = np.where(foot, x, -big).max(-1)
+    width = ymax - ymin
+    n_left = (foot & (y <= ymin[:, None] + cfg.contact_band_m)).sum(-1)
+    n_right = (foot & (y >= ymax[:, None] - cfg.contact_band_m)).sum(-1)
+    ok = (n_left >= cfg.min_contacts) & (n_right >= cfg.min_contacts) & (xmax - xmin >= cfg.min_overlap_m)
+    ok &= (width <= hand.max_width - cfg.width_margin_m) & (width >= 0.002)
+    if not ok.any():
+        return same
+    yc = np.where(ok, 0.5 * (ymin + ymax), 0.0)
+    shifts[:, 1] = yc  # centre the jaws on the contacts
+    half_open = np.minimum(0.5 * width + cfg.pregrasp_margin_m, 0.5 * hand.max_width)
+    cand = np.flatnonzero(ok)
+    local_c = local[cand] - np.column_stack([np.zeros(len(cand)), yc[cand], np.zeros(len(cand))])[:, None, :]
+    hits = _swept_hits(local_c, half_open[cand], cfg, hand, 0.5 * width[cand])
+    if len(S):
+        Sl = S[None, :, :] - shifts[cand][:, None, :]
+        hits = hits + _swept_hits(Sl, half_open[cand], cfg, hand, np.zeros(len(cand)) - 1.0)
+    keep = hits == 0
+    cand = cand[keep]
+    if not len(cand):
+        return same
+    if table is not None:
+        R = T[:3, :3]
+        centers = T[:3, 3][None] + shifts[cand] @ R.T
+        lows = []
+        for j, c in zip(cand, centers):
+            corners = np.concatenate([box_corners(b) for b in hand.hand_boxes(2 * half_open[j])])
+            pts = corners @ R.T + c
+            lows.append(min(table.signed_distance(pts).min(),
+                            table.signed_distance(pts - cfg.approach_distance_m * R[:, 2]).min()))
+        cand = cand[np.asarray(lows) >= cfg.table_clearance_m]
+        if not len(cand):
+            return same
+    # clearance of every surviving variant from the avoided points (jaws closed on the contacts)
+    clear = np.array([hand_clearance_local(Al - shifts[j], float(width[j]), hand).min() for j in cand])
+    reach = np.minimum(clear, cfg.target_clear_m)
+    if reach.max() <= before + 1e-4:
+        return same
+    # the target clearance first (to the mm), then the most contact points (a larger patch holds more
+    # torque), then the smallest shift
+    mag = np.linalg.norm(shifts[cand][:, [0, 2]], axis=1)
+    n_cont = (n_left + n_right)[cand]
+    j_best = int(np.lexsort((mag, -n_cont, -np.round(reach, 3)))[0])
+    j = int(cand[j_best])
+    Tn = T.copy()
+    Tn[:3, 3] = T[:3, 3] + T[:3, :3] @ shifts[j]
+    g = Grasp(pose=Tn, width=float(width[j]), score=grasp.score, frame=grasp.frame)
+    return Refinement(g, before, float(clear[j_best]), (float(shifts[j, 0]), float(shifts[j, 2])),
+                      int(min(n_left[j], n_right[j])))
+
+
+__all__ = ["RefineConfig", "Refinement", "hand_clearance", "hand_clearance_local", "slide_clear"]

@@ -1,0 +1,90 @@
+"""grasping.refine: sliding a grasp within its contacts away from the part the person holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from llm_handover.core.types import Grasp, TablePlane
+from llm_handover.grasping.refine import RefineConfig, hand_clearance, slide_clear
+
+
+def _bar(x0, x1, half_w, z0, z1, step=0.001):
+    """Surface samples of an axis-aligned box x in [x0, x1], y in +-half_w, z in [z0, z1]."""
+    xs = np.arange(x0, x1 + 1e-9, step)
+    zs = np.arange(z0, z1 + 1e-9, step)
+    ys = np.arange(-half_w, half_w + 1e-9, step)
+    X, Z = np.meshgrid(xs, zs, indexing="ij")
+    sides = [np.column_stack([X.ravel(), np.full(X.size, s * half_w), Z.ravel()]) for s in (-1, 1)]
+    X2, Y2 = np.meshgrid(xs, ys, indexing="ij")
+    top = np.column_stack([X2.ravel(), Y2.ravel(), np.full(X2.size, z1)])
+    return np.vstack([*sides, top])
+
+
+@pytest.fixture()
+def brush():
+    """A toothbrush-like object on a table (world frame, z up): a 15 cm handle ending at x = 0 and a
+    26 mm head beyond it, 12 mm wide and 12 mm tall. A top-down grasp across the head's middle."""
+    handle = _bar(-0.15, 0.0, 0.004, 0.0, 0.005)
+    head = _bar(0.0005, 0.026, 0.006, 0.0, 0.012)
+    R = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # x along the object, y across, z down
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [0.013, 0.0, 0.006]
+    g = Grasp(pose=T, width=0.012, score=0.5, frame="world")
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, "world")
+    return handle, head, g, table
+
+
+def test_hand_clearance_is_zero_inside_and_the_gap_outside(brush):
+    handle, head, g, _ = brush
+    # the centre is between the pads, half the opening from each
+    assert hand_clearance(g.pose, g.width, g.center[None]) == pytest.approx(0.5 * g.width, abs=1e-6)
+    pad_point = g.center + g.pose[:3, 1] * (0.5 * g.width + 0.003)  # inside a pad
+    assert hand_clearance(g.pose, g.width, pad_point[None]) == pytest.approx(0.0)
+    far = g.center + np.array([0.0, 0.0, -0.05])  # 5 cm under the pads' lower edge region
+    assert hand_clearance(g.pose, g.width, far[None]) > 0.03
+    assert hand_clearance(g.pose, g.width, np.zeros((0, 3))) == float("inf")
+
+
+def test_slide_clear_moves_the_pads_over_the_head_end(brush):
+    handle, head, g, table = brush
+    obj = np.vstack([handle, head])
+    before = hand_clearance(g.pose, g.width, handle)
+    assert before < 0.01
+    r = slide_clear(g, obj, handle, RefineConfig(target_clear_m=0.02), table=table)
+    assert r.moved and r.clearance_m >= 0.02 - 1e-6
+    assert hand_clearance(r.grasp.pose, r.grasp.width, handle) == pytest.approx(r.clearance_m, abs=1e-3)
+    # it slid along +x (away from the handle) and still holds the head: contacts on both pads
+    assert r.shift_m[0] > 0.005 and r.n_contacts >= 3
+    local = (head - r.grasp.center) @ r.grasp.pose[:3, :3]
+    between = (np.abs(local[:, 0]) <= 0.0088) & (np.abs(local[:, 2]) <= 0.0094)
+    assert between.sum() > 10
+    assert 0.004 < r.grasp.width <= 0.08
+
+
+def test_slide_clear_keeps_a_grasp_that_is_already_clear(brush):
+    handle, head, g, table = brush
+    r = slide_clear(g, np.vstack([handle, head]), handle, RefineConfig(target_clear_m=0.002), table=table)
+    assert not r.moved and r.grasp is g
+
+
+def test_slide_clear_does_not_move_into_an_obstacle(brush):
+    """A wall right beyond the head's end blocks the overhanging pads: the grasp cannot reach the
+    target and keeps the best collision-free shift (or none)."""
+    handle, head, g, table = brush
+    wall = _bar(0.0275, 0.0285, 0.03, 0.0, 0.03)
+    free = slide_clear(g, np.vstack([handle, head]), handle, RefineConfig(target_clear_m=0.02), table=table)
+    blocked = slide_clear(g, np.vstack([handle, head]), handle, RefineConfig(target_clear_m=0.02), table=table,
+                          scene_points=wall)
+    assert blocked.clearance_m < free.clearance_m
+    local = (wall - blocked.grasp.center) @ blocked.grasp.pose[:3, :3]
+    in_pad = (np.abs(local[:, 0]) <= 0.0088) & (np.abs(local[:, 2]) <= 0.0094) & (
+        np.abs(local[:, 1]) >= 0.5 * blocked.grasp.width)
+    assert not in_pad.any()
+
+
+def test_slide_clear_without_avoided_points_is_the_identity(brush):
+    handle, head, g, table = brush
+    r = slide_clear(g, np.vstack([handle, head]), np.zeros((0, 3)), table=table)
+    assert r.grasp is g and not r.moved
