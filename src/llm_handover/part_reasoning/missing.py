@@ -18,6 +18,8 @@ from llm_handover.part_reasoning.refine import missing_names, reclaim_bands
 from llm_handover.part_reasoning.report import ReasoningStep
 
 MAX_CLUSTERS_ASKED = 6
+#: a single unlabelled cluster holding this share of the object is the whole visible object
+WHOLE_OBJECT_SHARE = 0.9
 #: a labelled mask is cut in two where its cross-section profile changes when the two-segment fit explains
 #: this share of the profile's variance and the segments' cross-sections differ by this factor
 MIN_SPLIT_GAIN = 0.4
@@ -56,6 +58,7 @@ def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: lis
         report.append(ReasoningStep("missing", label, f"added mask {label!r} from an unlabelled cluster of {len(idx)} points",
                                     why, decided_by))
 
+    hidden_note = False
     if len(clusters) == 1 or (len(significant) == 1 and len(missing) == 1):
         c = significant[0] if significant else clusters[0]
         if len(missing) == 1:
@@ -64,12 +67,20 @@ def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: lis
             return parts, []
         subs = [s for s in cloud.clusters(c, eps_m=cloud.cfg.dbscan_eps_m * cloud.cfg.split_eps_factor)
                 if len(s) >= sig]
-        if len(subs) < len(missing):
+        whole = len(missing) == len(part_names) and len(c) >= WHOLE_OBJECT_SHARE * cloud.n
+        if whole and len(subs) < len(missing):
+            # nothing is labelled and the one cluster is the whole object: merging every part into one label
+            # ("body+handle+rim") would also claim a part the camera cannot see (a mug's handle behind its
+            # body). The reasoner says which part(s) the visible piece holds from its layout; the others stay
+            # unidentified (hidden from the camera)
+            hidden_note = True
+        elif len(subs) < len(missing):
             label = "+".join(missing)
             add(c, label, f"one cluster ({len(c) / cloud.n:.0%} of the object) for {len(missing)} missing parts; it does "
                           "not separate at a finer DBSCAN, so its extent and center cannot tell the parts apart")
             return parts, []
-        clusters = subs
+        else:
+            clusters = subs
     # the reasoner assigns clusters to parts from the layout
     asked = clusters[:MAX_CLUSTERS_ASKED]
     descs = [describe_cluster(cloud, c, f"c{k}", parts) for k, c in enumerate(asked)]
@@ -88,8 +99,12 @@ def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: lis
         found.update(a["part"].split("+"))
     unidentified = [m for m in missing if m not in found]
     for name in unidentified:
-        report.append(ReasoningStep("missing", name, "left unidentified",
-                                    f"no cluster was assigned to it: {answer['reason']}", call_id))
+        why = f"no cluster was assigned to it: {answer['reason']}"
+        if hidden_note:
+            held = "+".join(n for n in part_names if n in found) or "no part"
+            why = (f"the visible object is one piece, judged to hold {held!r}; {name!r} is not seen in it and is likely "
+                   f"hidden from the camera (e.g. behind the rest of the object), so it is not claimed: {answer['reason']}")
+        report.append(ReasoningStep("missing", name, "left unidentified", why, call_id))
     return parts, unidentified
 
 

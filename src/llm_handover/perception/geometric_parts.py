@@ -122,14 +122,15 @@ def _segment_profile(feat: np.ndarray, weight: np.ndarray, k_max: int, min_jump:
         back[k] = np.argmin(tot, axis=0)
         cost[k] = tot[back[k], np.arange(B + 1)]
     ks = [k for k in range(1, k_max + 1) if cost[k, B] < INF]
-    k = max(ks)
-    cuts, j = [], B
-    for kk in range(k, 0, -1):
-        i = back[kk, j]
-        if i > 0:
-            cuts.append(i)
-        j = i
-    cuts = sorted(cuts)
+
+    def backtrack(k: int) -> list[int]:
+        cuts, j = [], B
+        for kk in range(k, 0, -1):
+            i = back[kk, j]
+            if i > 0:
+                cuts.append(i)
+            j = i
+        return sorted(cuts)
 
     def local_jump(c: int, lo: int, hi: int) -> float:
         """Feature change across cut ``c``, between the ``win`` bins on either side (within lo..hi), so a
@@ -140,14 +141,25 @@ def _segment_profile(feat: np.ndarray, weight: np.ndarray, k_max: int, min_jump:
         return float(np.abs(left - right).max())
 
     win = max(2, min_len)
-    while cuts:  # drop the weakest cut while any cut's local jump is below min_jump
-        bounds = [0] + cuts + [B]
-        jumps = [local_jump(cuts[t], bounds[t], bounds[t + 2]) for t in range(len(cuts))]
-        t = int(np.argmin(jumps))
-        if jumps[t] >= min_jump:
-            break
-        cuts.pop(t)
-    return cuts
+
+    def prune(cuts: list[int]) -> list[int]:
+        while cuts:  # drop the weakest cut while any cut's local jump is below min_jump
+            bounds = [0] + cuts + [B]
+            jumps = [local_jump(cuts[t], bounds[t], bounds[t + 2]) for t in range(len(cuts))]
+            t = int(np.argmin(jumps))
+            if jumps[t] >= min_jump:
+                break
+            cuts.pop(t)
+        return cuts
+
+    # the k-piece optimum for the largest k can spend all its cuts on weak edges (a label's colour bands)
+    # that the local-step test then drops, while a smaller k places a cut on the real step (a cap's
+    # shoulder): when every cut of the largest k is dropped, the next smaller k is tried
+    for k in sorted(ks, reverse=True):
+        cuts = prune(backtrack(k))
+        if cuts:
+            return cuts
+    return []
 
 
 def _robust_extent(x: np.ndarray, lo: float = 3, hi: float = 97) -> float:
@@ -208,17 +220,25 @@ def propose_parts(
     info: dict[str, Any] = {"upright": bool(upright), "height": H, "length": Lu}
     labels = -np.ones(len(P), int)
     segs: list[Segment] = []
-    if upright and cfg.lying_axial and H < 1.5 * Lu and _roundness(v, h) > _roundness(u, v) + 0.1:
-        upright = False  # squat and round about its lying axis, not the vertical: a mug on its side
+    # squat and round about a lying axis, not the vertical: a mug on its side. When the mug is about as
+    # long as it is wide its footprint is nearly square, so its axis may be either in-plane axis
+    round_u = _roundness(v, h) if upright and cfg.lying_axial and H < 1.5 * Lu else 0.0  # axis along u
+    round_v = _roundness(u, h) if upright and cfg.lying_axial and H < 1.5 * Lu else 0.0  # axis along v
+    if max(round_u, round_v) > 0.0 and max(round_u, round_v) > _roundness(u, v) + 0.1:
+        upright = False
         info["upright"] = False
-        segs = _axial(C, u, v, h, cfg, info, upright=False, nrm=(nv, nh))
+        if round_v > round_u:
+            info["lying_axis"] = "minor"
+            segs = _axial(C, v, u, h, cfg, info, upright=False, nrm=(nu, nh), depth=P[:, 2])
+        else:
+            segs = _axial(C, u, v, h, cfg, info, upright=False, nrm=(nv, nh), depth=P[:, 2])
     elif upright:
         segs = _axial(C, h, u, v, cfg, info, upright=True, nrm=(nu, nv))
     elif (layers := _layers(h, u, cfg)) is not None:
         segs = layers
         info["profile_axis"] = "height layers (stacked parts)"
     elif cfg.lying_axial and _is_round_about(v, h):
-        segs = _axial(C, u, v, h, cfg, info, upright=False, nrm=(nv, nh))
+        segs = _axial(C, u, v, h, cfg, info, upright=False, nrm=(nv, nh), depth=P[:, 2])
     else:
         segs = _lying(C, h, u, v, cfg, info)
     for i, sg in enumerate(segs):
@@ -304,6 +324,10 @@ def _lying(C, h, u, v, cfg, info) -> list[Segment]:
     qv = _binned_quantiles(bins, v, nb, (0.05, 0.95))
     qh = _binned_quantiles(bins, h, nb, (0.05, 0.95))
     width, thick, top = qv[:, 1] - qv[:, 0], qh[:, 1] - qh[:, 0], qh[:, 1]
+    # a few stray silhouette points (mixed depth at the object's edge) widen a single slice: an isolated
+    # one-slice spike is not a part (a part spans >= min_segment_share of the length), so it is lowered to
+    # its neighbours; steps and tapers stay where they are
+    width_p, top_p = (_spike_free(x, counts) for x in (width, top))
     for j in range(3):
         col[:, j] = np.bincount(bins, C[:, j], minlength=nb) / np.maximum(counts, 1)
     order = np.argsort(bins, kind="stable")
@@ -312,8 +336,8 @@ def _lying(C, h, u, v, cfg, info) -> list[Segment]:
         ii = order[starts[b] : starts[b + 1]]
         if len(ii):
             forked[b] = _runs(v[ii], 2 * cfg.voxel_m) >= 2
-    scale = max(width.max(), top.max(), 1e-6)
-    feat = np.column_stack([width / scale, top / scale, cfg.colour_weight * col, cfg.fork_weight * forked])
+    scale = max(width_p.max(), top_p.max(), 1e-6)
+    feat = np.column_stack([width_p / scale, top_p / scale, cfg.colour_weight * col, cfg.fork_weight * forked])
     feat = _fill_empty(feat, counts)
     idx_all = np.arange(len(u))
 
@@ -331,6 +355,23 @@ def _lying(C, h, u, v, cfg, info) -> list[Segment]:
         sg.holes = _enclosed_share(u[sg.idx], v[sg.idx], 2 * cfg.voxel_m)
     info["profile_axis"] = "in-plane major axis"
     return segs
+
+
+def _spike_free(x: np.ndarray, counts: np.ndarray, factor: float = 1.5) -> np.ndarray:
+    """``x`` per slice with empty slices interpolated and isolated one-slice spikes (more than ``factor``
+    times both neighbours; at an end, both next slices) lowered to the larger neighbour. A taper or a short
+    real feature spans two or more slices and is kept as it is."""
+    ok = counts > 0
+    if not ok.any() or len(x) < 3:
+        return x
+    k = np.arange(len(x))
+    y = np.interp(k, k[ok], x[ok])
+    out = y.copy()
+    for i in range(len(y)):
+        nb = [y[i - 1], y[i + 1]] if 0 < i < len(y) - 1 else ([y[1], y[2]] if i == 0 else [y[-2], y[-3]])
+        if y[i] > factor * max(nb):
+            out[i] = max(nb)
+    return out
 
 
 def _binned_quantiles(bins: np.ndarray, x: np.ndarray, nb: int, qs: tuple[float, ...]) -> np.ndarray:
@@ -426,9 +467,10 @@ def _is_round_about(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.mean(res <= max(0.12 * r, 0.003)) >= 0.6 and np.percentile(b, 95) >= 1.2 * r)
 
 
-def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None)) -> list[Segment]:
+def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None) -> list[Segment]:
     """Objects round about an axis (``s_ax`` along it, ``a``/``b`` across it): protrusions off the
-    fitted radius, an open end's band when a cavity is visible, and the radius profile along the axis."""
+    fitted radius, an open end's band when a cavity is visible, and the radius profile along the axis.
+    ``depth``: the points' distance from the camera (which end of a lying vessel is open)."""
     h, u, v = s_ax, a, b  # names below: h = along the axis, (u, v) = the cross-section plane
     bins, nb, _ = _bin_profile(h, [], cfg.slice_m, cfg.max_slices)
     # axis: robust circle fit over all points, re-fitted without outliers (handles, triggers)
@@ -502,6 +544,13 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None)) -> list[Se
         # sees the inside bottom, at the closed end, through the opening)
         s_in = float(np.median(h[inner]))
         top_end = True if upright else (hi_s - s_in) > (s_in - lo_s)
+        if not upright and by_wall and depth is not None:
+            # an inner wall is seen through the opening, so the open end faces the camera: of the two axis
+            # ends, the one whose points are nearer the camera (its inner wall and far bottom are deeper)
+            near_hi = float(np.median(depth[body & (h >= hi_s - 0.15 * Ls)]))
+            near_lo = float(np.median(depth[body & (h <= lo_s + 0.15 * Ls)]))
+            if abs(near_hi - near_lo) > 0.005:
+                top_end = near_hi < near_lo
         d_end = (hi_s - h) if top_end else (h - lo_s)
         deep = inner & (d_end > 0.2 * Ls)
         cavity = by_wall or (upright and deep.sum() >= 0.05 * body.sum()) or (not upright)
@@ -512,6 +561,8 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None)) -> list[Se
         else:
             band[:] = False
     info["cavity"] = bool(cavity)
+    if cavity:
+        info["cavity_seen_by"] = "inner wall normals" if by_wall else "points inside the radius"
     rest = body & ~band
     idx_all = np.flatnonzero(rest)
     if len(idx_all):
@@ -527,10 +578,32 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None)) -> list[Se
             return 2 * float(np.percentile(rad[rest][sel], 90))
 
         chain = _chain_segments(h[rest], br, nb, feat, cb, cfg, idx_all, cross, h[rest])
+        if not upright:  # seen side-on, a round body's rounded end shows as a thin slice of smaller radius
+            chain = _merge_end_slices(chain)
         segs = chain + segs
     info["profile_axis"] = "table normal" if upright else "lying axis of a round object"
     info["axis_radius"] = float(np.median(R))
     return segs
+
+
+def _merge_end_slices(chain: list[Segment], max_ratio: float = 0.35) -> list[Segment]:
+    """A body of revolution's rounded or chamfered end (a mug's bottom edge) shows as a thin end slice of
+    a slightly smaller radius. A part at the end of a round object (a cap, a knob) is a piece at least about
+    as long as a third of its diameter; a slice much shorter than that (``max_ratio``) and narrower than its
+    neighbour is that neighbour's end, so it joins it."""
+    while len(chain) >= 2:
+        for end, nbr in ((0, 1), (len(chain) - 1, len(chain) - 2)):
+            sg, nx = chain[end], chain[nbr]
+            if sg.length < max_ratio * sg.cross and sg.cross < nx.cross:
+                nx.idx = np.concatenate([nx.idx, sg.idx])
+                nx.length += sg.length
+                chain.pop(end)
+                break
+        else:
+            break
+    for k, sg in enumerate(chain):
+        sg.order, sg.n_chain = k, len(chain)
+    return chain
 
 
 # ------------------------------------------------------------------------------------------------ naming
@@ -592,7 +665,10 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
             if is_end and seg is pick:
                 score += 1.5
             return score
-        # a grip is a slender end a hand can close on: too thin (a shaft, < 6.5 mm across) does not count
+        # a grip is a slender end a hand can close on: too thin (a shaft, < 6.5 mm across) does not count,
+        # nor a piece shorter than it is wide (a slice off the end of a round body is not a handle)
+        if seg.length < max(seg.width, seg.thick):
+            return -0.5
         graspable = [s for s in ends if max(s.width, s.thick) >= 0.0065] or ends
         if is_end and seg is max(graspable, key=slender):
             score += 1.0

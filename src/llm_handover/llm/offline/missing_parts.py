@@ -6,11 +6,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from llm_handover.llm.offline.part_refinement import NONE_COST, Layout, assign
+from llm_handover.llm.offline.part_refinement import GRIP, NONE_COST, Layout, assign
 from llm_handover.llm.reasoner import OfflineContext, register_offline_solver
 
 SPLIT_MARGIN = 0.05  # minimum cost advantage of one piece labelling over its reverse to cut a mask
 SPLIT_GAIN = -0.1  # minimum advantage of the pieces' fit over the whole mask's fit to its own label
+WHOLE_OBJECT_SHARE = 0.9  # a cluster holding this share of the object is the whole visible object
+COMPACT_ELONGATION = 1.5  # length / width below which an object is compact (a mug), not a tool
 
 
 def _merge_descriptions(ds: list[dict]) -> dict:
@@ -67,6 +69,21 @@ def solve_dict(q: dict[str, Any]) -> dict[str, Any]:
             return {"assignments": [{"cluster": keep_best, "part": own}],
                     "reasoning": f"either piece could be the {own!r} (layout costs {best[0]:.2f} vs {rival:.2f}): the "
                                  f"layout cannot tell the pieces apart, so the mask stays whole"}
+    elif (len(clusters) == 1 and not known and len(missing) >= 2
+          and float(clusters[0].get("fraction_of_object", 0.0)) >= WHOLE_OBJECT_SHARE):
+        # the whole visible object is one piece and nothing is labelled: it holds the parts that cannot be
+        # told apart in it (merged label), except a grip of a compact object (a mug's handle), which sticks
+        # out sideways and would be seen as its own piece: not seen, it is hidden behind the object
+        compact = layout.elongation < COMPACT_ELONGATION
+        held = [m for m in missing if not (compact and m in GRIP)]
+        hidden = [m for m in missing if m not in held]
+        label = "+".join(held)
+        why = (f"the whole visible object is one piece with no part labelled; it holds {held} (merged: its extent and "
+               f"center cannot tell them apart)")
+        if hidden:
+            why += (f"; {hidden} of a compact object would stick out sideways as a separate piece and none does, so it "
+                    "is hidden from the camera (not claimed)")
+        return {"assignments": [{"cluster": 0, "part": label}] if label else [], "reasoning": why}
     else:
         labels = assign(layout, clusters, missing, allow_none=True)
     assignments = [{"cluster": k, "part": lab} for k, lab in enumerate(labels) if lab]

@@ -13,7 +13,8 @@ object instance or per benchmark case:
 * a *body* or *base* is the bulk of the object: a body is opposite the handle when there is one (a pan's
   body), the bottom end when there is none (a bottle's body); a base is the lowest part, under the others
   along the object's whole length;
-* a *top* part (rim, cap, nozzle, lid, upper arm) is the highest when the object stands on the table;
+* a *top* part (rim, cap, nozzle, lid, upper arm) is the highest when the object stands on the table (not
+  when an elongated object lies on its side: a lying bottle's cap is no higher than its body);
 * a *region* part lies on another part's surface and may overlap it (a rim is a region of a body,
   bristles of a brush head); two distinct rigid parts never overlap (a handle never overlaps a cooking
   surface or a blade);
@@ -121,6 +122,8 @@ class Layout:
         # along-axis cues count fully on elongated objects (tools), little on compact ones (a mug)
         self.axial_weight = float(np.clip((self.elongation - 1.2) / 0.8, 0.25, 1.0))
         self.anchors = anchors
+        #: an elongated object lying on the table (a bottle on its side): "top" parts are not the highest
+        self.lying_elongated = bool(table and table.get("object_pose") == "lying" and self.elongation >= 1.6)
         #: True when a labelled part with a known place along the axis fixes the orientation
         self.anchored = any(expected_axial(a.get("name", a.get("label", "")), self.has_grip) is not None for a in anchors)
         self.flip = self._orientation()
@@ -201,7 +204,7 @@ class Layout:
             flatness = float(d["thickness"]) / max(float(d["width"]), 1e-6)
             total += 0.6 * min(1.0, flatness / 0.5)
             weight += 0.6
-        if ws & TOP:
+        if ws & TOP and not self.lying_elongated:  # a lying bottle's cap is no higher than its body
             r = self._height_rank(d, "height_max")
             if r is not None:
                 total += 0.7 * (1.0 - r)
