@@ -180,14 +180,17 @@ def _region_kwargs(sim_obj: Any, object_name: str, human: str) -> tuple[str, dic
 
 
 def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_clear_m: float = 0.025,
-             approach_m: float = 0.10, human_points_world: np.ndarray | None = None) -> Grasp:
+             approach_m: float = 0.10, human_points_world: np.ndarray | None = None,
+             stats: dict | None = None) -> Grasp:
     """The GT-mode grasp rule: among the grasping stage's candidates on the true object surface, those
     not on the human part whose hand and fingers (box model) stay ``min_clear_m`` from it; grasps on the
     robot part first, then by score; the first whose grasp and pre-grasp the Panda can reach. Without
     such a grasp, the reachable grasp off the human part with the most clearance (it will likely fail as
     "human part blocked"). Raises :class:`NoFeasibleGraspError` when no grasp avoids the human part.
     ``human_points_world``: the human region when the person needs only part of the human part (the
-    grasp must avoid the region; the rest of the part counts as another part)."""
+    grasp must avoid the region; the rest of the part counts as another part). ``stats``: filled with
+    ``best_clearance_m``, the largest hand clearance from the human part of any candidate off it (after
+    sliding), whether reachable or not -- what the Panda hand can achieve on this object at all."""
     from scipy.spatial import cKDTree
 
     from llm_handover import grasping
@@ -223,6 +226,11 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
             fallback.append(((-clear,), g))
     ranked.sort(key=lambda t: t[0])
     fallback.sort(key=lambda t: t[0])
+    if stats is not None:
+        best = [-k[0] for k, _ in fallback]
+        best += [gripper_clearance_at(human_pts, g.pose, g.width) for _, g in ranked] if len(human_pts) else []
+        stats["best_clearance_m"] = float(max(best)) if best else 0.0  # every candidate on the human part
+        stats["n_clear"] = len(ranked)
 
     def reachable(g: Grasp) -> bool:
         pre = np.array(g.pose, float)
@@ -267,6 +275,10 @@ class Record:
     #: pipeline mode: re-selections after a failed pre-execution motion check, and the first choice
     fallbacks: int = 0
     first_choice: dict = field(default_factory=dict)
+    #: GT mode: the largest hand clearance any candidate off the human part achieves on this object
+    best_clearance_m: float | None = None
+    #: the handover solver found a reachable pose meeting every constraint (and facing) for this grasp
+    plan_feasible: bool | None = None
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
@@ -310,18 +322,22 @@ def run_gt_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: An
     # the true object where it rests in the simulated cell (a few dataset poses tip or roll on the hull
     # body); GT mode knows the object, so it plans on that pose
     sim_obj = settled_object(loaded, cfg)
+    stats: dict = {}
     try:
         region = gt_human_region_world(sim_obj, pair.object, human)
-        grasp = gt_grasp(sim_obj, human, robot, kin, seed=seed, human_points_world=region)
+        grasp = gt_grasp(sim_obj, human, robot, kin, seed=seed, human_points_world=region, stats=stats)
     except NoFeasibleGraspError as e:
         rec.cause, rec.detail = "no_diverse_grasps", str(e)
+        rec.best_clearance_m = stats.get("best_clearance_m", 0.0)
         return rec
+    rec.best_clearance_m = stats.get("best_clearance_m")
     # part centres from surface samples (vertex means are biased by mesh density)
     P, _, L, names = _sample_parts_world(sim_obj, n_per_part=300, seed=seed)
     centers = {n: P[L == i].mean(axis=0) for i, n in enumerate(names)}
     if region is not None:  # the handover faces the region the person takes
         centers[human] = region.mean(axis=0)
     ch = _plan_for(grasp, sim_obj, centers, human, robot, pair.object, constraints_on, cfg, kin)
+    rec.plan_feasible = bool(ch.feasible)
     judged, extra = _region_kwargs(sim_obj, pair.object, human)
     res = simulate_handover(
         sim_obj, grasp, ch.plan, judged, config=cfg, robot_part=robot,
@@ -565,10 +581,12 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
     for on in settings:
         fails = [r for r in records if r.constraints == on and not r.success]
         breakdown["constraints" if on else "paper_rule"] = {c: sum(r.cause == c for r in fails) for c in FAILURE_CAUSES}
+    admits = rule_admits(records, cfg)
     return {
         "kind": KIND,
         "mode": mode,
         "per_task": per_task,
+        "rule_admits": admits,
         "n_handovers": {("constraints" if on else "paper_rule"): sum(r.constraints == on for r in records) for on in settings},
         "overall_hsr": overall,
         "groups": groups,
@@ -582,6 +600,29 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
         "load": list(os.getloadavg()),
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()
                    if k != "class_density"},
+    }
+
+
+def rule_admits(records: list[Record], cfg: Any) -> dict[str, Any] | None:
+    """GT mode, constraints on: which handovers the success rule admits at all with this hand and these
+    constraints -- some candidate off the human part keeps the hand ``clearance_min_m`` from it
+    (``best_clearance_m``) and the handover solver found a reachable pose meeting every constraint for
+    the executed grasp (``plan_feasible``) -- and the HSR among those. None without GT records."""
+    rs = [r for r in records if r.constraints and r.best_clearance_m is not None]
+    if not rs:
+        return None
+    lim = float(getattr(cfg, "clearance_min_m", 0.02))
+    out_clear = [r for r in rs if r.best_clearance_m < lim]
+    out_plan = [r for r in rs if r.best_clearance_m >= lim and r.plan_feasible is False]
+    adm = [r for r in rs if r.best_clearance_m >= lim and r.plan_feasible is not False]
+    return {
+        "n": len(rs),
+        "n_admitted": len(adm),
+        "hsr_admitted": (sum(r.success for r in adm) / len(adm)) if adm else None,
+        "ceiling_hsr": len(adm) / len(rs),
+        "no_grasp_clear": [{"scene_id": r.scene_id, "task": r.task, "best_clearance_m": round(r.best_clearance_m, 4)}
+                           for r in out_clear],
+        "constraints_unsatisfiable": [{"scene_id": r.scene_id, "task": r.task} for r in out_plan],
     }
 
 
@@ -614,6 +655,17 @@ def markdown_report(rep: dict[str, Any]) -> str:
     causes = list(next(iter(rep["failure_breakdown"].values())))
     for c in causes:
         lines.append(f"| {c} | " + " | ".join(str(rep["failure_breakdown"][k][c]) for k in keys) + " |")
+    adm = rep.get("rule_admits")
+    if adm:
+        lines += ["", "## What the rule admits (ground truth, constraints on)", "",
+                  f"{adm['n_admitted']} of {adm['n']} handovers are possible at all: some grasp off the human part "
+                  "keeps the Panda hand >= 2 cm from it and the handover solver finds a reachable pose meeting every "
+                  f"constraint (ceiling {_pct(adm['ceiling_hsr'])}); HSR among them {_pct(adm['hsr_admitted'])}."]
+        for r in adm["no_grasp_clear"]:
+            lines.append(f"- {r['scene_id']} / {r['task']}: no generated grasp (after sliding) clears the human part by 2 cm "
+                         f"(best {1000 * r['best_clearance_m']:.1f} mm)")
+        for r in adm["constraints_unsatisfiable"]:
+            lines.append(f"- {r['scene_id']} / {r['task']}: no reachable orientation of its grasp meets every constraint")
     lines += ["", "## Failures", "", "| setting | scene | task | cause | detail |", "|---|---|---|---|---|"]
     for f in rep["failures"]:
         setting = "constraints" if f["constraints"] else "paper rule"
