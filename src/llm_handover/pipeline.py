@@ -23,7 +23,7 @@ import numpy as np
 
 from llm_handover import __version__
 from llm_handover.core.catalog import CLASS_PARTS, CLASSES
-from llm_handover.core.geometry import backproject, geometry_in_frame
+from llm_handover.core.geometry import backproject, extrude_along_view, geometry_in_frame
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, HandoverPlan, Mask, PartGeometry, PartMask, RGBDFrame
 from llm_handover.errors import InputError
@@ -50,6 +50,8 @@ class PipelineConfig:
     # candidates whose hand comes closer than this to the perceived human part slide away within their
     # contacts (grasping.refine); 0 disables. The success rule's 2 cm plus perceived-boundary uncertainty.
     clearance_target_m: float = 0.03
+    # clearances are measured from the human part extruded along the view rays by its width (its hidden side)
+    hidden_side: bool = True
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -299,6 +301,11 @@ def run_pipeline(
             regenerate=lambda attempt: _generate(config.seed + 1000 * attempt).grasps,
         )
         human_pts = part_points_cam.get(human_part)
+        if human_pts is not None and len(human_pts) and config.hidden_side:
+            # the camera sees one side: the part may extend behind it by about its width, and a finger
+            # closing from the far side meets that hidden half first
+            width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
+            human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
         candidates, refined = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
         clearances = None
         if human_pts is not None and len(human_pts):

@@ -82,3 +82,37 @@ def geometry_in_frame(points_cam: np.ndarray, name: str, cam2world: np.ndarray |
     if cam2world is None:
         return geometry_from_points(points_cam, name, "cam")
     return geometry_from_points(transform_points(cam2world, points_cam), name, "world")
+
+
+def extrude_along_view(
+    points_cam: np.ndarray,
+    depth_m: float,
+    step_m: float = 0.003,
+    table: object | None = None,
+    voxel_m: float = 0.003,
+) -> np.ndarray:
+    """Conservative completion of a single-view surface: every camera-frame point repeated along its
+    viewing ray (away from the camera at the origin) every ``step_m`` up to ``depth_m`` -- the volume a
+    part may occupy behind what the camera sees. Points below ``table`` (a ``TablePlane`` in the camera
+    frame) are dropped; the result is voxel-averaged at ``voxel_m`` (0: not). Used where missing the
+    hidden side is unsafe (the hand's clearance from the person's part)."""
+    P = check_points(points_cam, "points_cam")
+    if depth_m < 0 or step_m <= 0:
+        raise InputError(f"depth_m must be >= 0 and step_m > 0, got {depth_m}, {step_m}")
+    if not len(P) or depth_m == 0:
+        return P.copy()
+    n = np.linalg.norm(P, axis=1, keepdims=True)
+    d = P / np.maximum(n, 1e-9)
+    ts = np.arange(step_m, depth_m + 1e-9, step_m)
+    Q = (P[None, :, :] + ts[:, None, None] * d[None, :, :]).reshape(-1, 3)
+    if table is not None:
+        Q = Q[np.asarray(table.signed_distance(Q)) >= 0.0]
+    out = np.vstack([P, Q])
+    if voxel_m > 0 and len(out) > 1:
+        keys = np.floor(out / voxel_m).astype(np.int64)
+        _, inv = np.unique(keys, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        acc = np.zeros((inv.max() + 1, 3))
+        np.add.at(acc, inv, out)
+        out = acc / np.bincount(inv)[:, None]
+    return out

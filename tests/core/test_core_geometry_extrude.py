@@ -1,0 +1,39 @@
+"""core.geometry.extrude_along_view: the conservative hidden side of a single-view surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from llm_handover.core.geometry import extrude_along_view
+from llm_handover.core.types import TablePlane
+from llm_handover.errors import InputError
+
+
+def test_points_repeat_along_their_rays_up_to_the_depth():
+    P = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5]])
+    Q = extrude_along_view(P, 0.03, step_m=0.01, voxel_m=0)
+    assert len(Q) == 8
+    for p in P:  # every copy lies on p's ray, beyond p, at most 3 cm behind it
+        d = p / np.linalg.norm(p)
+        on = [q for q in Q if np.linalg.norm(np.cross(q, d)) < 1e-9]
+        t = sorted(float(np.linalg.norm(q) - np.linalg.norm(p)) for q in on)
+        assert t == pytest.approx([0.0, 0.01, 0.02, 0.03])
+
+
+def test_table_clips_and_voxels_merge():
+    # camera looking down +z at a table 0.52 m away (normal toward the camera)
+    table = TablePlane(np.array([0.0, 0.0, -1.0]), 0.52, "cam")
+    P = np.array([[0.0, 0.0, 0.5]])
+    Q = extrude_along_view(P, 0.05, step_m=0.005, table=table, voxel_m=0)
+    assert Q[:, 2].max() <= 0.52 + 1e-9 and len(Q) == 5
+    dense = np.column_stack([np.linspace(0, 0.002, 50), np.zeros(50), np.full(50, 0.5)])
+    assert len(extrude_along_view(dense, 0.0, voxel_m=0.003)) == 50  # depth 0: unchanged
+    assert len(extrude_along_view(dense, 0.006, step_m=0.003, voxel_m=0.003)) <= 9
+
+
+def test_bad_arguments():
+    with pytest.raises(InputError):
+        extrude_along_view(np.zeros((3, 3)), -1.0)
+    with pytest.raises(InputError):
+        extrude_along_view(np.zeros((3, 2)), 0.01)
