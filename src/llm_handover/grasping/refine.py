@@ -12,7 +12,7 @@ object or scene point inside the hand swept along the approach at the pre-grasp 
 above the table.
 
 This is geometry only (no physics): a shifted grasp holds a smaller patch, which the simulation or a
-real gripper may still lose. Callers decide the target (the success rule's 2 cm plus their uncertainty).
+real gripper may still lose; its score is scaled by the share of the original contact points it keeps. Callers decide the target (the success rule's 2 cm plus their uncertainty).
 """
 
 from __future__ import annotations
@@ -198,7 +198,11 @@ def slide_clear(
     j = int(cand[j_best])
     Tn = T.copy()
     Tn[:3, 3] = T[:3, 3] + T[:3, :3] @ shifts[j]
-    g = Grasp(pose=Tn, width=float(width[j]), score=grasp.score, frame=grasp.frame)
+    # the score scales with the share of the original contact points the moved pads still hold
+    j0 = int(np.argmin(np.linalg.norm(shifts[:, [0, 2]], axis=1)))
+    n0 = int(n_left[j0] + n_right[j0])
+    share = min(1.0, float(n_left[j] + n_right[j]) / n0) if n0 > 0 else 1.0
+    g = Grasp(pose=Tn, width=float(width[j]), score=float(grasp.score) * share, frame=grasp.frame)
     return Refinement(g, before, float(clear[j_best]), (float(shifts[j, 0]), float(shifts[j, 2])),
                       int(min(n_left[j], n_right[j])))
 
