@@ -49,7 +49,7 @@ class PipelineConfig:
     check_reachability: bool = True  # handover orientations must have a Panda IK solution (PyBullet)
     # candidates whose hand comes closer than this to the perceived human part slide away within their
     # contacts (grasping.refine); 0 disables. The success rule's 2 cm plus perceived-boundary uncertainty.
-    clearance_target_m: float = 0.03
+    clearance_target_m: float = 0.025
     # clearances are measured from the human part extruded along the view rays by its width (its hidden side)
     hidden_side: bool = True
     write_artifacts: bool = True
