@@ -139,3 +139,31 @@ def test_bad_context_is_a_typed_error():
         HandoverContext("hammer", grasp.pose, {"head": np.zeros(3)}, "handle", LOC, HAND)
     with pytest.raises(InputError, match="coincides"):
         HandoverContext("hammer", grasp.pose, {"handle": np.zeros(3)}, "handle", LOC, LOC)
+
+
+def test_mug_up_axis_from_the_rim_ring_normal_not_the_biased_centres():
+    """A mug lying on its side, seen from one side: only an arc of the rim and the near half of the
+    body are visible, so rim centre - body centre is tilted; the rim ring's normal (its thinnest PCA
+    axis) is the true axis, signed from the body toward the rim."""
+    from llm_handover.core.geometry import geometry_from_points
+    from llm_handover.handover.constraints import upright_axis_world
+
+    axis = np.array([0.0, 1.0, 0.0])  # the mug's opening points along +y (lying on its side)
+    th = np.linspace(0.2 * np.pi, 1.1 * np.pi, 80)  # the visible arc of the rim
+    r = 0.04
+    rim = np.column_stack([r * np.cos(th), np.full(len(th), 0.09), 0.04 + r * np.sin(th)])
+    zs = np.linspace(0.0, 0.09, 20)
+    tb = np.linspace(0.3 * np.pi, 0.9 * np.pi, 20)  # the near, upper half of the body
+    Z, T = np.meshgrid(zs, tb)
+    body = np.column_stack([r * np.cos(T.ravel()), Z.ravel(), 0.04 + r * np.sin(T.ravel())])
+    g = {"rim": geometry_from_points(rim, "rim", "world"), "body": geometry_from_points(body, "body", "world")}
+    centers = {n: x.center for n, x in g.items()}
+    naive = upright_axis_world("mug", centers)
+    assert np.degrees(np.arccos(naive @ axis)) > 8  # the biased centre difference
+    up = upright_axis_world("mug", centers, {n: x.obb_rotation[:, 2] for n, x in g.items()},
+                            {n: x.obb_extent for n, x in g.items()})
+    assert np.degrees(np.arccos(np.clip(up @ axis, -1, 1))) < 3
+    # a rim that is not ring-like (no flat extent) falls back to the centre difference
+    blob = {"rim": np.array([0.03, 0.03, 0.03]), "body": np.array([0.08, 0.08, 0.05])}
+    same = upright_axis_world("mug", centers, {n: x.obb_rotation[:, 2] for n, x in g.items()}, blob)
+    assert np.allclose(same, naive)

@@ -282,7 +282,7 @@ class Record:
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
-              cls: str, constraints_on: bool, cfg: Any, kin: Any) -> Any:
+              cls: str, constraints_on: bool, cfg: Any, kin: Any, geometries: dict | None = None) -> Any:
     from llm_handover.handover.constraints import (
         DEFAULT_CONSTRAINTS,
         HandoverContext,
@@ -290,8 +290,11 @@ def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human:
         upright_axis_world,
     )
 
+    geo = {n: g for n, g in (geometries or {}).items() if getattr(g, "frame", "world") == "world"}
     up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls) if sim_obj is not None else \
-        upright_axis_world(cls, part_centers_world)
+        upright_axis_world(cls, part_centers_world,
+                           {n: np.asarray(g.obb_rotation)[:, 2] for n, g in geo.items()} or None,
+                           {n: np.asarray(g.obb_extent) for n, g in geo.items()} or None)
     ctx = HandoverContext(
         object_name=cls, grasp2world=np.asarray(grasp_world.pose), part_centers_world=part_centers_world,
         human_part=human, location_world=cfg.handover_location(), receive_world=cfg.receive_point(),
@@ -431,7 +434,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             return None, "part_segmentation", (f"the chosen grasp lies on the true {gt_human!r} "
                                                f"(perceived parts: {sorted(r.geometries)})")
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
-                       constraints_on, cfg, kin)
+                       constraints_on, cfg, kin, geometries=r.geometries)
         res = simulate_handover(
             sim_obj, grasp_world, ch.plan, judged, config=cfg, robot_part=gt_robot,
             record=None if record_dir is None else record_dir / f"{case.scene_id}_{pair.task.replace(' ', '_')}",

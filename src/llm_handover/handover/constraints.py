@@ -327,16 +327,27 @@ def upright_axis_world(
     object_name: str,
     part_centers_world: Mapping[str, np.ndarray],
     part_axes_world: Mapping[str, np.ndarray] | None = None,
+    part_extents: Mapping[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """The object's up axis (its opening) in the world frame at pick time, from part geometry:
 
-    * mug: rim center minus body center (whether the mug stands or lies on its side);
+    * mug: the normal of the rim's ring -- the rim's thinnest PCA axis (``part_axes_world["rim"]``) when
+      its extents (``part_extents["rim"]``, PCA order) show a flat ring (thinnest < half the middle one;
+      a partly seen arc still spans its plane) -- signed from the body toward the rim; else rim center
+      minus body center (biased when one view sees part of each; whether the mug stands or lies);
     * pan: the body's thinnest axis (``part_axes_world["body"]``, e.g. the last PCA axis), signed toward
       the handle (a pan's handle rises above the cooking surface's centre);
     * otherwise world +z (the object rests on its base).
     """
     z = np.array([0.0, 0.0, 1.0])
     c = {k: np.asarray(v, float) for k, v in part_centers_world.items()}
+    if object_name == "mug" and "rim" in c and "body" in c and part_axes_world and "rim" in part_axes_world \
+            and part_extents and "rim" in part_extents:
+        e = np.asarray(part_extents["rim"], float)
+        n = np.asarray(part_axes_world["rim"], float)
+        if e[2] < 0.5 * e[1] and np.linalg.norm(n) > 1e-9:
+            n = n / np.linalg.norm(n)
+            return n if float(n @ (c["rim"] - c["body"])) >= 0 else -n
     if object_name == "mug" and "rim" in c and "body" in c:
         v = c["rim"] - c["body"]
         if np.linalg.norm(v) > 1e-4:

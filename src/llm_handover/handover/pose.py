@@ -132,12 +132,13 @@ def handover_pose(
         centers.setdefault(human_part, hc)
         # thinnest PCA axis of each part (a pan body's normal), when the geometry carries its box
         axes = {n: np.asarray(g.obb_rotation)[:, 2] for n, g in part_geometries.items() if hasattr(g, "obb_rotation")}
+        extents = {n: np.asarray(g.obb_extent) for n, g in part_geometries.items() if hasattr(g, "obb_extent")}
         try:
             ctx = HandoverContext(
                 object_name=object_name, grasp2world=G_pick, part_centers_world=centers, human_part=human_part,
                 location_world=p_h, receive_world=np.asarray(config.human_position),
                 robot_base_world=config.robot_base2world[:3, 3],
-                up_world=upright_axis_world(object_name, centers, axes or None),
+                up_world=upright_axis_world(object_name, centers, axes or None, extents or None),
             )
             res = constrained_handover_pose(grasp_world, ctx, reachable=reachable, robot_part=robot_part)
             plan = res.plan
