@@ -1,6 +1,6 @@
 """End-to-end ``run_pipeline`` timing with the offline default: median per scene, stage breakdown, peak RSS.
 
-    python benchmarks/bench_pipeline.py --data /tmp/lh_dataset --n 24 [--selector llm,heuristic]
+    python benchmarks/bench_pipeline.py --data /tmp/lh_dataset --n 24 [--selector llm,heuristic] [--refine on,off]
 
 Runs every variant on the same scenes in one process (the machine is shared and noisy), reports the
 median and p90 of the total and of each stage, the median LLM calls and the peak resident memory.
@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--n", type=int, default=24, help="scenes (spread over the dataset)")
     ap.add_argument("--selector", default="llm")
+    ap.add_argument("--refine", default="on", help="clearance refinement + hidden side: on, off or on,off (side by side)")
     ap.add_argument("--out", type=Path, default=None, help="write the JSON summary here")
     args = ap.parse_args()
     dirs = dataset_scene_dirs(args.data)
@@ -42,8 +43,10 @@ def main() -> None:
     scenes = [load_scene(d) for d in dirs[::step][: args.n]]
     reasoner = make_reasoner(None)
     summary = {"load_avg": os.getloadavg(), "cpus": os.cpu_count(), "n_scenes": len(scenes), "variants": {}}
-    for selector in args.selector.split(","):
-        cfg = PipelineConfig(selector=selector, write_artifacts=False)
+    variants = [(sel, ref) for sel in args.selector.split(",") for ref in args.refine.split(",")]
+    for selector, refine in variants:
+        cfg = PipelineConfig(selector=selector, write_artifacts=False) if refine == "on" else \
+            PipelineConfig(selector=selector, write_artifacts=False, clearance_target_m=0.0, hidden_side=False)
         totals, stages, calls, fails = [], {}, [], 0
         for s in scenes:
             obj = s.meta["object"]
@@ -59,7 +62,7 @@ def main() -> None:
             for k, v in r.timings_ms.items():
                 stages.setdefault(k, []).append(v)
         q = lambda xs: {"median": round(statistics.median(xs), 1), "p90": round(sorted(xs)[int(0.9 * (len(xs) - 1))], 1)}  # noqa: E731
-        summary["variants"][selector] = {
+        summary["variants"][selector if len(variants) == 1 else f"{selector}/refine-{refine}"] = {
             "total_ms": q(totals) if totals else None,
             "stages_ms": {k: q(v) for k, v in stages.items()},
             "llm_calls_median": statistics.median(calls) if calls else None,
