@@ -193,3 +193,15 @@ def test_a_lying_open_mug_gets_its_rim_at_the_end_facing_the_camera_and_no_handl
     assert band[0].mask.iou(rim) > 0.3, band[0].mask.iou(rim)
     assert (band[0].mask.data & rim.data).sum() > 0.6 * band[0].mask.area  # at the open end, not the bottom
     assert not any(p.name == "handle" for p in parts)  # no handle is visible: none is proposed
+
+
+def test_a_squat_lone_segment_is_named_body_rather_than_handle():
+    """One squat segment (a mug lying with its handle out of view) is not a grip: a grip is slender."""
+    whole = gp.Segment(idx=np.arange(300), kind="chain", order=0, n_chain=1, length=0.11, cross=0.09, width=0.09,
+                       thick=0.09)
+    gp.name_segments([whole], ["body", "handle", "rim"], upright=False)
+    assert whole.name == "body"
+    rod = gp.Segment(idx=np.arange(300), kind="chain", order=0, n_chain=1, length=0.2, cross=0.02, width=0.02,
+                     thick=0.02)
+    gp.name_segments([rod], ["handle", "shaft", "tip"], upright=False)
+    assert rod.name == "handle"  # a slender lone piece may still be tentatively called a handle

@@ -41,6 +41,7 @@ PROTRUSION_WORDS = ("handle", "trigger", "spout", "nozzle", "ear")
 TOP_PROTRUSION_WORDS = ("spout", "nozzle")  # stick out at the top of a container; handles, triggers lower
 BOTTOM_WORDS = ("body", "base", "bottom")
 TOP_WORDS = ("upper", "top", "lid", "cover")
+GRIP_MIN_ELONGATION = 1.5  # a singular grip segment is at least this many times longer than it is wide
 
 
 @dataclass(frozen=True)
@@ -666,8 +667,9 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
                 score += 1.5
             return score
         # a grip is a slender end a hand can close on: too thin (a shaft, < 6.5 mm across) does not count,
-        # nor a piece shorter than it is wide (a slice off the end of a round body is not a handle)
-        if seg.length < max(seg.width, seg.thick):
+        # nor a squat piece (shorter than 1.5 x its width: a slice off the end of a round body, or a lying
+        # mug's whole body when its handle is out of view)
+        if seg.length < GRIP_MIN_ELONGATION * max(seg.width, seg.thick):
             return -0.5
         graspable = [s for s in ends if max(s.width, s.thick) >= 0.0065] or ends
         if is_end and seg is max(graspable, key=slender):
