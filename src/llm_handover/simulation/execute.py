@@ -265,9 +265,37 @@ def gripper_clearance_at(points_world: np.ndarray, grasp2world: np.ndarray, widt
 # ------------------------------------------------------------------------------------------ main entry
 def _interp(qa: np.ndarray, qb: np.ndarray, n: int) -> list[np.ndarray]:
     """Minimum-jerk joint interpolation from qa to qb in n steps (excluding qa)."""
+    return _path_interp([qa, qb], n)
+
+
+def _path_interp(path: Sequence[np.ndarray], n: int) -> list[np.ndarray]:
+    """``n`` joint targets (excluding the first waypoint) along the piecewise-linear joint path through
+    ``path``, its arc parameter following a minimum-jerk profile (at rest at both ends)."""
+    P = np.asarray(path, float)
+    k = len(P) - 1
     s = np.linspace(0.0, 1.0, n + 1)[1:]
-    s = 10 * s**3 - 15 * s**4 + 6 * s**5
-    return [qa + (qb - qa) * si for si in s]
+    s = (10 * s**3 - 15 * s**4 + 6 * s**5) * k
+    j = np.minimum(s.astype(int), k - 1)
+    f = (s - j)[:, None]
+    return list(P[j] + (P[j + 1] - P[j]) * f)
+
+
+#: Peak speed of a minimum-jerk profile over its mean speed (d/ds of 10s^3 - 15s^4 + 6s^5 at s = 1/2).
+MIN_JERK_PEAK = 1.875
+
+
+def timed_duration(path: Sequence[np.ndarray], nominal_s: float) -> float:
+    """Duration (s) of a minimum-jerk move along the joint path ``path``: ``nominal_s``, stretched so no
+    joint exceeds the Panda's rated velocity (:data:`panda.VELOCITY_LIMITS`) -- as a real controller
+    time-scales a trajectory (a fixed duration turned a 5 rad joint move into 16 rad/s)."""
+    from llm_handover.simulation.panda import VELOCITY_LIMITS
+
+    P = np.asarray(path, float)
+    if len(P) < 2:
+        return float(nominal_s)
+    k = len(P) - 1  # the arc parameter crosses each segment in 1/k of it
+    peak = MIN_JERK_PEAK * k * np.max(np.abs(np.diff(P, axis=0)) / VELOCITY_LIMITS)
+    return float(max(nominal_s, peak))
 
 
 def _offset_along_z(T: np.ndarray, d: float) -> np.ndarray:
@@ -300,15 +328,16 @@ PRE_GRASP_SEEDS: tuple[tuple[float, ...], ...] = (
 )
 
 
-def plan_approach(panda: Any, grasp2world: np.ndarray, width: float, bodies: Mapping[str, int]
-                  ) -> tuple[list[np.ndarray], float]:
+def plan_approach(panda: Any, grasp2world: np.ndarray, width: float, bodies: Mapping[str, int],
+                  seeds: Sequence[Any] | None = None) -> tuple[list[np.ndarray], float]:
     """Joint waypoints of the straight approach (pre-grasp -> grasp along +z) that clear ``bodies``, and
     the finger opening (each finger, m) they were checked with; raises :class:`MotionPlanningError`.
 
     Solved from the default IK seed first and, when its IK fails or an arm link collides on the way,
     from each of :data:`PRE_GRASP_SEEDS`; the gripper poses are the same in every attempt, so a finger
     that enters the object fails every time -- then, with ``approach_full_open``, the jaws fully open.
-    ``grasp2world`` is the ``panda_grasptarget`` pose.
+    ``grasp2world`` is the ``panda_grasptarget`` pose. ``seeds``: the IK seeds to try (default: the
+    current state, then :data:`PRE_GRASP_SEEDS`).
     """
     cfg = panda.config
     n = max(cfg.approach_checks, 2)
@@ -317,7 +346,7 @@ def plan_approach(panda: Any, grasp2world: np.ndarray, width: float, bodies: Map
     openings = [nominal] + ([0.04] if cfg.approach_full_open and nominal < 0.04 - 1e-6 else [])
     err: MotionPlanningError | None = None
     for open_each in openings:
-        for seed in (None,) + PRE_GRASP_SEEDS:
+        for seed in ((None,) + PRE_GRASP_SEEDS if seeds is None else tuple(seeds)):
             try:
                 q_pre = panda.ik(pre, seed=None if seed is None else np.asarray(seed, float), what="pre-grasp").q
                 cand = [q_pre]
@@ -342,6 +371,29 @@ def plan_approach(panda: Any, grasp2world: np.ndarray, width: float, bodies: Map
     raise err
 
 
+#: Largest joint step (rad) between two lift waypoints (2.5 cm apart) of a continuous lift.
+MAX_LIFT_STEP_RAD = 1.0
+
+
+def _max_step(path: Sequence[np.ndarray]) -> float:
+    return float(np.max(np.abs(np.diff(np.asarray(path, float), axis=0)))) if len(path) > 1 else 0.0
+
+
+def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> list[np.ndarray]:
+    """Joint waypoints of the lift straight up by ``lift_height_m`` from ``q_grasp`` (``grasp2world``: the
+    ``panda_grasptarget`` pose), each IK seeded by the previous one. One IK of the top pose alone can
+    land on another arm branch: the joint-space "lift" then swings the hand 0.4 m up and around at
+    metres per second and throws the object (scissor_01_p1: 5.2 rad on joint 2 in 0.6 s)."""
+    cfg = panda.config
+    path = [np.asarray(q_grasp, float)]
+    n = max(cfg.approach_checks, 2)
+    for i in range(1, n + 1):
+        T = np.array(grasp2world, float)
+        T[2, 3] += cfg.lift_height_m * i / n
+        path.append(panda.ik(T, seed=path[-1], what="lift pose").q)
+    return path
+
+
 def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray, width: float,
                 bodies: Mapping[str, int]) -> dict[str, Any]:
     """All joint targets of the handover (gripper-frame poses in, joint vectors out); raises
@@ -351,9 +403,23 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
     err: MotionPlanningError | None = None
-    lift = np.array(grasp2world, float)
-    lift[2, 3] += cfg.lift_height_m
-    q_lift = panda.ik(lift, seed=approach[-1], what="lift pose").q
+    lift_path = lift_waypoints(panda, approach[-1], grasp2world)
+    if _max_step(lift_path) > MAX_LIFT_STEP_RAD:
+        # the arm configuration at the grasp cannot go straight up without a joint running into its
+        # limit (the IK then jumps to another branch): an arm configuration from another seed may
+        for seed in PRE_GRASP_SEEDS:
+            try:
+                app2, open2 = plan_approach(panda, grasp2world, width, bodies, seeds=(seed,))
+                lift2 = lift_waypoints(panda, app2[-1], grasp2world)
+            except MotionPlanningError:
+                continue
+            if _max_step(lift2) <= MAX_LIFT_STEP_RAD:
+                approach, open_each, lift_path = app2, open2, lift2
+                break
+        else:
+            log.info("no arm configuration lifts straight up (joint step %.2f rad); the lift swings the arm",
+                     _max_step(lift_path))
+    q_lift = lift_path[-1]
     q_hand = None
     for seed in (q_lift, None) + PRE_GRASP_SEEDS:  # seeded by the lift first; the reachability check
         try:                                       # of the handover search solves from the ready pose
@@ -365,7 +431,7 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
     if q_hand is None:
         assert err is not None
         raise err
-    return {"approach": approach, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each}
+    return {"approach": approach, "lift": lift_path, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each}
 
 
 def simulate_handover(
@@ -483,13 +549,15 @@ def simulate_handover(
             return fail(FailureCause.GRASP_SLIP_DROP,
                         f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object")
         # lift then carry (joint space, minimum jerk)
-        q_grasp = wps[-1]
-        for q in _interp(q_grasp, motion["q_lift"], max(1, int(cfg.lift_s / dt))):
+        # (both time-scaled to the Panda's joint velocity limits)
+        lift_path = motion["lift"]
+        for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
             panda.command_arm(q)
             run(1)
         if recorder is not None:
             recorder.capture(c, "lift")
-        n_carry = max(1, int(cfg.carry_s / dt))
+        carry = [motion["q_lift"], motion["q_handover"]]
+        n_carry = max(1, int(timed_duration(carry, cfg.carry_s) / dt))
         for i, q in enumerate(_interp(motion["q_lift"], motion["q_handover"], n_carry)):
             panda.command_arm(q)
             run(1)

@@ -30,6 +30,9 @@ UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
 #: A comfortable "ready" configuration (gripper down, in front of the base).
 READY = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
 ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+#: Rated joint velocities (rad/s) of the seven arm joints (Franka Emika Panda datasheet: 2.175 for A1-A4,
+#: 2.61 for A5-A7); lifts and carries are time-scaled to them.
+VELOCITY_LIMITS = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 #: Finger joint limits: each finger opens 0..0.04 m, jaw opening = 2 x joint value.
 FINGER_MAX = 0.04
 
