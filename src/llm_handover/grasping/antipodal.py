@@ -10,12 +10,16 @@ Algorithm (GPD-style, vectorised over every candidate):
    across ``e`` rolled about ``a`` by ``rolls_deg``; grasp centre ``depths_m`` beyond the seed along ``a``.
 4. Contacts: object points in the pad slab (|x| <= pad half-width, |z| <= pad half-length) within the
    maximum opening. Their extent along y is the contact width; the centre is shifted along y to the
-   middle of the contacts. Rejected: fewer than ``min_contact_points``, width > 0.08 - margin, and
-   (optional, off by default: a single view sees one side only obliquely) two contact sides whose mean
-   normals are less than ``min_opposition_deg`` apart.
-5. Quality in [0, 1]: antipodality (mean |n . y| of the contact points on each side), friction-cone
-   fraction (|n . y| >= cos(atan(mu))), contact depth (extent of the contacts along z over the pad
-   length): ``0.45 * antipodal + 0.35 * friction + 0.20 * depth``.
+   middle of the contacts. Rejected: fewer than ``min_contact_points``, width > 0.08 - margin, a side
+   whose contacts face *away* from its pad (the mean of their normals' component toward the pad below
+   ``min_facing``: the one visible face of the object spans both sides, the real contact is on the
+   unseen back; not applied to walls thinner than two contact bands, whose two sides are the same
+   points), and (optional, off by default: a single view sees one side only obliquely) two contact
+   sides whose mean normals are less than ``min_opposition_deg`` apart.
+5. Quality in [0, 1]: antipodality (mean normal component toward its pad, clipped at 0, of the contact
+   points on each side; |n . y| on a thin wall), friction-cone fraction (that component >=
+   cos(atan(mu))), contact depth (extent of the contacts along z over the pad length):
+   ``0.45 * antipodal + 0.35 * friction + 0.20 * depth``.
 6. Collisions, for the best ``max_checked`` candidates: no object or scene point inside the fingers or
    the palm at the pre-grasp opening (width + 2 * pregrasp_margin, <= 0.08), swept back along the
    approach by ``approach_distance_m``, nor inside the fingers' closing sweep from that opening in to
@@ -59,6 +63,9 @@ class AntipodalConfig:
     depths_m: tuple[float, ...] = (0.0, 0.008, 0.016, 0.026)
     friction_mu: float = 0.5
     min_opposition_deg: float = 0.0  # angle between the two contact sides' mean normals (0: off)
+    # each side's contacts must not face away from their pad: the mean of their normals' component
+    # toward it >= this (-1: off; sides closer than two contact bands -- a thin wall -- are exempt)
+    min_facing: float = -0.3
     contact_band_m: float = 0.004
     min_contact_points: int = 3
     min_width_m: float = 0.003
@@ -349,7 +356,7 @@ def sample_antipodal(
     st.rejected["too_thin"] = int((ok_pts & ok_w & ~ok_min).sum())
     valid = ok_pts & ok_w & ok_min
 
-    ny = np.abs(np.broadcast_to(nloc_y[:, :, None, :], zl.shape))
+    nys = np.broadcast_to(nloc_y[:, :, None, :], zl.shape)  # signed normal . closing axis
     left = slab & (yl <= ymin_t[..., None] + cfg.contact_band_m)
     right = slab & (yl >= ymax_t[..., None] - cfg.contact_band_m)
     cos_fc = np.cos(np.arctan(cfg.friction_mu))
@@ -357,7 +364,28 @@ def sample_antipodal(
     def _mean(m, v):
         return (v * m).sum(-1) / np.maximum(m.sum(-1), 1)
 
-    antipodal = 0.5 * (_mean(left, ny) + _mean(right, ny))
+    # facing: a pad can only press a surface whose outward normal points back at it -- the -y side's
+    # contacts need n . y < 0, the +y side's n . y > 0. ``|n . y|`` (the old measure) also credits a
+    # surface facing *away* from its pad: with one view, the visible face of the object when the
+    # closing axis runs along the view ray, or one slanted face (a bottle's shoulder, a spray bottle's
+    # tapered side) spanning the whole opening -- the pad's real contact is then on the unseen back,
+    # wider and sloped (true contact normals 35-55 deg off the closing axis, outside the friction cone:
+    # the object is squeezed out when lifted). Per side: the mean of the signed component.
+    face_l = _mean(left, -nys)
+    face_r = _mean(right, nys)
+    # only where the two sides are different points: on a wall thinner than two contact bands (a mug's
+    # or pan's rim, a plier's jaw) one view sees one face, both sides are that face, and |n . y| is the
+    # measure (the unseen face behind it is taken as parallel)
+    distinct = (ymax_t - ymin_t) > 2 * cfg.contact_band_m
+    if cfg.min_facing > -1.0:
+        ok_face = ~distinct | (np.minimum(face_l, face_r) >= cfg.min_facing)
+        st.rejected["one_sided"] = int((valid & ~ok_face).sum())
+        valid &= ok_face
+    # per side: the normal's component toward its pad, clipped at 0 (a thin wall: |n . y|)
+    thin = ~distinct[..., None]
+    nl = np.where(thin, np.abs(nys), np.maximum(-nys, 0.0))
+    nr = np.where(thin, np.abs(nys), np.maximum(nys, 0.0))
+    antipodal = 0.5 * (_mean(left, nl) + _mean(right, nr))
     # the two contact sides must face each other: the angle between their mean normals is at least
     # ``min_opposition_deg`` (pinching the edge between two perpendicular faces slips). A single view
     # sees one side only obliquely, so this is a loose bound.
@@ -368,7 +396,7 @@ def sample_antipodal(
         ok_anti = opp <= np.cos(np.radians(cfg.min_opposition_deg)) + 1e-9
         st.rejected["not_antipodal"] = int((valid & ~ok_anti).sum())
         valid &= ok_anti
-    friction = 0.5 * (_mean(left, ny >= cos_fc) + _mean(right, ny >= cos_fc))
+    friction = 0.5 * (_mean(left, nl >= cos_fc) + _mean(right, nr >= cos_fc))
     depth_frac = np.clip((zmax - zmin) / hand.pad_length, 0.0, 1.0)
     score = 0.45 * antipodal + 0.35 * friction + 0.20 * depth_frac
     score = np.where(valid, score, -1.0)
