@@ -86,7 +86,7 @@ def test_pipeline_mode_tries_the_next_candidate_after_a_failed_motion_check(monk
         return res
 
     monkeypatch.setattr(sim, "simulate_handover", first_collides)
-    case = _case("spraying bottle", "spray", 0)
+    case = _case("hammer", "hammer a nail", 0)
     cfg = SimulationConfig()
     loaded = case.load()
     with PandaKinematics(cfg) as kin:
