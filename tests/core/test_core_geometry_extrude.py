@@ -37,3 +37,21 @@ def test_bad_arguments():
         extrude_along_view(np.zeros((3, 3)), -1.0)
     with pytest.raises(InputError):
         extrude_along_view(np.zeros((3, 2)), 0.01)
+
+
+def test_the_shell_gives_the_same_distances_from_outside_as_the_whole_volume():
+    from scipy.spatial import cKDTree
+
+    g = np.arange(-0.03, 0.03 + 1e-9, 0.002)
+    X, Y = np.meshgrid(g, g)
+    P = np.column_stack([X.ravel(), Y.ravel(), 0.5 + 0.2 * X.ravel() ** 2 * 10])  # a curved patch
+    full = extrude_along_view(P, 0.04, shell_only=False)
+    shell = extrude_along_view(P, 0.04)
+    assert len(shell) < 0.5 * len(full)
+    rng = np.random.default_rng(0)
+    probe = np.column_stack([rng.uniform(-0.08, 0.08, 300), rng.uniform(-0.08, 0.08, 300), rng.uniform(0.42, 0.6, 300)])
+    inside_box = (np.abs(probe[:, 0]) < 0.035) & (np.abs(probe[:, 1]) < 0.035) & (probe[:, 2] > 0.49) & (probe[:, 2] < 0.55)
+    probe = probe[~inside_box]
+    d_full = cKDTree(full).query(probe)[0]
+    d_shell = cKDTree(shell).query(probe)[0]
+    assert np.max(np.abs(d_shell - d_full)) < 0.004  # voxel means differ by a fraction of a voxel

@@ -88,3 +88,15 @@ def test_slide_clear_without_avoided_points_is_the_identity(brush):
     handle, head, g, table = brush
     r = slide_clear(g, np.vstack([handle, head]), np.zeros((0, 3)), table=table)
     assert r.grasp is g and not r.moved
+
+
+def test_vectorised_clearance_matches_the_box_model():
+    from llm_handover.grasping.refine import _clearance_many, hand_clearance_local
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.12, 0.12, size=(400, 3))
+    shifts = rng.uniform(-0.02, 0.02, size=(30, 3))
+    widths = rng.uniform(0.0, 0.08, size=30)
+    many = _clearance_many(pts, shifts, widths, __import__("llm_handover.grasping.gripper", fromlist=["PANDA"]).PANDA)
+    ref = [hand_clearance_local(pts - s, w).min() for s, w in zip(shifts, widths)]
+    assert np.allclose(many, ref, atol=1e-12)

@@ -90,6 +90,7 @@ def extrude_along_view(
     step_m: float = 0.003,
     table: object | None = None,
     voxel_m: float = 0.003,
+    shell_only: bool = True,
 ) -> np.ndarray:
     """Conservative completion of a single-view surface: every camera-frame point repeated along its
     viewing ray (away from the camera at the origin) every ``step_m`` up to ``depth_m`` -- the volume a
@@ -101,18 +102,48 @@ def extrude_along_view(
         raise InputError(f"depth_m must be >= 0 and step_m > 0, got {depth_m}, {step_m}")
     if not len(P) or depth_m == 0:
         return P.copy()
+    if voxel_m > 0 and len(P) > 1:
+        P = _voxel_mean(P, voxel_m)
     n = np.linalg.norm(P, axis=1, keepdims=True)
     d = P / np.maximum(n, 1e-9)
     ts = np.arange(step_m, depth_m + 1e-9, step_m)
-    Q = (P[None, :, :] + ts[:, None, None] * d[None, :, :]).reshape(-1, 3)
+    if shell_only and len(P) >= 8:
+        # the volume's interior never holds the point nearest to anything outside it: keep its boundary --
+        # the back layer of every point, the side walls swept by the surface's rim points only
+        rim = _rim_points(P, d, max(2.0 * voxel_m, 2.0 * step_m))
+        Q = np.vstack([(P[rim][None] + ts[:-1, None, None] * d[rim][None]).reshape(-1, 3), P + ts[-1] * d])
+    else:
+        Q = (P[None, :, :] + ts[:, None, None] * d[None, :, :]).reshape(-1, 3)
     if table is not None:
         Q = Q[np.asarray(table.signed_distance(Q)) >= 0.0]
     out = np.vstack([P, Q])
-    if voxel_m > 0 and len(out) > 1:
-        keys = np.floor(out / voxel_m).astype(np.int64)
-        _, inv = np.unique(keys, axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
-        acc = np.zeros((inv.max() + 1, 3))
-        np.add.at(acc, inv, out)
-        out = acc / np.bincount(inv)[:, None]
-    return out
+    return _voxel_mean(out, voxel_m) if voxel_m > 0 and len(out) > 1 else out
+
+
+def _rim_points(P: np.ndarray, rays: np.ndarray, radius: float, k: int = 12) -> np.ndarray:
+    """Boolean mask of the rim of a surface seen along ``rays``: points whose neighbours (within
+    ``radius``), projected across the ray, lie to one side (mean offset > 0.35 x radius)."""
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(P))
+    dist, idx = cKDTree(P).query(P, k=k, distance_upper_bound=radius)
+    ok = np.isfinite(dist)
+    idx = np.where(ok, idx, 0)
+    off = P[idx] - P[:, None, :]
+    off -= np.sum(off * rays[:, None, :], axis=-1, keepdims=True) * rays[:, None, :]
+    off *= ok[..., None]
+    cnt = np.maximum(ok.sum(1) - 1, 1)
+    mean = off.sum(1) / cnt[:, None]
+    return (np.linalg.norm(mean, axis=1) > 0.35 * radius) | (ok.sum(1) < 4)
+
+
+def _voxel_mean(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Mean point per occupied ``voxel_m`` cube (one integer key per voxel, so a 1-D unique)."""
+    keys = np.floor(points / voxel_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    dims = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    acc = np.zeros((len(counts), 3))
+    np.add.at(acc, inv.reshape(-1), points)
+    return acc / counts[:, None]

@@ -73,6 +73,40 @@ def hand_clearance_local(points_grasp: np.ndarray, width: float, hand: PandaHand
     return np.min(np.stack([_box_distance(points_grasp, lo, hi) for lo, hi in boxes]), axis=0)
 
 
+def _hand_boxes_many(widths: np.ndarray, hand: PandaHand) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 5, 3) lower and upper corners of the hand's boxes (2 pads, 2 finger roots, palm) for each
+    jaw opening in ``widths`` -- :meth:`PandaHand.hand_boxes`, vectorised."""
+    h = 0.5 * np.asarray(widths, float).reshape(-1)
+    V = len(h)
+    lo = np.zeros((V, 5, 3))
+    hi = np.zeros((V, 5, 3))
+    for k, s in enumerate((-1.0, 1.0)):
+        a, b = s * h, s * (h + hand.pad_thickness)
+        lo[:, 2 * k] = np.column_stack([np.full(V, -hand.pad_half_x), np.minimum(a, b), np.full(V, -hand.pad_half_z)])
+        hi[:, 2 * k] = np.column_stack([np.full(V, hand.pad_half_x), np.maximum(a, b), np.full(V, hand.pad_half_z)])
+        a, b = s * (h + hand.finger_y_lo), s * (h + hand.finger_y_hi)
+        lo[:, 2 * k + 1] = np.column_stack([np.full(V, -hand.finger_half_x), np.minimum(a, b), np.full(V, hand.finger_z_lo)])
+        hi[:, 2 * k + 1] = np.column_stack([np.full(V, hand.finger_half_x), np.maximum(a, b), np.full(V, -hand.pad_half_z)])
+    plo, phi = hand.palm_box()
+    lo[:, 4], hi[:, 4] = plo, phi
+    return lo, hi
+
+
+def _clearance_many(points_grasp: np.ndarray, shifts: np.ndarray, widths: np.ndarray, hand: PandaHand,
+                    chunk: int = 24) -> np.ndarray:
+    """(V,) smallest distance of the points (N, 3; gripper frame) to the hand translated by each shift
+    (V, 3) with the jaws at each width (V,)."""
+    lo, hi = _hand_boxes_many(widths, hand)
+    out = np.full(len(shifts), np.inf)
+    if not len(points_grasp):
+        return out
+    for s in range(0, len(shifts), chunk):
+        q = points_grasp[None, None, :, :] - shifts[s:s + chunk, None, None, :]  # (c, 1, N, 3)
+        d = np.maximum(np.maximum(lo[s:s + chunk, :, None, :] - q, 0.0), q - hi[s:s + chunk, :, None, :])
+        out[s:s + chunk] = np.sqrt(np.einsum("cbnk,cbnk->cbn", d, d).min(axis=(1, 2)))
+    return out
+
+
 def hand_clearance(grasp2frame: np.ndarray, width: float, points_frame: np.ndarray,
                    hand: PandaHand = PANDA) -> float:
     """Smallest distance (m) of ``points_frame`` from the hand at ``grasp2frame`` with the jaws at
@@ -140,6 +174,13 @@ def slide_clear(
         if table is not None:  # the table itself is checked as a plane below
             S = S[table.signed_distance(np.asarray(scene_points, float).reshape(-1, 3)) > 0.008]
     Al = to_grasp_frame(T, A)
+    # the clearance is capped at the target: only avoided points within it of the hand at some shift count
+    grow = cfg.target_clear_m + 1e-3
+    box_lo = np.array([-hand.palm_half_x - cfg.max_shift_x_m, -hand.palm_half_y - 0.5 * hand.max_width,
+                       hand.palm_z_lo - cfg.max_retreat_m]) - grow
+    box_hi = np.array([hand.palm_half_x + cfg.max_shift_x_m, hand.palm_half_y + 0.5 * hand.max_width,
+                       hand.pad_half_z + cfg.max_advance_m]) + grow
+    Al = Al[np.all((Al >= box_lo) & (Al <= box_hi), axis=1)]
     st = cfg.step_m
     dxs = np.arange(-cfg.max_shift_x_m, cfg.max_shift_x_m + 1e-9, st)
     dzs = np.arange(-cfg.max_retreat_m, cfg.max_advance_m + 1e-9, st)
@@ -186,7 +227,7 @@ def slide_clear(
         if not len(cand):
             return same
     # clearance of every surviving variant from the avoided points (jaws closed on the contacts)
-    clear = np.array([hand_clearance_local(Al - shifts[j], float(width[j]), hand).min() for j in cand])
+    clear = _clearance_many(Al, shifts[cand], width[cand], hand)
     reach = np.minimum(clear, cfg.target_clear_m)
     if reach.max() <= before + 1e-4:
         return same

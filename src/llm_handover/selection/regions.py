@@ -26,6 +26,8 @@ MIN_COVER = 0.6
 #: share of the lever's points that must have points of the other part beside-and-below them
 MIN_OVER_SHARE = 0.4
 #: horizontal radius and minimum drop for "the other part is below this point", metres
+#: points of each part used for the over/below share
+MAX_POINTS = 600
 BELOW_RADIUS_M = 0.015
 MIN_DROP_M = 0.004
 #: the two halves' gaps must differ by this much to tell the joint end from the free end, metres
@@ -83,9 +85,15 @@ def human_region(
         if cover < MIN_COVER:
             continue
         # is B beside-and-below the lever? (the part right under it is hidden from a camera above)
-        tree = cKDTree(B2)
-        near = tree.query_ball_point(H2, r=BELOW_RADIUS_M)
-        over = np.array([bool(idx) and float(hB[idx].min()) < hH[k] - MIN_DROP_M for k, idx in enumerate(near)])
+        # per lever point: the lowest point of B within BELOW_RADIUS_M in the table plane (one sparse
+        # neighbour list, reduced per lever point)
+        # (a share: every k-th point of each is enough, and keeps a standing object's stacked parts cheap)
+        kh, kb = max(1, len(H2) // MAX_POINTS), max(1, len(B2) // MAX_POINTS)
+        pairs = cKDTree(H2[::kh]).sparse_distance_matrix(cKDTree(B2[::kb]), BELOW_RADIUS_M, output_type="ndarray")
+        low = np.full(len(H2[::kh]), np.inf)
+        if len(pairs):
+            np.minimum.at(low, pairs["i"], hB[::kb][pairs["j"]])
+        over = low < hH[::kh] - MIN_DROP_M
         share = float(over.mean())
         if share >= MIN_OVER_SHARE and (best is None or share > best[0]):
             best = (share, name, B, hB, sB)
