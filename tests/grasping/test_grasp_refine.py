@@ -99,4 +99,4 @@ def test_vectorised_clearance_matches_the_box_model():
     widths = rng.uniform(0.0, 0.08, size=30)
     many = _clearance_many(pts, shifts, widths, __import__("llm_handover.grasping.gripper", fromlist=["PANDA"]).PANDA)
     ref = [hand_clearance_local(pts - s, w).min() for s, w in zip(shifts, widths)]
-    assert np.allclose(many, ref, atol=1e-12)
+    assert np.allclose(many, ref, atol=2e-6)  # float32

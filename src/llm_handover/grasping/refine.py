@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from llm_handover.core.types import Grasp, TablePlane
-from llm_handover.grasping.gripper import PANDA, PandaHand, box_corners, to_grasp_frame
+from llm_handover.grasping.gripper import PANDA, PandaHand, to_grasp_frame
 
 
 @dataclass(frozen=True)
@@ -100,8 +100,11 @@ def _clearance_many(points_grasp: np.ndarray, shifts: np.ndarray, widths: np.nda
     out = np.full(len(shifts), np.inf)
     if not len(points_grasp):
         return out
+    # boxes moved by the shifts instead of the points moved (the same distances), in float32
+    lo = (lo + shifts[:, None, :]).astype(np.float32)
+    hi = (hi + shifts[:, None, :]).astype(np.float32)
+    q = np.asarray(points_grasp, np.float32)[None, None, :, :]
     for s in range(0, len(shifts), chunk):
-        q = points_grasp[None, None, :, :] - shifts[s:s + chunk, None, None, :]  # (c, 1, N, 3)
         d = np.maximum(np.maximum(lo[s:s + chunk, :, None, :] - q, 0.0), q - hi[s:s + chunk, :, None, :])
         out[s:s + chunk] = np.sqrt(np.einsum("cbnk,cbnk->cbn", d, d).min(axis=(1, 2)))
     return out
@@ -186,7 +189,12 @@ def slide_clear(
     dzs = np.arange(-cfg.max_retreat_m, cfg.max_advance_m + 1e-9, st)
     DX, DZ = np.meshgrid(dxs, dzs, indexing="ij")
     shifts = np.column_stack([DX.ravel(), np.zeros(DX.size), DZ.ravel()])  # (V, 3)
-    local = P[None, :, :] - shifts[:, None, :]  # (V, N, 3)
+    # contacts: only points that can be in some shift's pad footprint
+    Pf = P[(np.abs(P[:, 0]) <= hand.pad_half_x + cfg.max_shift_x_m + 1e-6)
+           & (P[:, 2] >= -hand.pad_half_z - cfg.max_advance_m - 1e-6)
+           & (P[:, 2] <= hand.pad_half_z + cfg.max_retreat_m + 1e-6)
+           & (np.abs(P[:, 1]) <= 0.5 * hand.max_width)].astype(np.float32)
+    local = Pf[None, :, :] - shifts[:, None, :].astype(np.float32)  # (V, N, 3)
     x, y, z = local[..., 0], local[..., 1], local[..., 2]
     foot = (np.abs(x) <= hand.pad_half_x) & (np.abs(z) <= hand.pad_half_z) & (np.abs(y) <= 0.5 * hand.max_width)
     big = 1e3
@@ -205,7 +213,7 @@ def slide_clear(
     shifts[:, 1] = yc  # centre the jaws on the contacts
     half_open = np.minimum(0.5 * width + cfg.pregrasp_margin_m, 0.5 * hand.max_width)
     cand = np.flatnonzero(ok)
-    local_c = local[cand] - np.column_stack([np.zeros(len(cand)), yc[cand], np.zeros(len(cand))])[:, None, :]
+    local_c = P[None, :, :].astype(np.float32) - shifts[cand][:, None, :].astype(np.float32)
     hits = _swept_hits(local_c, half_open[cand], cfg, hand, 0.5 * width[cand])
     if len(S):
         Sl = S[None, :, :] - shifts[cand][:, None, :]
@@ -215,18 +223,23 @@ def slide_clear(
     if not len(cand):
         return same
     if table is not None:
+        from llm_handover.grasping.antipodal import hand_corners
+
         R = T[:3, :3]
-        centers = T[:3, 3][None] + shifts[cand] @ R.T
-        lows = []
-        for j, c in zip(cand, centers):
-            corners = np.concatenate([box_corners(b) for b in hand.hand_boxes(2 * half_open[j])])
-            pts = corners @ R.T + c
-            lows.append(min(table.signed_distance(pts).min(),
-                            table.signed_distance(pts - cfg.approach_distance_m * R[:, 2]).min()))
-        cand = cand[np.asarray(lows) >= cfg.table_clearance_m]
+        # every hand corner (jaws at the pre-grasp opening) at each shifted grasp and its pre-grasp
+        corners = (hand_corners(hand, 2 * half_open[cand]) + shifts[cand][:, None, :]) @ R.T + T[:3, 3]
+        n_t = np.asarray(table.normal, float)
+        h = corners @ n_t + table.offset
+        low = np.minimum(h.min(1), h.min(1) - cfg.approach_distance_m * float(R[:, 2] @ n_t))
+        cand = cand[low >= cfg.table_clearance_m]
         if not len(cand):
             return same
-    # clearance of every surviving variant from the avoided points (jaws closed on the contacts)
+    # clearance of every surviving variant from the avoided points (jaws closed on the contacts); a
+    # point farther than target + the largest move (shift and finger travel) from the hand as it is
+    # cannot come within the target
+    move = np.linalg.norm(shifts[cand], axis=1) + 0.5 * np.abs(width[cand] - grasp.width)
+    d0 = hand_clearance_local(Al, grasp.width, hand) if len(Al) else np.zeros(0)
+    Al = Al[d0 <= cfg.target_clear_m + float(move.max()) + 1e-6]
     clear = _clearance_many(Al, shifts[cand], width[cand], hand)
     reach = np.minimum(clear, cfg.target_clear_m)
     if reach.max() <= before + 1e-4:
