@@ -205,3 +205,14 @@ def test_a_squat_lone_segment_is_named_body_rather_than_handle():
                      thick=0.02)
     gp.name_segments([rod], ["handle", "shaft", "tip"], upright=False)
     assert rod.name == "handle"  # a slender lone piece may still be tentatively called a handle
+
+
+def test_naming_compares_typical_cross_sections_not_overall_extents():
+    """A lying toothbrush: the handle's overall extent across the axis (slant, bend) exceeds the head's,
+    but per slice the head is the wider: the head is the working end, the handle the grip."""
+    head = gp.Segment(idx=np.arange(100), kind="chain", order=0, n_chain=2, length=0.025, cross=0.013, width=0.012,
+                      thick=0.010)
+    handle = gp.Segment(idx=np.arange(350), kind="chain", order=1, n_chain=2, length=0.148, cross=0.014, width=0.007,
+                        thick=0.009)
+    gp.name_segments([head, handle], ["handle", "brush head"], upright=False)
+    assert (head.name, handle.name) == ("brush head", "handle")

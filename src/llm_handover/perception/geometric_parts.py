@@ -624,6 +624,12 @@ def _role(name: str) -> str:
     return "other"
 
 
+def _section(seg: Segment) -> float:
+    """Typical cross-section of a chain segment: its median per-slice width or thickness (lying; robust to
+    a bent or slanted segment, whose overall extent across the axis is larger), else its extent."""
+    return max(seg.width, seg.thick) if max(seg.width, seg.thick) > 0 else seg.cross
+
+
 def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float:
     role = _role(name)
     chain = [s for s in segs if s.kind == "chain"]
@@ -674,7 +680,7 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
         graspable = [s for s in ends if max(s.width, s.thick) >= 0.0065] or ends
         if is_end and seg is max(graspable, key=slender):
             score += 1.0
-        if seg.cross == min(s.cross for s in chain):
+        if _section(seg) == min(_section(s) for s in chain):
             score += 0.5
     elif role == "small_end":
         if seg.n_chain == 1:
@@ -691,7 +697,7 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
             score += 1.0 if len(seg.idx) == max(len(s.idx) for s in chain) else 0.0
     else:  # functional end: head, blade, bowl, jaws ...
         score += 0.8 if is_end else 0.0
-        if seg.cross == max(s.cross for s in chain):
+        if _section(seg) == max(_section(s) for s in chain):
             score += 0.5
     return score
 
