@@ -1,4 +1,4 @@
-"""The lift is a straight Cartesian line and every move respects the Panda's joint velocity limits.
+"""The lift is a straight Cartesian line and is time-scaled to the Panda's joint velocity limits.
 
 The hand-made case is the pipeline grasp of scissor_01_p1 (issue 7): one IK of the lift pose alone landed
 on another arm branch (joint 2 moved 5.2 rad in the 0.6 s lift, 16 rad/s), the hand swung 0.4 m up and

@@ -82,6 +82,12 @@ class SimulationConfig:
     close_s: float = 0.5
     lift_s: float = 0.6
     carry_s: float = 1.2
+    # time-scale the carry (not only the lift) to the Panda's rated joint velocities: physically right
+    # (a 1.2 s carry turns the wrist at up to 8 rad/s, the Panda's limit is 2.61), but off by default:
+    # the slower re-orientation lets a mug held by its rim pivot 5-10 deg in the grip in this contact
+    # model (GT mug_00_p1: 3.7 -> 9.9 deg at 50 solver iterations, 15.2 deg converged), which fails
+    # upright plans made with 1 deg of margin (docs/simulation.md, "the lift")
+    carry_velocity_limited: bool = False
     hold_s: float = 2.0
     settle_s: float = 0.15  # the object settles at least this long, until at rest, at most settle_max_s
     settle_max_s: float = 1.5

@@ -394,6 +394,38 @@ def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> 
     return path
 
 
+#: How far (m) the joint-space lift may leave the vertical line through the grasp and still be a lift.
+LIFT_LINE_TOL_M = 0.01
+
+
+def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> list[np.ndarray] | None:
+    """``[q_grasp, q_top]``: one joint-space move to an IK of the top pose, when that move *is* a lift --
+    the hand stays within :data:`LIFT_LINE_TOL_M` of the vertical line through the grasp (and does not
+    rise above the top) and no joint exceeds its rated velocity in ``lift_s``; else None (then
+    :func:`lift_waypoints`)."""
+    cfg = panda.config
+    top = np.array(grasp2world, float)
+    top[2, 3] += cfg.lift_height_m
+    try:
+        q_top = panda.ik(top, seed=q_grasp, what="lift pose").q
+    except MotionPlanningError:
+        return None
+    path = [np.asarray(q_grasp, float), q_top]
+    if timed_duration(path, cfg.lift_s) > cfg.lift_s + 1e-9:
+        return None
+    saved = panda.arm_q()
+    try:
+        for q in _interp(path[0], path[1], 12):
+            panda.set_arm(q)
+            p = panda.ee_pose()[:3, 3]
+            off = np.linalg.norm(p[:2] - top[:2, 3])
+            if off > LIFT_LINE_TOL_M or p[2] > top[2, 3] + LIFT_LINE_TOL_M or p[2] < grasp2world[2][3] - LIFT_LINE_TOL_M:
+                return None
+    finally:
+        panda.set_arm(saved)
+    return path
+
+
 def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray, width: float,
                 bodies: Mapping[str, int]) -> dict[str, Any]:
     """All joint targets of the handover (gripper-frame poses in, joint vectors out); raises
@@ -403,7 +435,9 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
     err: MotionPlanningError | None = None
-    lift_path = lift_waypoints(panda, approach[-1], grasp2world)
+    lift_path = _direct_lift(panda, approach[-1], grasp2world)
+    if lift_path is None:
+        lift_path = lift_waypoints(panda, approach[-1], grasp2world)
     if _max_step(lift_path) > MAX_LIFT_STEP_RAD:
         # the arm configuration at the grasp cannot go straight up without a joint running into its
         # limit (the IK then jumps to another branch): an arm configuration from another seed may
@@ -549,7 +583,7 @@ def simulate_handover(
             return fail(FailureCause.GRASP_SLIP_DROP,
                         f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object")
         # lift then carry (joint space, minimum jerk)
-        # (both time-scaled to the Panda's joint velocity limits)
+        # (the lift time-scaled to the Panda's joint velocity limits; the carry with carry_velocity_limited)
         lift_path = motion["lift"]
         for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
             panda.command_arm(q)
@@ -557,7 +591,8 @@ def simulate_handover(
         if recorder is not None:
             recorder.capture(c, "lift")
         carry = [motion["q_lift"], motion["q_handover"]]
-        n_carry = max(1, int(timed_duration(carry, cfg.carry_s) / dt))
+        carry_time = timed_duration(carry, cfg.carry_s) if cfg.carry_velocity_limited else cfg.carry_s
+        n_carry = max(1, int(carry_time / dt))
         for i, q in enumerate(_interp(motion["q_lift"], motion["q_handover"], n_carry)):
             panda.command_arm(q)
             run(1)
