@@ -10,8 +10,8 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
 * a gripper that comes from the human part's side (approach pointing away from it) puts its body over
   that part, which is worse;
 * among the candidates that keep the human part free, prefer more distance from it (up to 6 cm: part
-  boundaries seen by a camera are uncertain), finger clearance, a higher generator score and the stated
-  robot grasp part.
+  boundaries seen by a camera are uncertain), finger clearance, a higher generator score, the stated
+  robot grasp part, and a grasp near the object's centre (its weight twists a grasp held far from it).
 
 When the human part is named but was not perceived (no geometry), it is probably small, hidden or
 merged where the perceived parts meet: a well-scored grasp near the centre and away from the seams
@@ -39,7 +39,8 @@ MIN_CLEARANCE_M = 0.005
 MIN_HAND_CLEARANCE_M = 0.02
 SAFE_DISTANCE_M = 0.06
 #: how the offline solver trades its cues off (see ``solve``)
-WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.15, "score": 0.35, "side": 0.15, "robot_part": 0.1}
+WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.15, "score": 0.35, "side": 0.15, "robot_part": 0.1,
+           "torque": 0.4}
 
 
 def _v(x) -> np.ndarray | None:
@@ -116,6 +117,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
     ok = [k for k in away if rows[k][2] >= min_cl]
 
     L = float(i.object.length or 0.1)
+    oc = np.asarray(i.object.center, float)
 
     def util(k: int) -> float:
         # distance from the human part first (part boundaries seen by a camera are uncertain by a few
@@ -127,7 +129,9 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
         u = (WEIGHTS["distance"] * min(d_h, SAFE_DISTANCE_M) / SAFE_DISTANCE_M
              + WEIGHTS["centre"] * min(c_h, 1.0)
              + WEIGHTS["clearance"] * min(max(cl, 0.0), 0.03) / 0.03
-             + WEIGHTS["score"] * s_norm[k] - WEIGHTS["side"] * side)
+             + WEIGHTS["score"] * s_norm[k] - WEIGHTS["side"] * side
+             # the object's weight twists a grasp far from its centre (centroid ~ centre of mass)
+             - WEIGHTS["torque"] * min(float(np.linalg.norm(np.asarray(cands[k].position, float) - oc)) / max(L, 1e-3), 1.0))
         if i.robot_grasp_part and n == i.robot_grasp_part:
             u += WEIGHTS["robot_part"]
         return u
