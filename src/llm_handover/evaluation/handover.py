@@ -16,8 +16,10 @@ Modes:
   grasp and pre-grasp the Panda can reach with an approach that keeps the arm off the table". It isolates handover pose + execution.
 * ``pipeline`` -- the whole pipeline (:func:`llm_handover.pipeline.run_pipeline`) from the RGB-D image
   with the embedded offline default; upstream failures are attributed against the ground truth: a wrong
-  human part -> task reasoning; the chosen grasp on the true human part, or a blocked/misoriented
-  handover when the human part was not segmented -> part segmentation; no grasp -> no diverse grasps.
+  human part -> task reasoning; the chosen grasp on the true human part where the pipeline did not see
+  the human part, or a blocked/misoriented handover when the human part was not segmented -> part
+  segmentation (on the true and the perceived human part: human part blocked); no grasp -> no diverse
+  grasps.
   The handover pose is recomputed from the pipeline's perceived inputs with the Panda's reachability.
 * ``auto`` (default) -- ``pipeline`` when it can run here, else ``gt``.
 """
@@ -431,8 +433,15 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         grasp_world = grasp_cam.transformed(cam2world, "world")
         _, idx = tree.query(grasp_world.center)
         if names[L[idx]] in gt_human.split("+"):
-            return None, "part_segmentation", (f"the chosen grasp lies on the true {gt_human!r} "
-                                               f"(perceived parts: {sorted(r.geometries)})")
+            # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
+            # segmentation put another part where the human part is
+            hp = (r.extras.get("part_points_cam") or {}).get(human)
+            seen_as_human = hp is not None and len(hp) and float(
+                cKDTree(np.asarray(hp)).query(np.asarray(grasp_cam.center))[0]) < 0.005
+            cause = "human_part_blocked" if seen_as_human else "part_segmentation"
+            return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
+                                 + (" and on the perceived one" if seen_as_human else "")
+                                 + f" (perceived parts: {sorted(r.geometries)})")
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
                        constraints_on, cfg, kin, geometries=r.geometries)
         res = simulate_handover(
