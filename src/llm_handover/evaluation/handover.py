@@ -435,9 +435,9 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         if names[L[idx]] in gt_human.split("+"):
             # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
             # segmentation put another part where the human part is
-            hp = (r.extras.get("part_points_cam") or {}).get(human)
-            seen_as_human = hp is not None and len(hp) and float(
-                cKDTree(np.asarray(hp)).query(np.asarray(grasp_cam.center))[0]) < 0.005
+            pp = {n: np.asarray(v) for n, v in (r.extras.get("part_points_cam") or {}).items() if len(v)}
+            near = {n: float(cKDTree(v).query(np.asarray(grasp_cam.center))[0]) for n, v in pp.items()}
+            seen_as_human = bool(near) and min(near, key=near.get) == human
             cause = "human_part_blocked" if seen_as_human else "part_segmentation"
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
