@@ -42,3 +42,16 @@ def test_select_pairs_filters_the_table_and_rejects_unknown_pairs():
     assert [p.object for p in select_pairs("spraying_bottle")] == ["spraying bottle"]
     with pytest.raises(InputError, match="not a pair of the table"):
         select_pairs("teapot")
+
+
+def test_a_grasp_on_the_true_human_part_is_blamed_on_what_the_pipeline_saw():
+    import numpy as np
+
+    from llm_handover.evaluation.handover import on_true_human_part_cause
+
+    body = np.array([[0.0, 0.0, 0.5], [0.01, 0.0, 0.5]])
+    cap = np.array([[0.1, 0.0, 0.5]])
+    assert on_true_human_part_cause([0.005, 0.0, 0.51], {"body": body, "cap": cap}, "body") == "human_part_blocked"
+    # the pipeline saw the cap where the body is: a segmentation error
+    assert on_true_human_part_cause([0.095, 0.0, 0.51], {"body": body, "cap": cap}, "body") == "part_segmentation"
+    assert on_true_human_part_cause([0.0, 0.0, 0.5], {}, "body") == "part_segmentation"

@@ -435,10 +435,8 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         if names[L[idx]] in gt_human.split("+"):
             # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
             # segmentation put another part where the human part is
-            pp = {n: np.asarray(v) for n, v in (r.extras.get("part_points_cam") or {}).items() if len(v)}
-            near = {n: float(cKDTree(v).query(np.asarray(grasp_cam.center))[0]) for n, v in pp.items()}
-            seen_as_human = bool(near) and min(near, key=near.get) == human
-            cause = "human_part_blocked" if seen_as_human else "part_segmentation"
+            cause = on_true_human_part_cause(grasp_cam.center, r.extras.get("part_points_cam") or {}, human)
+            seen_as_human = cause == "human_part_blocked"
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
                                  + f" (perceived parts: {sorted(r.geometries)})")
@@ -478,6 +476,17 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         rec.detail = f"human part {human!r} was not segmented; {rec.detail}"
         rec.cause = "part_segmentation"
     return rec
+
+
+def on_true_human_part_cause(grasp_center: np.ndarray, part_points: dict, human: str) -> str:
+    """The cause of a pipeline grasp that lies on the true human part: "human_part_blocked" when the
+    pipeline saw it there too (the grasp's nearest perceived part is the human part: it chose it
+    knowingly), else "part_segmentation" (another part was perceived where the human part is)."""
+    from scipy.spatial import cKDTree
+
+    c = np.asarray(grasp_center, float)
+    near = {n: float(cKDTree(np.asarray(v, float)).query(c)[0]) for n, v in part_points.items() if len(v)}
+    return "human_part_blocked" if near and min(near, key=near.get) == human else "part_segmentation"
 
 
 #: how many times pipeline mode re-selects after a failed pre-execution motion check
