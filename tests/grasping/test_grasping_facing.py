@@ -59,11 +59,11 @@ def test_no_grasp_presses_a_face_that_looks_away(bottle):
         out = []
         for g in gs:
             w, f_lo, f_hi = _side_facing(sc.points_cam, sc.normals_cam, g)
-            if w > 0.008 + 1e-3 and min(f_lo, f_hi) < -0.3 - 0.05:  # margin: the generator's grown slab
+            if w > 0.008 + 1e-3 and min(f_lo, f_hi) < -0.5 - 0.05:  # margin: the generator's grown slab
                 out.append((round(w, 3), round(f_lo, 2), round(f_hi, 2)))
         return out
 
-    assert len(one_sided(old)) >= 3, "the old measure should produce one-sided grasps on this view"
+    assert len(one_sided(old)) >= 1, "the old measure should produce a one-sided grasp on this view"
     assert one_sided(new) == []
     assert new.stats["rejected"]["one_sided"] > 0
     assert len(new) >= 10  # the bottle stays graspable (across its neck and body, both sides seen)
@@ -78,7 +78,7 @@ def test_a_thin_wall_seen_from_one_side_is_still_pinched():
     plate.apply_translation([0, 0, 0.03])
     sc = _render([plate], ("plate",), (0.05, -0.35, 0.15), (0, 0, 0.03))
     y_cam = invert_transform(sc.cam2world)[:3, :3] @ np.array([0.0, 1.0, 0.0])  # the plate's normal
-    for mf in (-0.3, 1.0):  # even the strictest facing bound leaves the pinch
+    for mf in (-0.5, 1.0):  # even the strictest facing bound leaves the pinch
         gs = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, seed=0, min_facing=mf)
         top = gs.grasps[0]
         assert top.width < 0.006 and abs(top.closing @ y_cam) > 0.95 and top.score > 0.85

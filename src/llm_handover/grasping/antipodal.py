@@ -64,8 +64,11 @@ class AntipodalConfig:
     friction_mu: float = 0.5
     min_opposition_deg: float = 0.0  # angle between the two contact sides' mean normals (0: off)
     # each side's contacts must not face away from their pad: the mean of their normals' component
-    # toward it >= this (-1: off; sides closer than two contact bands -- a thin wall -- are exempt)
-    min_facing: float = -0.3
+    # toward it >= this (-1: off; sides closer than two contact bands -- a thin wall -- are exempt).
+    # -0.5: the side's visible face turned on average > 120 deg from the pad (issue 7: a bottle's
+    # shoulder and a spray bottle's side at -0.57; -0.3 also removed a spray bottle at -0.32 but cost
+    # 3 of 180 end-to-end cases of `eval grasps`, docs/grasping.md)
+    min_facing: float = -0.5
     contact_band_m: float = 0.004
     min_contact_points: int = 3
     min_width_m: float = 0.003
