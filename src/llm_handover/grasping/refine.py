@@ -6,13 +6,14 @@ the pad width (x) the pads may hang over the end of a short part (holding a toot
 tip), and back along the approach (-z) the pads take less of the object's depth. :func:`slide_clear`
 searches those shifts on a grid and returns the grasp whose hand (pads, finger roots, palm: the box
 model of :mod:`.gripper`) is farthest from the avoided points, up to a target clearance, then the one
-with the most contact points, then the smallest shift -- keeping at least ``min_contacts`` object
-points at each pad, a contact patch of ``min_overlap_m`` along x, the jaw opening within the Panda's, no
-object or scene point inside the hand swept along the approach at the pre-grasp opening, and the hand
-above the table.
+with the most contact points, then the smallest shift. A shift is valid with at least
+``min_contacts`` object points at each pad, a contact patch of ``min_overlap_m`` along x and
+``min_depth_m`` along z, the jaw opening within the Panda's, no object or scene point inside the hand
+swept along the approach at the pre-grasp opening, and the hand above the table.
 
 This is geometry only (no physics): a shifted grasp holds a smaller patch, which the simulation or a
-real gripper may still lose; its score is scaled by the share of the original contact points it keeps. Callers decide the target (the success rule's 2 cm plus their uncertainty).
+real gripper may still lose; its score is scaled by the share of the original contact points it keeps.
+Callers decide the target (the success rule's 2 cm plus their uncertainty).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class RefineConfig:
     voxel_m: float = 0.0025  # object and avoided points are voxel-averaged first
     min_contacts: int = 3  # object points in the pads' footprint on each side
     min_overlap_m: float = 0.004  # contact patch extent along x
+    min_depth_m: float = 0.004  # contact patch extent along z (the pads take at least this much depth)
     contact_band_m: float = 0.003  # points this close to the outermost ones are contacts
     width_margin_m: float = 0.004  # the contact width must stay <= max_width - margin
     pregrasp_margin_m: float = 0.01  # jaw clearance on each side while approaching
@@ -202,10 +204,13 @@ def slide_clear(
     ymax = np.where(foot, y, -big).max(-1)
     xmin = np.where(foot, x, big).min(-1)
     xmax = np.where(foot, x, -big).max(-1)
+    zmin = np.where(foot, z, big).min(-1)
+    zmax = np.where(foot, z, -big).max(-1)
     width = ymax - ymin
     n_left = (foot & (y <= ymin[:, None] + cfg.contact_band_m)).sum(-1)
     n_right = (foot & (y >= ymax[:, None] - cfg.contact_band_m)).sum(-1)
     ok = (n_left >= cfg.min_contacts) & (n_right >= cfg.min_contacts) & (xmax - xmin >= cfg.min_overlap_m)
+    ok &= zmax - zmin >= cfg.min_depth_m
     ok &= (width <= hand.max_width - cfg.width_margin_m) & (width >= 0.002)
     if not ok.any():
         return same
