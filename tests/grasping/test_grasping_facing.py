@@ -82,3 +82,10 @@ def test_a_thin_wall_seen_from_one_side_is_still_pinched():
         gs = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, seed=0, min_facing=mf)
         top = gs.grasps[0]
         assert top.width < 0.006 and abs(top.closing @ y_cam) > 0.95 and top.score > 0.85
+
+
+def test_a_complete_surface_keeps_the_old_measure(bottle):
+    """Without a viewpoint (GT mode: complete surface, mesh normals) the facing test is off."""
+    sc = bottle
+    gs = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, seed=0, n_samples=48, viewpoint=None)
+    assert "one_sided" not in gs.stats["rejected"] and len(gs) >= 5

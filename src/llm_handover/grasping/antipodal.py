@@ -10,14 +10,14 @@ Algorithm (GPD-style, vectorised over every candidate):
    across ``e`` rolled about ``a`` by ``rolls_deg``; grasp centre ``depths_m`` beyond the seed along ``a``.
 4. Contacts: object points in the pad slab (|x| <= pad half-width, |z| <= pad half-length) within the
    maximum opening. Their extent along y is the contact width; the centre is shifted along y to the
-   middle of the contacts. Rejected: fewer than ``min_contact_points``, width > 0.08 - margin, a side
-   whose contacts face *away* from its pad (the mean of their normals' component toward the pad below
-   ``min_facing``: the one visible face of the object spans both sides, the real contact is on the
-   unseen back; not applied to walls thinner than two contact bands, whose two sides are the same
-   points), and (optional, off by default: a single view sees one side only obliquely) two contact
+   middle of the contacts. Rejected: fewer than ``min_contact_points``, width > 0.08 - margin, (one
+   view, ``viewpoint`` given) a side whose contacts face *away* from its pad (the mean of their
+   normals' component toward the pad below ``min_facing``: the one visible face of the object spans
+   both sides, the real contact is on the unseen back; not applied to walls thinner than two contact
+   bands, whose two sides are the same points), and (optional, off by default: a single view sees one side only obliquely) two contact
    sides whose mean normals are less than ``min_opposition_deg`` apart.
 5. Quality in [0, 1]: antipodality (mean normal component toward its pad, clipped at 0, of the contact
-   points on each side; |n . y| on a thin wall), friction-cone fraction (that component >=
+   points on each side; |n . y| on a thin wall or a complete surface), friction-cone fraction (that component >=
    cos(atan(mu))), contact depth (extent of the contacts along z over the pad length):
    ``0.45 * antipodal + 0.35 * friction + 0.20 * depth``.
 6. Collisions, for the best ``max_checked`` candidates: no object or scene point inside the fingers or
@@ -380,12 +380,17 @@ def sample_antipodal(
     # or pan's rim, a plier's jaw) one view sees one face, both sides are that face, and |n . y| is the
     # measure (the unseen face behind it is taken as parallel)
     distinct = (ymax_t - ymin_t) > 2 * cfg.contact_band_m
-    if cfg.min_facing > -1.0:
+    # a single view only (``viewpoint`` given): on a complete surface with mesh normals (GT mode) the
+    # old |n . y| measure is kept -- there both the rejection and the signed credit re-ranked a GT
+    # stapler's grasps onto one that slips (issue 7, stapler_01_p1)
+    single_view = cfg.viewpoint is not None
+    if cfg.min_facing > -1.0 and single_view:
         ok_face = ~distinct | (np.minimum(face_l, face_r) >= cfg.min_facing)
         st.rejected["one_sided"] = int((valid & ~ok_face).sum())
         valid &= ok_face
-    # per side: the normal's component toward its pad, clipped at 0 (a thin wall: |n . y|)
-    thin = ~distinct[..., None]
+    # per side: the normal's component toward its pad, clipped at 0 (a thin wall or a complete
+    # surface: |n . y|)
+    thin = ~distinct[..., None] if single_view else np.ones(distinct.shape + (1,), bool)
     nl = np.where(thin, np.abs(nys), np.maximum(-nys, 0.0))
     nr = np.where(thin, np.abs(nys), np.maximum(nys, 0.0))
     antipodal = 0.5 * (_mean(left, nl) + _mean(right, nr))
