@@ -52,14 +52,25 @@ def fit_table_plane(
             f"the largest plane in the depth holds only {share:.0%} of the points (need {min_inlier_share:.0%}); "
             "no supporting table is visible — point the camera so the table fills part of the view"
         )
-    inl = pts[np.asarray(inliers)]
-    c = inl.mean(axis=0)
-    q = inl - c
-    _, evecs = np.linalg.eigh(q.T @ q)
-    n = evecs[:, 0]
-    if np.dot(n, np.asarray(model[:3])) < 0:
-        n = -n
-    d = -float(n @ c)
+    # least-squares refit on the inliers, then re-select the inliers of the refitted plane and refit
+    # again until they stop changing: open3d's RANSAC runs its iterations in parallel threads and is not
+    # reproducible even when seeded, the fixed point of the refit is (the same scene gives the same plane)
+    mask = np.zeros(len(pts), bool)
+    mask[np.asarray(inliers)] = True
+    n_ref = np.asarray(model[:3], float)
+    for _ in range(6):
+        inl = pts[mask]
+        c = inl.mean(axis=0)
+        q = inl - c
+        _, evecs = np.linalg.eigh(q.T @ q)
+        n = evecs[:, 0]
+        if np.dot(n, n_ref) < 0:
+            n = -n
+        d = -float(n @ c)
+        new_mask = np.abs(pts @ n + d) <= distance_m
+        if new_mask.sum() < 3 or np.array_equal(new_mask, mask):
+            break
+        mask = new_mask
     if d < 0:  # orient toward the camera: the origin must lie above the table
         n, d = -n, -d
     res = inl @ n + d
