@@ -89,6 +89,11 @@ class SimulationConfig:
     # upright plans made with 1 deg of margin (docs/simulation.md, "the lift")
     carry_velocity_limited: bool = False
     hold_s: float = 2.0
+    # keep the object fixed where it was placed until the fingers have closed (no settling), for a pose
+    # the simulated hull body does not rest in. Off by default: measured in pipeline mode it removed the
+    # approach failures of rolled knives/spoons (dev set 6 -> 2) but the objects released into the grip
+    # then slipped more (HSR 54 -> 51/75 test set, 44 -> 45/75 dev set)
+    hold_object_until_grasp: bool = False
     settle_s: float = 0.15  # the object settles at least this long, until at rest, at most settle_max_s
     settle_max_s: float = 1.5
     ik_position_tol_m: float = 0.006

@@ -174,6 +174,8 @@ class SimulationResult:
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
     scene_id: str = ""
+    #: how far the object turned between its placement and the grasp (settling), degrees
+    settle_rotation_deg: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -526,11 +528,23 @@ def simulate_handover(
         if recorder is not None:
             recorder.attach(body, W.add_part_visuals(c, obj_in.part_meshes, colors))
         panda = Panda(world)
-        # move the arm out of the way while the object settles
-        sim_steps += W.settle(world, body, cfg)
+        hold_id = None
+        if cfg.hold_object_until_grasp:
+            # the object stays where the camera saw it until the fingers have closed: the simulated body
+            # (convex hulls) can rest differently from the real object (a lying knife or spoon rolls
+            # 14-33 deg on its hulls), and a real object does not move between perception and grasping
+            pb = W.pybullet()
+            pos, orn = pb.getBasePositionAndOrientation(body.body_id, physicsClientId=c)
+            hold_id = pb.createConstraint(body.body_id, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                          childFrameOrientation=orn, physicsClientId=c)
+            pb.changeConstraint(hold_id, maxForce=1e4, physicsClientId=c)
+        else:
+            # move the arm out of the way while the object settles
+            sim_steps += W.settle(world, body, cfg)
         obj_now = W.object_pose(c, body)
         drift = obj_now @ invert_transform(obj_in.object2world)
         grasp2world = drift @ grasp_world.pose
+        settle_deg = float(np.degrees(np.arccos(np.clip((np.trace(drift[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
         if recorder is not None:
             recorder.capture(c, "scene", scene_camera=True)
 
@@ -541,7 +555,7 @@ def simulate_handover(
                 success=False, failure_cause=cause.value, held_s=held, clearance_m=clear, facing_angle_deg=facing,
                 constraints=checks, mass_kg=body.mass_kg, message=msg, frames_path=frames,
                 sim_time_s=sim_steps * cfg.time_step, wall_time_s=time.perf_counter() - t_wall,
-                scene_id=obj_in.scene_id,
+                scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
             )
 
         try:
@@ -577,6 +591,9 @@ def simulate_handover(
             recorder.capture(c, "grasp")
         panda.command_grip(cfg.grasp_force_n(body.mass_kg))
         run(max(1, int(cfg.close_s / dt)))
+        if hold_id is not None:  # released: from here on only the fingers hold it
+            W.pybullet().removeConstraint(hold_id, physicsClientId=c)
+            run(max(1, int(0.05 / dt)))
         grip_obj2gripper = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
         left, right = panda.finger_contacts(body.body_id)
         if left == 0 or right == 0:
@@ -655,7 +672,7 @@ def simulate_handover(
             success=ok, failure_cause=None if cause is None else cause.value, held_s=m.held_s,
             clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
             mass_kg=body.mass_kg, message=msg, frames_path=frames, sim_time_s=sim_steps * dt,
-            wall_time_s=time.perf_counter() - t_wall, scene_id=obj_in.scene_id,
+            wall_time_s=time.perf_counter() - t_wall, scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
         )
     finally:
         world.close()
