@@ -100,3 +100,11 @@ def test_vectorised_clearance_matches_the_box_model():
     many = _clearance_many(pts, shifts, widths, __import__("llm_handover.grasping.gripper", fromlist=["PANDA"]).PANDA)
     ref = [hand_clearance_local(pts - s, w).min() for s, w in zip(shifts, widths)]
     assert np.allclose(many, ref, atol=2e-6)  # float32
+
+
+def test_no_move_without_a_millimetre_of_clearance_gained(brush):
+    """A grasp whose every valid shift keeps the hand as close to the avoided points stays put."""
+    handle, head, g, table = brush
+    inside = np.vstack([handle, head])  # the avoided points are the whole object: nothing clears it
+    r = slide_clear(g, np.vstack([handle, head]), inside, RefineConfig(target_clear_m=0.02), table=table)
+    assert not r.moved and r.grasp is g

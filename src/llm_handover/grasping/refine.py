@@ -247,7 +247,7 @@ def slide_clear(
     Al = Al[d0 <= cfg.target_clear_m + float(move.max()) + 1e-6]
     clear = _clearance_many(Al, shifts[cand], width[cand], hand)
     reach = np.minimum(clear, cfg.target_clear_m)
-    if reach.max() <= before + 1e-4:
+    if np.round(reach, 3).max() <= round(min(before, cfg.target_clear_m), 3):  # no mm gained: stay
         return same
     # the target clearance first (to the mm), then the most contact points (a larger patch holds more
     # torque), then the smallest shift
