@@ -49,6 +49,14 @@ def test_run_on_generated_scene(hammer_scene_dir, tmp_path):
     assert cfg["config"]["seed"] == 0 and "llm-handover" in cfg["versions"]
     assert len(cfg["prompt_hashes"]) == 5 and all(len(h) >= 8 for h in cfg["prompt_hashes"].values())
     assert set(doc["timings_ms"]) >= {"object_segmentation", "task_reasoning", "grasp_generation", "total"}
+    # clearance refinement: every listed move gained clearance, and the selector saw each candidate's
+    # measured hand clearance (the chosen one keeps the 2 cm rule when any candidate does)
+    clear = res.extras["hand_clearances"]
+    assert clear is not None and len(clear) == len(res.candidates)
+    for m in doc["grasp"]["clearance_refinement"]:
+        assert m["clearance_m"] > m["clearance_before_m"] and 0 <= m["index"] < len(res.candidates)
+    if max(clear) >= 0.02:
+        assert clear[res.selection.index] >= 0.02
 
 
 def test_cli_run_json_is_pure_json(hammer_scene_dir, tmp_path):
