@@ -113,18 +113,6 @@ def test_a_short_wide_end_slice_is_not_named_a_handle():
 INTR = CameraIntrinsics(fx=600.0, fy=600.0, cx=320.0, cy=240.0, width=640, height=480)
 
 
-def _look_at(eye, target, up=(0, 0, 1)) -> np.ndarray:
-    eye, target, up = (np.asarray(a, float) for a in (eye, target, up))
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    T[:3, 3] = eye
-    return T
-
-
 def _lying_mug_scene():
     """An open mug without a handle lying on its side: 8.5 cm across, 7.5 cm long (shorter than wide, so
     its footprint's long side runs across its axis), its axis along world y, the opening toward the camera
@@ -149,7 +137,9 @@ def _lying_mug_scene():
     rs.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(tb))
     m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mug.vertices), o3d.utility.Vector3iVector(mug.faces))
     mid = rs.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
-    cam2world = _look_at((0.05, -0.33, 0.30), (0.0, 0.0, 0.04))
+    from perception_scenes import look_at
+
+    cam2world = look_at((0.05, -0.33, 0.30), (0.0, 0.0, 0.04))
     H, W = INTR.height, INTR.width
     v, u = np.mgrid[0:H, 0:W]
     d_cam = np.stack([(u - INTR.cx) / INTR.fx, (v - INTR.cy) / INTR.fy, np.ones_like(u, float)], -1).reshape(-1, 3)
