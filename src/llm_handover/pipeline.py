@@ -306,12 +306,7 @@ def run_pipeline(
             # closing from the far side meets that hidden half first
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
             human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
-        candidates, refined = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
-        clearances = None
-        if human_pts is not None and len(human_pts):
-            from llm_handover.grasping.refine import hand_clearance
-
-            clearances = [hand_clearance(g.pose, g.width, human_pts) for g in candidates]
+        candidates, refined, clearances = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
         sel = selection.select_grasp(
             candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
             selector=config.selector, reasoner=reasoner, seed=config.seed, object_name=obj,
@@ -355,25 +350,31 @@ def run_pipeline(
 
 
 def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np.ndarray | None,
-                      config: PipelineConfig) -> tuple[list[Grasp], list[dict[str, Any]]]:
+                      config: PipelineConfig) -> tuple[list[Grasp], list[dict[str, Any]], list[float] | None]:
     """Slide every candidate whose hand comes within ``config.clearance_target_m`` of the perceived human
-    part along its pad width / approach, keeping its contacts (:func:`llm_handover.grasping.refine.slide_clear`).
-    Returns the candidates (same order) and one record per moved candidate."""
-    if human_points_cam is None or not len(human_points_cam) or config.clearance_target_m <= 0:
-        return candidates, []
-    from llm_handover.grasping.refine import RefineConfig, slide_clear
+    part along its pad width / approach, keeping its contacts (:func:`llm_handover.grasping.refine.slide_clear`;
+    a target of 0 keeps every candidate). Returns the candidates (same order), one record per moved
+    candidate, and each candidate's hand clearance from the human part (None without human points)."""
+    if human_points_cam is None or not len(human_points_cam):
+        return candidates, [], None
+    from llm_handover.grasping.refine import RefineConfig, hand_clearance, slide_clear
 
+    out, moved, clear = [], [], []
+    if config.clearance_target_m <= 0:
+        return candidates, [], [hand_clearance(g.pose, g.width, human_points_cam) for g in candidates]
     rc = RefineConfig(target_clear_m=config.clearance_target_m)
-    out, moved = [], []
     for i, g in enumerate(candidates):
         r = slide_clear(g, objseg.points_cam, human_points_cam, rc, table=objseg.table,
                         scene_points=getattr(objseg, "scene_points_cam", None))
         out.append(r.grasp)
+        # the refinement measured the unmoved grasp exactly; a moved one is measured again on all points
+        clear.append(hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved
+                     else r.clearance_before_m)
         if r.moved:
             moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
                           "clearance_before_m": round(r.clearance_before_m, 4),
                           "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
-    return out, moved
+    return out, moved, clear
 
 
 _KINEMATICS: Any = None

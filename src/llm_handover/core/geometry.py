@@ -103,7 +103,7 @@ def extrude_along_view(
     if not len(P) or depth_m == 0:
         return P.copy()
     if voxel_m > 0 and len(P) > 1:
-        P = _voxel_mean(P, voxel_m)
+        P, _ = voxel_mean(P, voxel_m)
     n = np.linalg.norm(P, axis=1, keepdims=True)
     d = P / np.maximum(n, 1e-9)
     ts = np.arange(step_m, depth_m + 1e-9, step_m)
@@ -117,7 +117,7 @@ def extrude_along_view(
     if table is not None:
         Q = Q[np.asarray(table.signed_distance(Q)) >= 0.0]
     out = np.vstack([P, Q])
-    return _voxel_mean(out, voxel_m) if voxel_m > 0 and len(out) > 1 else out
+    return voxel_mean(out, voxel_m)[0] if voxel_m > 0 and len(out) > 1 else out
 
 
 def _rim_points(P: np.ndarray, rays: np.ndarray, radius: float, k: int = 12) -> np.ndarray:
@@ -137,13 +137,27 @@ def _rim_points(P: np.ndarray, rays: np.ndarray, radius: float, k: int = 12) -> 
     return (np.linalg.norm(mean, axis=1) > 0.35 * radius) | (ok.sum(1) < 4)
 
 
-def _voxel_mean(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Mean point per occupied ``voxel_m`` cube (one integer key per voxel, so a 1-D unique)."""
-    keys = np.floor(points / voxel_m).astype(np.int64)
+def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = None):
+    """``(points, normals)``: the mean point (and renormalised mean normal, None without normals) of each
+    occupied ``voxel`` cube; one integer key per voxel, so a 1-D unique."""
+    keys = np.floor(points / voxel).astype(np.int64)
     keys -= keys.min(axis=0)
     dims = keys.max(axis=0) + 1
     flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
     _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    acc = np.zeros((len(counts), 3))
-    np.add.at(acc, inv.reshape(-1), points)
-    return acc / counts[:, None]
+    m = len(counts)
+    out = np.zeros((m, 3))
+    np.add.at(out, inv, points)
+    out /= counts[:, None]
+    if normals is None:
+        return out, None
+    nrm = np.zeros((m, 3))
+    np.add.at(nrm, inv, normals)
+    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
+    bad = ln[:, 0] < 1e-9
+    nrm = np.where(bad[:, None], 0.0, nrm / np.maximum(ln, 1e-12))
+    if bad.any():  # opposite normals cancelled: take any member's normal
+        first = np.full(m, -1)
+        first[inv[::-1]] = np.arange(len(points))[::-1]
+        nrm[bad] = normals[first[bad]]
+    return out, nrm

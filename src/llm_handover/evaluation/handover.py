@@ -213,7 +213,7 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
         near_region = cKDTree(human_pts).query(P)[0] < 0.004
         human_mask = human_mask & near_region
     ri = names.index(robot) if robot in names else -1
-    ranked, fallback = [], []
+    ranked, fallback, clears = [], [], []
     for g in gs.grasps:
         _, idx = tree.query(g.center)
         if human_mask[idx]:
@@ -222,6 +222,7 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
         if clear < min_clear_m and len(human_pts):  # slide it within its contacts away from the part
             g = slide_clear(g, P, human_pts, RefineConfig(target_clear_m=min_clear_m), table=table).grasp
             clear = gripper_clearance_at(human_pts, g.pose, g.width)
+        clears.append(clear)
         if clear >= min_clear_m:
             ranked.append(((L[idx] != ri, -g.score), g))
         else:
@@ -229,9 +230,7 @@ def gt_grasp(sim_obj: Any, human: str, robot: str, kin: Any, seed: int = 0, min_
     ranked.sort(key=lambda t: t[0])
     fallback.sort(key=lambda t: t[0])
     if stats is not None:
-        best = [-k[0] for k, _ in fallback]
-        best += [gripper_clearance_at(human_pts, g.pose, g.width) for _, g in ranked] if len(human_pts) else []
-        stats["best_clearance_m"] = float(max(best)) if best else 0.0  # every candidate on the human part
+        stats["best_clearance_m"] = float(max(clears)) if clears else 0.0  # none: every candidate on the part
         stats["n_clear"] = len(ranked)
 
     def reachable(g: Grasp) -> bool:
@@ -289,14 +288,14 @@ def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human:
         DEFAULT_CONSTRAINTS,
         HandoverContext,
         constrained_handover_pose,
+        part_axes_and_extents,
         upright_axis_world,
     )
 
-    geo = {n: g for n, g in (geometries or {}).items() if getattr(g, "frame", "world") == "world"}
+    axes, extents = part_axes_and_extents(
+        {n: g for n, g in (geometries or {}).items() if getattr(g, "frame", "world") == "world"})
     up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls) if sim_obj is not None else \
-        upright_axis_world(cls, part_centers_world,
-                           {n: np.asarray(g.obb_rotation)[:, 2] for n, g in geo.items()} or None,
-                           {n: np.asarray(g.obb_extent) for n, g in geo.items()} or None)
+        upright_axis_world(cls, part_centers_world, axes or None, extents or None)
     ctx = HandoverContext(
         object_name=cls, grasp2world=np.asarray(grasp_world.pose), part_centers_world=part_centers_world,
         human_part=human, location_world=cfg.handover_location(), receive_world=cfg.receive_point(),

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.geometry import voxel_mean as voxel_downsample  # noqa: F401 (re-exported)
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.errors import ConfigError, InputError, NoFeasibleGraspError
 from llm_handover.grasping.gripper import PANDA, PandaHand, box_corners
@@ -129,31 +130,6 @@ class _Stats:
 
 
 # ------------------------------------------------------------------------------------------------ helpers
-def voxel_downsample(points: np.ndarray, voxel: float, normals: np.ndarray | None = None):
-    """Mean point (and renormalised mean normal) per occupied voxel."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    keys -= keys.min(axis=0)
-    dims = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    m = len(counts)
-    out = np.zeros((m, 3))
-    np.add.at(out, inv, points)
-    out /= counts[:, None]
-    if normals is None:
-        return out, None
-    nrm = np.zeros((m, 3))
-    np.add.at(nrm, inv, normals)
-    ln = np.linalg.norm(nrm, axis=1, keepdims=True)
-    bad = ln[:, 0] < 1e-9
-    nrm = np.where(bad[:, None], 0.0, nrm / np.maximum(ln, 1e-12))
-    if bad.any():  # opposite normals cancelled: take any member's normal
-        first = np.full(m, -1)
-        first[inv[::-1]] = np.arange(len(points))[::-1]
-        nrm[bad] = normals[first[bad]]
-    return out, nrm
-
-
 def _downsample_to(points: np.ndarray, voxel: float, max_points: int, normals: np.ndarray | None = None):
     """Voxel-downsample, growing the voxel until at most ``max_points`` remain."""
     P, N = voxel_downsample(points, voxel, normals)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from llm_handover.core.geometry import voxel_mean
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.grasping.gripper import PANDA, PandaHand, to_grasp_frame
 
@@ -76,22 +77,9 @@ def hand_clearance_local(points_grasp: np.ndarray, width: float, hand: PandaHand
 
 
 def _hand_boxes_many(widths: np.ndarray, hand: PandaHand) -> tuple[np.ndarray, np.ndarray]:
-    """(V, 5, 3) lower and upper corners of the hand's boxes (2 pads, 2 finger roots, palm) for each
-    jaw opening in ``widths`` -- :meth:`PandaHand.hand_boxes`, vectorised."""
-    h = 0.5 * np.asarray(widths, float).reshape(-1)
-    V = len(h)
-    lo = np.zeros((V, 5, 3))
-    hi = np.zeros((V, 5, 3))
-    for k, s in enumerate((-1.0, 1.0)):
-        a, b = s * h, s * (h + hand.pad_thickness)
-        lo[:, 2 * k] = np.column_stack([np.full(V, -hand.pad_half_x), np.minimum(a, b), np.full(V, -hand.pad_half_z)])
-        hi[:, 2 * k] = np.column_stack([np.full(V, hand.pad_half_x), np.maximum(a, b), np.full(V, hand.pad_half_z)])
-        a, b = s * (h + hand.finger_y_lo), s * (h + hand.finger_y_hi)
-        lo[:, 2 * k + 1] = np.column_stack([np.full(V, -hand.finger_half_x), np.minimum(a, b), np.full(V, hand.finger_z_lo)])
-        hi[:, 2 * k + 1] = np.column_stack([np.full(V, hand.finger_half_x), np.maximum(a, b), np.full(V, -hand.pad_half_z)])
-    plo, phi = hand.palm_box()
-    lo[:, 4], hi[:, 4] = plo, phi
-    return lo, hi
+    """(V, 5, 3) lower and upper corners of :meth:`PandaHand.hand_boxes` for each jaw opening."""
+    boxes = np.array([hand.hand_boxes(float(w)) for w in np.asarray(widths, float).reshape(-1)])  # (V, 5, 2, 3)
+    return boxes[:, :, 0], boxes[:, :, 1]
 
 
 def _clearance_many(points_grasp: np.ndarray, shifts: np.ndarray, widths: np.ndarray, hand: PandaHand,
@@ -161,13 +149,11 @@ def slide_clear(
     same = Refinement(grasp, before, before, (0.0, 0.0), -1)
     if not len(A) or before >= cfg.target_clear_m:
         return same
-    from llm_handover.grasping.antipodal import voxel_downsample
-
     Pin = np.asarray(object_points, float).reshape(-1, 3)
     if cfg.voxel_m > 0 and len(Pin) > 1:
-        Pin, _ = voxel_downsample(Pin, cfg.voxel_m)
+        Pin, _ = voxel_mean(Pin, cfg.voxel_m)
         if len(A) > 1:
-            A, _ = voxel_downsample(A, cfg.voxel_m)
+            A, _ = voxel_mean(A, cfg.voxel_m)
     P = to_grasp_frame(T, Pin)
     # only points that can come near the hand matter
     near = (np.abs(P[:, 0]) <= hand.palm_half_x + cfg.max_shift_x_m + 0.01) & (

@@ -360,6 +360,14 @@ def upright_axis_world(
     return z
 
 
+def part_axes_and_extents(part_geometries: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Each part's thinnest PCA axis and its PCA extents (from ``PartGeometry.obb_rotation`` /
+    ``obb_extent``), the inputs :func:`upright_axis_world` takes besides the centres."""
+    axes = {n: np.asarray(g.obb_rotation)[:, 2] for n, g in part_geometries.items() if hasattr(g, "obb_rotation")}
+    extents = {n: np.asarray(g.obb_extent) for n, g in part_geometries.items() if hasattr(g, "obb_extent")}
+    return axes, extents
+
+
 def with_checks_as_names(plan: HandoverPlan, checks: Sequence[ConstraintResult]) -> HandoverPlan:
     """``plan`` whose ``constraints`` field lists the evaluated constraint names (for the JSON output)."""
     return replace(plan, constraints=tuple(c.name for c in checks))

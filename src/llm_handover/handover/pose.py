@@ -125,14 +125,14 @@ def handover_pose(
         from llm_handover.handover.constraints import (
             HandoverContext,
             constrained_handover_pose,
+            part_axes_and_extents,
             upright_axis_world,
         )
 
         centers = {n: np.asarray(getattr(g, "center", g), float) for n, g in part_geometries.items()}
         centers.setdefault(human_part, hc)
-        # thinnest PCA axis of each part (a pan body's normal), when the geometry carries its box
-        axes = {n: np.asarray(g.obb_rotation)[:, 2] for n, g in part_geometries.items() if hasattr(g, "obb_rotation")}
-        extents = {n: np.asarray(g.obb_extent) for n, g in part_geometries.items() if hasattr(g, "obb_extent")}
+        # thinnest PCA axis of each part (a pan body's normal, a mug rim's ring normal) and its extents
+        axes, extents = part_axes_and_extents(part_geometries)
         try:
             ctx = HandoverContext(
                 object_name=object_name, grasp2world=G_pick, part_centers_world=centers, human_part=human_part,
