@@ -714,8 +714,8 @@ def plot_report(rep: dict[str, Any], path: Path) -> Path:
         ax.bar(x + (i - (len(present) - 1) / 2) * w, [100 * (r.get(k) or 0.0) for r in rows], w, label=lab)
     ax.set_xticks(x, labels, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("HSR (%)")
-    ax.set_ylim(0, 105)
-    ax.legend(fontsize=7)
+    ax.set_ylim(0, 118)  # room for the legend above the 100 % bars
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.set_title(f"Simulated handover success rate (mode {rep['mode']})", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
