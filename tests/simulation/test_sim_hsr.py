@@ -106,3 +106,21 @@ def test_bad_settings_are_typed_errors():
         SimulationConfig(time_step=0.5)
     with pytest.raises(ConfigError, match="human_hand_xyz"):
         SimulationConfig(human_hand_xyz=(1.0, 2.0))
+
+
+def test_settings_from_the_command_line_are_typed_and_checked():
+    from llm_handover.errors import ConfigError
+    from llm_handover.simulation import SimulationConfig
+    from llm_handover.simulation.config import overrides_from_strings
+
+    o = overrides_from_strings(["carry_velocity_limited=true", "hold_s=3", "solver_iterations=80",
+                                "human_hand_xyz=0.9,0.1,0.3"])
+    assert o == {"carry_velocity_limited": True, "hold_s": 3.0, "solver_iterations": 80,
+                 "human_hand_xyz": (0.9, 0.1, 0.3)}
+    cfg = SimulationConfig().with_overrides(o)
+    assert cfg.carry_velocity_limited is True and cfg.solver_iterations == 80
+    assert overrides_from_strings(["human_hand_xyz=none"]) == {"human_hand_xyz": None}
+    for bad, says in (("gravity=3", "unknown simulation setting 'gravity'"), ("hold_s=long", "expected a float"),
+                      ("carry_velocity_limited=maybe", "expected a bool"), ("hold_s", "not KEY=VALUE")):
+        with pytest.raises(ConfigError, match=says):
+            overrides_from_strings([bad])

@@ -67,6 +67,13 @@ def test_result_json_has_the_contract_keys(held_result):
     json.dumps(js)
 
 
+def test_slip_is_reported_for_every_phase_of_a_held_object(held_result):
+    phases = held_result.slip_by_phase_m
+    assert list(phases) == ["lift", "carry", "handover", "hold"]
+    assert all(0.0 <= v < 0.03 for v in phases.values()), phases
+    assert set(held_result.to_json()["slip_by_phase_m"]) == set(phases)
+
+
 def test_grasp_on_the_table_is_a_motion_failure():
     from llm_handover.simulation import simulate_handover
 

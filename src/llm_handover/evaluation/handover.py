@@ -736,6 +736,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
     p.add_argument("--pairs", type=str, default=None,
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
+    p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
+                        "repeatable")
 
 
 def select_pairs(spec: str | None) -> list[ObjectTask]:
@@ -759,7 +762,9 @@ def run_cli(args: argparse.Namespace) -> int:
 
     if args.per_task < 1:
         raise InputError(f"--per-task must be >= 1, got {args.per_task}")
-    cfg = SimulationConfig()
+    from llm_handover.simulation.config import overrides_from_strings
+
+    cfg = SimulationConfig().with_overrides(overrides_from_strings(getattr(args, "sim", None) or []))
     if getattr(args, "human_hand", None):
         try:
             xyz = tuple(float(v) for v in args.human_hand.split(","))

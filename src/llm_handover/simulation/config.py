@@ -9,7 +9,7 @@ receiving hand is at ``human_hand_xyz`` when given, else in front of them at the
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -180,6 +180,45 @@ class SimulationConfig:
         if bad:
             raise ConfigError(f"unknown simulation setting(s) {bad}; valid settings: {sorted(valid)}")
         return replace(self, **dict(overrides))
+
+
+def overrides_from_strings(items: Sequence[str]) -> dict[str, Any]:
+    """``["carry_velocity_limited=true", "hold_s=3"]`` -> typed overrides for
+    :meth:`SimulationConfig.with_overrides`, each value parsed as its setting's type (bool, int, float,
+    comma-separated tuple, or ``none``). Raises :class:`ConfigError` for an unknown key or a bad value."""
+    import typing
+
+    hints = typing.get_type_hints(SimulationConfig)
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key, raw = key.strip(), raw.strip()
+        if not sep or not key:
+            raise ConfigError(f"simulation setting {item!r} is not KEY=VALUE")
+        if key not in hints:
+            raise ConfigError(f"unknown simulation setting {key!r}; valid settings: {sorted(hints)}")
+        default = getattr(SimulationConfig(), key)
+        try:
+            if raw.lower() == "none":
+                value: Any = None
+            elif isinstance(default, bool):
+                if raw.lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                    raise ValueError(raw)
+                value = raw.lower() in ("true", "1", "yes", "on")
+            elif isinstance(default, int):
+                value = int(raw)
+            elif isinstance(default, float):
+                value = float(raw)
+            elif isinstance(default, tuple) or "tuple" in str(hints[key]):
+                value = tuple(float(v) for v in raw.split(","))
+            elif isinstance(default, str):
+                value = raw
+            else:
+                raise ConfigError(f"simulation setting {key!r} cannot be set from the command line")
+        except ValueError:
+            raise ConfigError(f"simulation setting {key}={raw!r}: expected a {type(default).__name__}") from None
+        out[key] = value
+    return out
 
 
 def handover_location_for_hand(

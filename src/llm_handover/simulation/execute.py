@@ -176,6 +176,9 @@ class SimulationResult:
     scene_id: str = ""
     #: how far the object turned between its placement and the grasp (settling), degrees
     settle_rotation_deg: float = 0.0
+    #: slip (m) at the end of each phase reached: ``lift``, ``carry``, ``handover`` (after settling at the
+    #: pose) and ``hold`` -- where a dropped object was lost
+    slip_by_phase_m: Mapping[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -188,6 +191,8 @@ class SimulationResult:
             "constraints": [c.to_dict() for c in self.constraints],
             "message": self.message,
         }
+        if self.slip_by_phase_m:
+            out["slip_by_phase_m"] = {k: round(float(v), 4) for k, v in self.slip_by_phase_m.items()}
         if self.frames_path is not None:
             out["frames"] = str(self.frames_path)
         return out
@@ -223,9 +228,15 @@ def part_points_object(
     return np.vstack(chunks)
 
 
-#: Collision boxes (frame link, lo, hi) of the Panda hand and fingers, measured from the URDF meshes.
+#: Bounding boxes (link frame, lo, hi) of the Panda hand and finger meshes: the bound a clearance
+#: measured on them can not exceed by more than the boxes' slack (the tapered finger is 14.4 mm thick
+#: at its tip but 26.4 mm at its root; its bounding box is 26.4 mm thick everywhere).
 _HAND_BOX = (np.array([-0.0316, -0.104, -0.026]), np.array([0.0316, 0.1004, 0.066]))
 _FINGER_BOX = (np.array([-0.0105, 0.0, 0.0]), np.array([0.0105, 0.0264, 0.0538]))
+#: surface samples per mesh for the clearance measurement (mean spacing ~0.5 mm on a finger, ~1.2 mm
+#: on the hand: a measured clearance exceeds the true one by at most about half that)
+_FINGER_SAMPLES = 24000
+_HAND_SAMPLES = 50000
 
 
 def _box_distance(points_local: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -237,9 +248,59 @@ def _box_distance(points_local: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> n
     return outside + inside
 
 
+_HAND_SURFACE: tuple[Any, Any] | None = None
+
+
+def panda_surface_trees() -> tuple[Any, Any]:
+    """KD-trees of surface samples of the Panda hand and finger meshes (``pybullet_data``'s visual
+    meshes, the true shape; the collision meshes are coarser) in their link frames: (hand, finger).
+    The right finger's mesh is the left one turned 180 deg about z. Sampled once per process with a
+    fixed seed."""
+    global _HAND_SURFACE
+    if _HAND_SURFACE is None:
+        import os
+
+        import trimesh
+        from scipy.spatial import cKDTree
+
+        from llm_handover.simulation.world import panda_urdf_path
+
+        root = os.path.join(os.path.dirname(panda_urdf_path()), "meshes", "visual")
+        out = []
+        for name, n in (("hand", _HAND_SAMPLES), ("finger", _FINGER_SAMPLES)):
+            path = os.path.join(root, f"{name}.obj")
+            try:
+                mesh = trimesh.load(path, force="mesh")
+            except Exception as e:  # pragma: no cover - a broken pybullet_data install
+                raise SceneIOError(f"cannot read the Panda {name} mesh {path}: {e}; reinstall pybullet") from None
+            pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+            out.append(cKDTree(np.vstack([np.asarray(pts, float), np.asarray(mesh.vertices, float)])))
+        _HAND_SURFACE = (out[0], out[1])
+    return _HAND_SURFACE
+
+
 def gripper_clearance(points_world: np.ndarray, hand2world: np.ndarray, finger2world: Sequence[np.ndarray],
                       right_flipped: bool = True) -> float:
-    """Smallest distance (m) from points to the Panda hand and finger boxes (negative inside)."""
+    """Smallest distance (m) from points to the surface of the Panda hand and fingers (their meshes at
+    the given link poses): the clearance of the success rule. Unsigned: a point inside the hand counts
+    by its distance to the surface (an object part cannot be inside the hand, it is pushed out)."""
+    P = np.asarray(points_world, float).reshape(-1, 3)
+    if not len(P):
+        return float("inf")
+    hand_tree, finger_tree = panda_surface_trees()
+    d = [hand_tree.query(transform_points(invert_transform(np.asarray(hand2world, float)), P), k=1)[0]]
+    for i, f2w in enumerate(finger2world):
+        local = transform_points(invert_transform(np.asarray(f2w, float)), P)
+        if right_flipped and i == 1:  # the right finger's mesh is rotated 180 deg about z
+            local = local * np.array([-1.0, -1.0, 1.0])
+        d.append(finger_tree.query(local, k=1)[0])
+    return float(np.min(np.concatenate(d)))
+
+
+def gripper_box_clearance(points_world: np.ndarray, hand2world: np.ndarray, finger2world: Sequence[np.ndarray],
+                          right_flipped: bool = True) -> float:
+    """Smallest distance (m) from points to the bounding boxes of the hand and finger meshes (negative
+    inside): a lower bound of :func:`gripper_clearance`, up to 12 mm below it beside the fingertips."""
     d = [_box_distance(transform_points(invert_transform(hand2world), points_world), *_HAND_BOX)]
     for i, f2w in enumerate(finger2world):
         local = transform_points(invert_transform(f2w), points_world)
@@ -251,7 +312,8 @@ def gripper_clearance(points_world: np.ndarray, hand2world: np.ndarray, finger2w
 
 def gripper_clearance_at(points_world: np.ndarray, grasp2world: np.ndarray, width: float) -> float:
     """Clearance (m) of points from the Panda hand and fingers closed to ``width`` at ``grasp2world``
-    (the analytic box model of the hand used by the success rule, without running the simulation)."""
+    (:func:`gripper_clearance`, the success rule's measure, with the links placed kinematically instead
+    of by running the simulation)."""
     G = np.asarray(grasp2world, float)
     hand = G.copy()
     hand[:3, 3] = G[:3, 3] - G[:3, 2] * 0.1028  # the pad midpoint is 0.1028 m along the hand's +z
@@ -599,12 +661,22 @@ def simulate_handover(
         if left == 0 or right == 0:
             return fail(FailureCause.GRASP_SLIP_DROP,
                         f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object")
+        # slip: how far the object point that was between the pads has moved away from them (a
+        # rotation about the grasp point -- the object pivoting in the grip -- is not slip)
+        grasp_point_obj = invert_transform(grip_obj2gripper)[:3, 3]
+
+        def slip() -> float:
+            rel = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
+            return float(np.linalg.norm(rel[:3, :3] @ grasp_point_obj + rel[:3, 3]))
+
+        phase_slip: dict[str, float] = {}
         # lift then carry (joint space, minimum jerk)
         # (the lift time-scaled to the Panda's joint velocity limits; the carry with carry_velocity_limited)
         lift_path = motion["lift"]
         for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
             panda.command_arm(q)
             run(1)
+        phase_slip["lift"] = slip()
         if recorder is not None:
             recorder.capture(c, "lift")
         carry = [motion["q_lift"], motion["q_handover"]]
@@ -615,17 +687,11 @@ def simulate_handover(
             run(1)
             if recorder is not None and i == n_carry // 2:
                 recorder.capture(c, "carry")
+        phase_slip["carry"] = slip()
         run(int(0.15 / dt))  # settle at the handover pose
+        phase_slip["handover"] = slip()
         if recorder is not None:
             recorder.capture(c, "handover")
-
-        # slip: how far the object point that was between the pads has moved away from them (a
-        # rotation about the grasp point -- the object pivoting in the grip -- is not slip)
-        grasp_point_obj = invert_transform(grip_obj2gripper)[:3, 3]
-
-        def slip() -> float:
-            rel = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
-            return float(np.linalg.norm(rel[:3, :3] @ grasp_point_obj + rel[:3, 3]))
 
         held = 0.0
         n_hold = max(1, int(cfg.hold_s / dt))
@@ -640,6 +706,7 @@ def simulate_handover(
             held = min(cfg.hold_s, (i + check_every) * dt)
         if slip() > cfg.slip_max_m and not lost:
             lost = True
+        phase_slip["hold"] = slip()
         if recorder is not None:
             recorder.capture(c, "hold")
         # measurements at the end of the hold
@@ -667,12 +734,17 @@ def simulate_handover(
         )
         ok, cause = judge_handover(m, cfg)
         msg = "" if ok else _explain(cause, m, cfg)
+        if cause is FailureCause.GRASP_SLIP_DROP:
+            lost_in = next((k for k, v in phase_slip.items() if v > cfg.slip_max_m), None)
+            if lost_in is not None:
+                msg += f", lost during the {lost_in}"
         frames = recorder.save(Path(record)) if recorder is not None else None
         return SimulationResult(
             success=ok, failure_cause=None if cause is None else cause.value, held_s=m.held_s,
             clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
             mass_kg=body.mass_kg, message=msg, frames_path=frames, sim_time_s=sim_steps * dt,
             wall_time_s=time.perf_counter() - t_wall, scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
+            slip_by_phase_m=phase_slip,
         )
     finally:
         world.close()
