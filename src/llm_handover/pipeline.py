@@ -108,6 +108,8 @@ class PipelineResult:
             },
             "handover_pose": None if self.handover is None else np.asarray(self.handover.gripper2world).tolist(),
             "handover_constraints": [] if self.handover is None else list(self.handover.constraints),
+            # a mug's up axis from its body's normals, when the handover used it (else from the parts)
+            "container_axis": self.extras.get("container_axis"),
             "part_report": [_step_json(s) for s in self.part_report],
             "human_region": self.extras.get("human_region"),
             "timings_ms": {k: round(v, 2) for k, v in self.timings_ms.items()},
@@ -316,6 +318,7 @@ def run_pipeline(
 
     # --- stage 6: handover pose in the world frame (needs cam2world)
     plan = None
+    container = None
     with timer("handover_pose"):
         if frame.cam2world is not None:
             cam2world = np.asarray(frame.cam2world)
@@ -324,11 +327,13 @@ def run_pipeline(
                 geometries[human_part].center if human_part in geometries
                 else transform_points(cam2world, object_geometry_cam.center[None])[0]
             )
+            container = _container_axis(obj, objseg, part_points_cam, geometries, cam2world)
             plan = handover_pose(
                 grasp_world, human_center_world, grasp_world.center,
                 HandoverConfig(), object_name=obj, part_geometries=geometries, human_part=human_part,
                 robot_part=getattr(sel, "part", "") or "", constraints=config.constraints,
                 reachable=_reachability() if config.check_reachability else None,
+                up_world=None if container is None else container.up_world,
             )
         else:
             log.warning("no cam2world for this frame: the handover pose needs the camera pose; skipped")
@@ -341,6 +346,7 @@ def run_pipeline(
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
                 "clearance_refinement": refined, "hand_clearances": clearances,
+                "container_axis": None if container is None else container.to_dict(),
                 "human_region": None if region is None else region.reason,
                 "objseg": objseg, "part_points_cam": part_points_cam},
     )
@@ -375,6 +381,32 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
                           "clearance_before_m": round(r.clearance_before_m, 4),
                           "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
     return out, moved, clear
+
+
+def _container_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray], geometries: Mapping[str, Any],
+                    cam2world: np.ndarray) -> Any:
+    """A mug's up axis from its body's normals (:func:`llm_handover.handover.constraints.container_axis_world`;
+    the handle's points left out), or None for other classes or a view that is not cylinder-like."""
+    from llm_handover.handover.constraints import CYLINDRICAL_CONTAINERS, container_axis_world
+
+    if obj not in CYLINDRICAL_CONTAINERS or getattr(objseg, "normals_cam", None) is None:
+        return None
+    P, N = np.asarray(objseg.points_cam), np.asarray(objseg.normals_cam)
+    keep = np.ones(len(P), bool)
+    handle = [pts for name, pts in part_points_cam.items() if "handle" in name.split("+") and len(pts)]
+    if handle:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(np.vstack(handle)).query(P, k=1)
+        keep = d > 1e-6
+    rim = geometries.get("rim")
+    body = geometries.get("body")
+    R, t = cam2world[:3, :3], cam2world[:3, 3]
+    return container_axis_world(
+        P[keep] @ R.T + t, N[keep] @ R.T,
+        rim_center_world=None if rim is None or rim.frame != "world" else np.asarray(rim.center),
+        body_center_world=None if body is None or body.frame != "world" else np.asarray(body.center),
+    )
 
 
 _KINEMATICS: Any = None

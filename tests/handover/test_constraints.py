@@ -167,3 +167,78 @@ def test_mug_up_axis_from_the_rim_ring_normal_not_the_biased_centres():
     blob = {"rim": np.array([0.03, 0.03, 0.03]), "body": np.array([0.08, 0.08, 0.05])}
     same = upright_axis_world("mug", centers, {n: x.obb_rotation[:, 2] for n, x in g.items()}, blob)
     assert np.allclose(same, naive)
+
+
+def test_a_lying_mug_is_presented_level_not_just_within_the_limit():
+    # a mug lying with its opening along a direction between the solver's 15 deg roll steps
+    grasp = Grasp(_top_down([0.0, 0.0, 0.04]), width=0.06, frame="world")
+    up = np.array([0.3, -1.0, 0.0]) / np.linalg.norm([0.3, -1.0, 0.0])
+    centers = {"body": np.array([0.0, 0.0, 0.04]), "rim": np.array([0.0, 0.0, 0.04]) + 0.045 * up,
+               "handle": np.array([0.06, 0.018, 0.04])}
+    ctx = HandoverContext("mug", grasp.pose, centers, "handle", LOC, HAND, up_world=up)
+    ch = constrained_handover_pose(grasp, ctx)
+    assert ch.feasible
+    assert angle_between_deg(_apply(ch.plan, ctx, up), [0, 0, 1]) < 3.0
+
+
+def _cylinder_view(axis, open_toward, seen_from, n=6000, seed=0, radius=0.04, height=0.10):
+    """Points and camera-facing normals of an open cup (wall + closed bottom) seen from ``seen_from``:
+    the outer wall facing the camera, the inner wall where the view ray passes through the opening, and
+    the bottom's outside when it faces the camera. Centre at the origin; ``open_toward`` = +1 puts the
+    opening at +axis."""
+    rng = np.random.default_rng(seed)
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    u = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    cam = np.asarray(seen_from, float)
+    top = open_toward * a * height / 2  # centre of the opening
+    P, N = [], []
+    for _ in range(n):
+        phi, t = rng.uniform(0, 2 * np.pi), rng.uniform(-height / 2, height / 2)
+        r_hat = np.cos(phi) * u + np.sin(phi) * v
+        p = t * a + radius * r_hat
+        if r_hat @ (cam - p) > 0:  # outer wall facing the camera
+            P.append(p), N.append(r_hat)
+            continue
+        p_in = p - 0.003 * r_hat
+        d = cam - p_in
+        denom = d @ (open_toward * a)
+        if denom > 1e-9:  # inner wall: seen if the ray to the camera leaves through the opening
+            s = ((top - p_in) @ (open_toward * a)) / denom
+            q = p_in + s * d
+            if s > 0 and np.linalg.norm(q - top) < radius - 0.003:
+                P.append(p_in), N.append(-r_hat)
+    bottom = -open_toward * a
+    if bottom @ (cam - bottom * height / 2) > 0:
+        for _ in range(n // 10):  # about the bottom's share of points in the lying-mug views of the data sets
+            rr, phi = radius * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+            P.append(bottom * height / 2 + rr * (np.cos(phi) * u + np.sin(phi) * v)), N.append(bottom)
+    return np.array(P), np.array(N)
+
+
+@pytest.mark.parametrize("open_toward", [1, -1])
+@pytest.mark.parametrize("seen_from", [(0.3, 0.15, 0.3), (0.0, 0.4, 0.25), (-0.3, -0.2, 0.3)])
+def test_container_axis_of_a_lying_cup_points_to_its_opening(open_toward, seen_from):
+    from llm_handover.handover.constraints import container_axis_world
+
+    axis = np.array([0.0, 1.0, 0.0])
+    P, N = _cylinder_view(axis, open_toward, seen_from)
+    res = container_axis_world(P, N)
+    assert res is not None and res.wall_fraction > 0.6
+    assert angle_between_deg(res.up_world, open_toward * axis) < 3.0, res
+    assert res.sign_cue in ("inner wall", "outside bottom")
+
+
+def test_container_axis_of_a_standing_cup_and_a_non_cylinder():
+    from llm_handover.handover.constraints import container_axis_world
+
+    P, N = _cylinder_view([0.0, 0.0, 1.0], 1, (0.3, 0.1, 0.35))
+    res = container_axis_world(P, N)
+    assert res is not None and angle_between_deg(res.up_world, [0, 0, 1]) < 3.0 and res.sign_cue == "inner wall"
+    # a box's faces are not a cylinder: no axis rather than a wrong one
+    rng = np.random.default_rng(1)
+    faces = np.repeat(np.eye(3), 300, axis=0) * rng.choice([-1.0, 1.0], size=(900, 1))
+    assert container_axis_world(rng.normal(size=(900, 3)) * 0.03, faces) is None
+    with pytest.raises(InputError, match="normals"):
+        container_axis_world(P, N[:-1])

@@ -112,8 +112,9 @@ def test_gt_grasp_on_a_complete_surface_lies_off_the_human_part(pan_case):
 
 @pytest.mark.parametrize("rolling", [True, False])
 def test_heavy_pan_held_at_its_rim_stays_upright_only_with_pad_tilt_resistance(pan_case, rolling):
-    """A 0.7 kg pan pinched at its rim: the pads' area contact (rolling friction) keeps it within the
-    15 deg upright limit; point contacts alone let it pivot (the previous 25-50 deg droop)."""
+    """A 0.7 kg pan pinched at its rim, presented level: the pads' area contact (rolling friction) keeps
+    it level (0.7 deg); point contacts alone let it pivot about 10 deg in the grip (25-50 deg before the
+    solver levelled containers exactly)."""
     from llm_handover.simulation import SimulationConfig, simulate_handover
 
     obj, g, plan, checks = pan_case
@@ -123,9 +124,9 @@ def test_heavy_pan_held_at_its_rim_stays_upright_only_with_pad_tilt_resistance(p
     tilt = next(c.value_deg for c in r.constraints if c.name == "upright")
     if rolling:
         assert r.success, r.message
-        assert tilt < 15.0
+        assert tilt < 3.0
     else:
-        assert tilt > 15.0
+        assert tilt > 8.0
 
 
 def test_settled_object_is_where_the_hull_body_rests():

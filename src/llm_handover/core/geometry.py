@@ -161,3 +161,22 @@ def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = No
         first[inv[::-1]] = np.arange(len(points))[::-1]
         nrm[bad] = normals[first[bad]]
     return out, nrm
+
+
+def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The axis of a cylinder-like surface from its normals, which are perpendicular to it: the
+    eigenvector of the normals' scatter matrix with the smallest eigenvalue (a classic estimate that
+    needs only part of the surface seen). Returns (unit axis, wall fraction, eigenvalue ratio): the share
+    of normals within ~11 deg of perpendicular to the axis (a single view of a mug body gives 0.7-0.95; a
+    view dominated by flat end faces much less), and the smallest over the middle eigenvalue (near 0 for
+    a cylinder, 1 when no direction is singled out, e.g. a box's faces). The axis sign is arbitrary."""
+    N = np.asarray(normals, float).reshape(-1, 3)
+    if len(N) < 3:
+        raise InputError(f"need at least 3 normals to estimate a cylinder axis, got {len(N)}")
+    n = np.linalg.norm(N, axis=1)
+    N = N[n > 1e-9] / n[n > 1e-9, None]
+    if len(N) < 3:
+        raise InputError("the normals are all zero; estimate normals before the cylinder axis")
+    vals, vecs = np.linalg.eigh(N.T @ N / len(N))
+    axis = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+    return axis, float(np.mean(np.abs(N @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12))

@@ -283,7 +283,8 @@ class Record:
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
-              cls: str, constraints_on: bool, cfg: Any, kin: Any, geometries: dict | None = None) -> Any:
+              cls: str, constraints_on: bool, cfg: Any, kin: Any, geometries: dict | None = None,
+              up_world: Any = None) -> Any:
     from llm_handover.handover.constraints import (
         DEFAULT_CONSTRAINTS,
         HandoverContext,
@@ -294,8 +295,10 @@ def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human:
 
     axes, extents = part_axes_and_extents(
         {n: g for n, g in (geometries or {}).items() if getattr(g, "frame", "world") == "world"})
-    up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls) if sim_obj is not None else \
-        upright_axis_world(cls, part_centers_world, axes or None, extents or None)
+    if sim_obj is not None:  # ground truth
+        up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls)
+    elif up_world is None:  # as the pipeline estimates it (a mug's body normals come in as up_world)
+        up_world = upright_axis_world(cls, part_centers_world, axes or None, extents or None)
     ctx = HandoverContext(
         object_name=cls, grasp2world=np.asarray(grasp_world.pose), part_centers_world=part_centers_world,
         human_part=human, location_world=cfg.handover_location(), receive_world=cfg.receive_point(),
@@ -439,8 +442,10 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
                                  + f" (perceived parts: {sorted(r.geometries)})")
+        container = r.extras.get("container_axis")
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
-                       constraints_on, cfg, kin, geometries=r.geometries)
+                       constraints_on, cfg, kin, geometries=r.geometries,
+                       up_world=None if not container else np.asarray(container["up_world"], float))
         res = simulate_handover(
             sim_obj, grasp_world, ch.plan, judged, config=cfg, robot_part=gt_robot,
             record=None if record_dir is None else record_dir / f"{case.scene_id}_{pair.task.replace(' ', '_')}",

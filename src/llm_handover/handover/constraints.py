@@ -42,6 +42,8 @@ log = logging.getLogger(__name__)
 #: Classes whose contents spill: presented upright. Sealed containers (bottle, spraying bottle) are not
 #: listed -- a capped bottle may be presented lying, and its body below the neck could not face the human.
 CONTAINER_CLASSES: tuple[str, ...] = ("mug", "pan")
+#: Containers whose body is a cylinder with one open end (their up axis can come from the body's normals).
+CYLINDRICAL_CONTAINERS: tuple[str, ...] = ("mug",)
 #: Sharp or pinching parts per class.
 SHARP_PARTS: dict[str, tuple[str, ...]] = {
     "knife": ("blade",),
@@ -242,7 +244,17 @@ def candidate_rotations(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24)
         for tilt in (np.radians(10.0), -np.radians(10.0)):
             horiz = Rz @ np.cross(z, a if np.linalg.norm(np.cross(z, a)) > 1e-6 else [1.0, 0, 0])
             out.append(matrix_from_axis_angle(horiz, tilt) @ Rz)
+    if ctx.object_name in CONTAINER_CLASSES:
+        # each orientation also levelled exactly: the smallest extra rotation that brings the container's
+        # up axis to world +z (the rolls above come in 15 deg steps, so the best is up to 7.5 deg off)
+        z = np.array([0.0, 0.0, 1.0])
+        out += [rotation_between(D @ ctx.up_world, z) @ D for D in list(out)]
     return out
+
+
+#: weight of a container's tilt (per its 15 deg limit) among the solver's soft preferences, against
+#: facing / 45 deg and the wrist direction / 90 deg
+UPRIGHT_SOFT_WEIGHT = 1.0
 
 
 def _score(ctx: HandoverContext, constraints: Sequence[Any], D: np.ndarray, R_pick: np.ndarray
@@ -256,12 +268,15 @@ def _score(ctx: HandoverContext, constraints: Sequence[Any], D: np.ndarray, R_pi
             results.append(r)
             if not r.satisfied:
                 violated += 10.0 ** c.priority
-    # soft preferences: small facing angle; the wrist (gripper -z) pointing back toward the robot base
+    # soft preferences: small facing angle; the wrist (gripper -z) pointing back toward the robot base;
+    # a container as level as possible (the estimated up axis is a few degrees off and the object can
+    # pivot in the grip, so a plan at the 15 deg limit arrives beyond it)
     facing = angle_between_deg(D @ (ctx.human_center() - ctx.grasp_center), ctx.to_human)
     R = D @ R_pick
     to_base = ctx.robot_base_world + np.array([0.0, 0.0, 0.35]) - ctx.location_world
     wrist = angle_between_deg(-R[:, 2], to_base)
-    return (violated, facing / 45.0 + wrist / 90.0), results
+    tilt = UPRIGHT_SOFT_WEIGHT * sum(r.value_deg / max(r.limit_deg, 1e-6) for r in results if r.name == "upright")
+    return (violated, facing / 45.0 + wrist / 90.0 + tilt), results
 
 
 def constrained_handover_pose(
@@ -358,6 +373,79 @@ def upright_axis_world(
         ref = (c["handle"] - c["body"]) if "handle" in c and "body" in c else z
         return n if float(n @ ref) >= 0 else -n
     return z
+
+
+#: a body view whose normals are less cylinder-like than this is not used for the up axis: the share
+#: of normals perpendicular to the axis, and the largest ratio of the two smallest eigenvalues of
+#: their scatter (0 for a cylinder, 1 for a box's faces; single views of the mugs here: 0.01-0.74)
+MIN_WALL_FRACTION = 0.6
+MAX_EIGEN_RATIO = 0.8
+
+
+@dataclass(frozen=True)
+class ContainerAxis:
+    """A mug's up axis (toward its opening) from its body's surface normals, and how it was signed."""
+
+    up_world: np.ndarray
+    wall_fraction: float
+    sign_cue: str  # "inner wall", "outside bottom", "rim", or "none" (sign unknown: toward world +z)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"up_world": [round(float(v), 4) for v in self.up_world], "wall_fraction": round(self.wall_fraction, 3),
+                "sign_cue": self.sign_cue}
+
+
+def container_axis_world(
+    points_world: np.ndarray,
+    normals_world: np.ndarray,
+    rim_center_world: np.ndarray | None = None,
+    body_center_world: np.ndarray | None = None,
+    min_wall_fraction: float = MIN_WALL_FRACTION,
+) -> ContainerAxis | None:
+    """The up axis of an open cylindrical container (a mug's body, handle points excluded) from one view.
+
+    The axis is :func:`~llm_handover.core.geometry.cylinder_axis_from_normals`; None when the view is
+    not cylinder-like enough (wall fraction below ``min_wall_fraction`` or eigenvalue ratio above
+    ``MAX_EIGEN_RATIO``). Unlike the rim-ring normal of
+    :func:`upright_axis_world` it does not need the rim segmented, which fails for most lying mugs. The
+    sign (toward the opening), from the first cue present:
+
+    1. **inner wall**: points whose normal (oriented toward the camera) points toward the axis are the
+       inside seen through the opening, so they lie toward the open end;
+    2. **outside bottom**: with no inside in view, the flat faces across the axis are the closed bottom,
+       whose outward normal points away from the opening;
+    3. **rim**: the perceived rim's centre lies toward the opening from the body's;
+    4. none: the sign that points up (a standing container).
+    """
+    from llm_handover.core.geometry import cylinder_axis_from_normals
+
+    P = np.asarray(points_world, float).reshape(-1, 3)
+    N = np.asarray(normals_world, float).reshape(-1, 3)
+    if len(P) != len(N):
+        raise InputError(f"{len(P)} points but {len(N)} normals; give one normal per point")
+    if len(P) < 50:
+        return None
+    N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
+    a, wall, ratio = cylinder_axis_from_normals(N)
+    if wall < min_wall_fraction or ratio > MAX_EIGEN_RATIO:
+        return None
+    c = P.mean(axis=0)
+    t = (P - c) @ a
+    na = N @ a
+    radial = (P - c) - np.outer(t, a)
+    rn = np.linalg.norm(radial, axis=1)
+    inner = ((N * radial).sum(axis=1) < -0.5 * rn) & (np.abs(na) < 0.5) & (rn > 0.01)
+    disc = np.abs(na) > 0.85
+    if inner.sum() >= 30 and np.median(t[inner]) != 0:
+        sign, cue = float(np.sign(np.median(t[inner]))), "inner wall"
+    elif disc.sum() >= 10 and np.mean(na[disc]) != 0:
+        sign, cue = -float(np.sign(np.mean(na[disc]))), "outside bottom"
+    elif rim_center_world is not None and body_center_world is not None and \
+            abs(float((np.asarray(rim_center_world) - np.asarray(body_center_world)) @ a)) > 1e-4:
+        sign, cue = float(np.sign((np.asarray(rim_center_world) - np.asarray(body_center_world)) @ a)), "rim"
+    else:
+        sign, cue = (1.0 if a[2] >= 0 else -1.0), "none"
+    return ContainerAxis(a * sign, wall, cue)
 
 
 def part_axes_and_extents(part_geometries: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:

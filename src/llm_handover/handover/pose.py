@@ -102,6 +102,7 @@ def handover_pose(
     constraints: bool = False,
     reachable: Callable[[np.ndarray], bool] | None = None,
     object2world: np.ndarray | None = None,
+    up_world: np.ndarray | None = None,
 ) -> HandoverPlan:
     """The handover pose for a world-frame grasp.
 
@@ -109,7 +110,8 @@ def handover_pose(
     the robot grasp point (usually ``grasp_world.center``). ``object2world``: the object's pose at pick
     time, to report where it ends up. ``constraints=True`` (with ``part_geometries`` and ``human_part``)
     uses the task-aware search of :mod:`.constraints`; ``reachable(gripper2world) -> bool`` filters
-    orientations there.
+    orientations there. ``up_world``: the object's up axis when known from elsewhere (a mug's body normals,
+    :func:`.constraints.container_axis_world`); else :func:`.constraints.upright_axis_world` from the parts.
     """
     if not isinstance(grasp_world, Grasp):
         raise InputError(f"grasp_world must be a Grasp, got {type(grasp_world).__name__}")
@@ -138,7 +140,8 @@ def handover_pose(
                 object_name=object_name, grasp2world=G_pick, part_centers_world=centers, human_part=human_part,
                 location_world=p_h, receive_world=np.asarray(config.human_position),
                 robot_base_world=config.robot_base2world[:3, 3],
-                up_world=upright_axis_world(object_name, centers, axes or None, extents or None),
+                up_world=(_vec3(up_world, "up_world") if up_world is not None
+                          else upright_axis_world(object_name, centers, axes or None, extents or None)),
             )
             res = constrained_handover_pose(grasp_world, ctx, reachable=reachable, robot_part=robot_part)
             plan = res.plan
