@@ -55,3 +55,20 @@ def test_symmetric_lever_is_ambiguous():
     out, dec = human_region({"base": base, "upper arm": arm}, "upper arm", UP)
     assert not dec.applied and "neither end" in dec.reason
     assert len(out["upper arm"]) == 1500
+
+
+def test_the_end_the_part_below_sticks_out_of_is_the_free_end_even_when_the_nose_dips():
+    # the base (anvil) sticks out 2 cm in front of the arm; the arm's nose dips toward it, so the front
+    # gap is the smaller one and the gap cue alone would call the front the joint
+    rng = np.random.default_rng(3)
+    for front_high in (True, False):
+        base = _box(rng, [0.0, -0.018, 0.0], [0.15, 0.018, 0.01], 900)
+        arm = _box(rng, [0.0, -0.02, 0.03], [0.13, 0.02, 0.037], 1500)
+        nose = arm[:, 0] > 0.10
+        arm[nose, 2] -= 0.012 * (arm[nose, 0] - 0.10) / 0.03
+        if not front_high:
+            base[:, 0], arm[:, 0] = 0.15 - base[:, 0], 0.15 - arm[:, 0]
+        out, dec = human_region({"base": base, "upper arm": arm}, "upper arm", UP)
+        assert dec.applied and "sticks out" in dec.reason, dec.reason
+        free, rest = out["upper arm"], out["upper arm (rest)"]
+        assert (free[:, 0].mean() > rest[:, 0].mean()) == front_high

@@ -421,6 +421,11 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     P, _, L, names = _sample_parts_world(sim_obj, n_per_part=300, seed=seed)
     tree = cKDTree(P)
     judged, extra = _region_kwargs(sim_obj, pair.object, gt_human)
+    region_world = next(iter(extra["part_points_world"].values())) if extra else None
+    rest_world = None
+    if region_world is not None and gt_human in names:
+        H = P[L == names.index(gt_human)]
+        rest_world = H[cKDTree(region_world).query(H)[0] > 0.004]
     # the handover stage's inputs as the pipeline has them (perceived world-frame part centres; a human
     # part that was not segmented falls back to the object centre, as in the pipeline), plus reachability
     centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
@@ -434,7 +439,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         """(simulation result or None, upstream cause, detail) of executing one chosen grasp."""
         grasp_world = grasp_cam.transformed(cam2world, "world")
         _, idx = tree.query(grasp_world.center)
-        if names[L[idx]] in gt_human.split("+"):
+        on_human = names[L[idx]] in gt_human.split("+")
+        if on_human and rest_world is not None and len(rest_world):
+            # a region rule: the rest of the lever counts as another part (as in GT mode and the grasp metric)
+            d_region = float(np.min(np.linalg.norm(region_world - grasp_world.center, axis=1)))
+            on_human = d_region <= float(np.min(np.linalg.norm(rest_world - grasp_world.center, axis=1)))
+        if on_human:
             # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
             # segmentation put another part where the human part is
             cause = on_true_human_part_cause(grasp_cam.center, r.extras.get("part_points_cam") or {}, human)
