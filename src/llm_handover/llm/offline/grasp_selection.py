@@ -38,8 +38,11 @@ MIN_CLEARANCE_M = 0.005
 #: when the query gives each candidate's measured hand clearance: the handover rule's 2 cm
 MIN_HAND_CLEARANCE_M = 0.02
 SAFE_DISTANCE_M = 0.06
+#: hand clearance beyond which more does not count (a camera's part boundary is uncertain by 1-3 cm: a
+#: plier's perceived jaws reach 2-3 cm into its handles when its pivot is not seen)
+SAFE_CLEARANCE_M = 0.05
 #: how the offline solver trades its cues off (see ``solve``)
-WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.15, "score": 0.35, "side": 0.15, "robot_part": 0.1,
+WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.3, "score": 0.35, "side": 0.15, "robot_part": 0.1,
            "torque": 0.4}
 
 
@@ -128,7 +131,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
         c_h = float(np.linalg.norm(np.asarray(cands[k].position, float) - hc)) / max(L, 1e-3)
         u = (WEIGHTS["distance"] * min(d_h, SAFE_DISTANCE_M) / SAFE_DISTANCE_M
              + WEIGHTS["centre"] * min(c_h, 1.0)
-             + WEIGHTS["clearance"] * min(max(cl, 0.0), 0.03) / 0.03
+             + WEIGHTS["clearance"] * min(max(cl, 0.0), SAFE_CLEARANCE_M) / SAFE_CLEARANCE_M
              + WEIGHTS["score"] * s_norm[k] - WEIGHTS["side"] * side
              # the object's weight twists a grasp far from its centre (centroid ~ centre of mass)
              - WEIGHTS["torque"] * min(float(np.linalg.norm(np.asarray(cands[k].position, float) - oc)) / max(L, 1e-3), 1.0))
