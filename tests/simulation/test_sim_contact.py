@@ -110,23 +110,23 @@ def test_gt_grasp_on_a_complete_surface_lies_off_the_human_part(pan_case):
     assert gripper_clearance_at(handle_world, g.pose, g.width) >= 0.025
 
 
-@pytest.mark.parametrize("rolling", [True, False])
-def test_heavy_pan_held_at_its_rim_stays_upright_only_with_pad_tilt_resistance(pan_case, rolling):
+def test_heavy_pan_held_at_its_rim_stays_upright_only_with_pad_tilt_resistance(pan_case):
     """A 0.7 kg pan pinched at its rim, presented level: the pads' area contact (rolling friction) keeps
-    it level (0.7 deg); point contacts alone let it pivot about 10 deg in the grip (25-50 deg before the
-    solver levelled containers exactly)."""
+    it within the 15 deg limit (5 deg after the velocity-limited carry); point contacts alone let it pivot
+    about 7 deg further in the grip (25-50 deg before the solver levelled containers exactly)."""
     from llm_handover.simulation import SimulationConfig, simulate_handover
 
     obj, g, plan, checks = pan_case
-    cfg = SimulationConfig() if rolling else SimulationConfig(finger_rolling_friction=0.0)
-    r = simulate_handover(obj, g, plan, "handle", config=cfg, robot_part="body", **checks)
-    assert r.mass_kg > 0.5
-    tilt = next(c.value_deg for c in r.constraints if c.name == "upright")
-    if rolling:
-        assert r.success, r.message
-        assert tilt < 3.0
-    else:
-        assert tilt > 8.0
+    tilts = {}
+    for rolling in (True, False):
+        cfg = SimulationConfig() if rolling else SimulationConfig(finger_rolling_friction=0.0)
+        r = simulate_handover(obj, g, plan, "handle", config=cfg, robot_part="body", **checks)
+        assert r.mass_kg > 0.5
+        tilts[rolling] = next(c.value_deg for c in r.constraints if c.name == "upright")
+        if rolling:
+            assert r.success, r.message
+    assert tilts[True] < 10.0
+    assert tilts[False] > tilts[True] + 4.0, tilts
 
 
 def test_settled_object_is_where_the_hull_body_rests():

@@ -82,12 +82,12 @@ class SimulationConfig:
     close_s: float = 0.5
     lift_s: float = 0.6
     carry_s: float = 1.2
-    # time-scale the carry (not only the lift) to the Panda's rated joint velocities: physically right
-    # (a 1.2 s carry turns the wrist at up to 8 rad/s, the Panda's limit is 2.61), but off by default:
-    # the slower re-orientation lets a mug held by its rim pivot 5-10 deg in the grip in this contact
-    # model (GT mug_00_p1: 3.7 -> 9.9 deg at 50 solver iterations, 15.2 deg converged), which fails
-    # upright plans made with 1 deg of margin (docs/simulation.md, "the lift")
-    carry_velocity_limited: bool = False
+    # time-scale the carry (not only the lift) to the Panda's rated joint velocities: a 1.2 s carry turns
+    # the wrist at up to 8 rad/s, the Panda's limit is 2.61. On by default since session 3: it had been off
+    # because the slower re-orientation let a mug held by its rim pivot past upright plans made with 1 deg
+    # of margin; the solver now levels containers exactly, and on the 300 pipeline and GT handovers of the
+    # test and dev sets the HSR is the same either way (docs/simulation.md, "the lift")
+    carry_velocity_limited: bool = True
     hold_s: float = 2.0
     # keep the object fixed where it was placed until the fingers have closed (no settling), for a pose
     # the simulated hull body does not rest in. Off by default: measured in pipeline mode it removed the
