@@ -319,6 +319,7 @@ def run_pipeline(
     # --- stage 6: handover pose in the world frame (needs cam2world)
     plan = None
     container = None
+    up_world = None
     with timer("handover_pose"):
         if frame.cam2world is not None:
             cam2world = np.asarray(frame.cam2world)
@@ -328,12 +329,13 @@ def run_pipeline(
                 else transform_points(cam2world, object_geometry_cam.center[None])[0]
             )
             container = _container_axis(obj, objseg, part_points_cam, geometries, cam2world)
+            up_world = _up_axis_world(obj, container, geometries)
             plan = handover_pose(
                 grasp_world, human_center_world, grasp_world.center,
                 HandoverConfig(), object_name=obj, part_geometries=geometries, human_part=human_part,
                 robot_part=getattr(sel, "part", "") or "", constraints=config.constraints,
                 reachable=_reachability() if config.check_reachability else None,
-                up_world=None if container is None else container.up_world,
+                up_world=up_world,
             )
         else:
             log.warning("no cam2world for this frame: the handover pose needs the camera pose; skipped")
@@ -347,6 +349,7 @@ def run_pipeline(
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
                 "clearance_refinement": refined, "hand_clearances": clearances,
                 "container_axis": None if container is None else container.to_dict(),
+                "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
                 "objseg": objseg, "part_points_cam": part_points_cam},
     )
@@ -407,6 +410,21 @@ def _container_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndar
         rim_center_world=None if rim is None or rim.frame != "world" else np.asarray(rim.center),
         body_center_world=None if body is None or body.frame != "world" else np.asarray(body.center),
     )
+
+
+def _up_axis_world(obj: str, container: Any, geometries: Mapping[str, Any]) -> np.ndarray | None:
+    """The up axis a container is planned with (world frame, at pick time): from its body's normals when
+    :func:`_container_axis` found it, else from its parts (:func:`~llm_handover.handover.constraints.upright_axis_world`);
+    None for classes that are not containers."""
+    from llm_handover.handover.constraints import CONTAINER_CLASSES, part_axes_and_extents, upright_axis_world
+
+    if obj not in CONTAINER_CLASSES:
+        return None
+    if container is not None:
+        return np.asarray(container.up_world, float)
+    world = {n: g for n, g in geometries.items() if n != "object" and getattr(g, "frame", "world") == "world"}
+    axes, extents = part_axes_and_extents(world)
+    return upright_axis_world(obj, {n: np.asarray(g.center) for n, g in world.items()}, axes or None, extents or None)
 
 
 _KINEMATICS: Any = None

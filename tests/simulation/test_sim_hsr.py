@@ -124,3 +124,22 @@ def test_settings_from_the_command_line_are_typed_and_checked():
                       ("carry_velocity_limited=maybe", "expected a bool"), ("hold_s", "not KEY=VALUE")):
         with pytest.raises(ConfigError, match=says):
             overrides_from_strings([bad])
+
+
+def test_generated_scenes_know_their_up_axis_and_other_sources_do_not(tmp_path):
+    import json
+
+    import trimesh
+
+    from llm_handover.datasets import make_scene
+    from llm_handover.simulation import as_sim_object
+
+    assert np.allclose(as_sim_object(make_scene("mug", instance=0, pose=1, seed=0)).up_object, [0, 0, 1])
+    (tmp_path / "meshes").mkdir()
+    trimesh.creation.box([0.05, 0.05, 0.05]).export(tmp_path / "meshes" / "body.ply")
+    meta = {"id": "scan", "object": "mug", "object2world": np.eye(4).tolist()}
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    assert as_sim_object(tmp_path).up_object is None  # a scan: judged against the perceived up axis
+    meta["generator"] = "llm_handover.datasets v1"
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    assert np.allclose(as_sim_object(tmp_path).up_object, [0, 0, 1])

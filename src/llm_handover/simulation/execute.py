@@ -50,6 +50,9 @@ class SimObject:
     intrinsics: Any = None
     scene_id: str = "scene"
     com_object: np.ndarray | None = None
+    #: the object's up axis in its own frame when known: +z for scenes of this project's generator
+    #: (its canonical pose stands a container upright); None for other sources
+    up_object: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not self.part_meshes:
@@ -96,6 +99,7 @@ def as_sim_object(scene_or_generated: Any) -> SimObject:
             intrinsics=None if frame is None else frame.intrinsics,
             scene_id=str(meta.get("id") or getattr(sc, "name", "scene")),
             com_object=com,
+            up_object=np.array([0.0, 0.0, 1.0]),  # a generated scene: the canonical pose is upright
         )
     path = getattr(scene_or_generated, "path", None) if not isinstance(scene_or_generated, (str, Path)) else scene_or_generated
     if path is None:
@@ -133,7 +137,12 @@ def as_sim_object(scene_or_generated: Any) -> SimObject:
         cam2world=cam2world,
         intrinsics=intr,
         scene_id=str(meta.get("id") or d.name),
+        up_object=np.array([0.0, 0.0, 1.0]) if str(meta.get("generator", "")).startswith(GENERATOR_PREFIX) else None,
     )
+
+
+#: ``meta.json["generator"]`` of this project's dataset scenes (object frame: the canonical upright pose)
+GENERATOR_PREFIX = "llm_handover.datasets"
 
 
 def settled_object(scene_or_generated: Any, config: SimulationConfig | None = None) -> SimObject:
