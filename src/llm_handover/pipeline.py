@@ -405,10 +405,20 @@ def _container_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndar
     rim = geometries.get("rim")
     body = geometries.get("body")
     R, t = cam2world[:3, :3], cam2world[:3, 3]
+    # for normals too noisy to give an axis (real depth): the parts' axis, snapped to the table normal
+    # when within 30 deg of it (a container on a table stands, is upside down or lies)
+    hint = _parts_up_axis(obj, geometries)
+    table = getattr(objseg, "table", None)
+    if table is not None:
+        n = R @ np.asarray(table.normal, float)
+        n /= np.linalg.norm(n)
+        if abs(float(n @ hint)) >= np.cos(np.radians(30.0)):
+            hint = n
     return container_axis_world(
         P[keep] @ R.T + t, N[keep] @ R.T,
         rim_center_world=None if rim is None or rim.frame != "world" else np.asarray(rim.center),
         body_center_world=None if body is None or body.frame != "world" else np.asarray(body.center),
+        axis_hint_world=hint,
     )
 
 
@@ -416,12 +426,19 @@ def _up_axis_world(obj: str, container: Any, geometries: Mapping[str, Any]) -> n
     """The up axis a container is planned with (world frame, at pick time): from its body's normals when
     :func:`_container_axis` found it, else from its parts (:func:`~llm_handover.handover.constraints.upright_axis_world`);
     None for classes that are not containers."""
-    from llm_handover.handover.constraints import CONTAINER_CLASSES, part_axes_and_extents, upright_axis_world
+    from llm_handover.handover.constraints import CONTAINER_CLASSES
 
     if obj not in CONTAINER_CLASSES:
         return None
     if container is not None:
         return np.asarray(container.up_world, float)
+    return _parts_up_axis(obj, geometries)
+
+
+def _parts_up_axis(obj: str, geometries: Mapping[str, Any]) -> np.ndarray:
+    """:func:`~llm_handover.handover.constraints.upright_axis_world` from the world-frame part geometries."""
+    from llm_handover.handover.constraints import part_axes_and_extents, upright_axis_world
+
     world = {n: g for n, g in geometries.items() if n != "object" and getattr(g, "frame", "world") == "world"}
     axes, extents = part_axes_and_extents(world)
     return upright_axis_world(obj, {n: np.asarray(g.center) for n, g in world.items()}, axes or None, extents or None)

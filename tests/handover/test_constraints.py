@@ -242,3 +242,19 @@ def test_container_axis_of_a_standing_cup_and_a_non_cylinder():
     assert container_axis_world(rng.normal(size=(900, 3)) * 0.03, faces) is None
     with pytest.raises(InputError, match="normals"):
         container_axis_world(P, N[:-1])
+
+
+def test_noisy_normals_fall_back_to_a_hinted_axis_signed_by_the_inner_wall():
+    from llm_handover.handover.constraints import container_axis_world
+
+    # a standing cup seen from above with normals as noisy as real depth: no axis from the normals, the
+    # table normal as the hint, the inside seen through the opening gives the sign -- also for a hint
+    # pointing down (a rim mislabelled below the body, as on a real capture)
+    P, N = _cylinder_view([0.0, 0.0, 1.0], 1, (0.05, 0.05, 0.45))
+    rng = np.random.default_rng(4)
+    noisy = N + rng.normal(scale=0.9, size=N.shape)
+    assert container_axis_world(P, noisy) is None
+    for hint in ([0.0, 0.0, 1.0], [0.0, 0.0, -1.0]):
+        res = container_axis_world(P, noisy, axis_hint_world=np.array(hint))
+        assert res is not None and res.sign_cue == "inner wall (hinted axis)"
+        assert angle_between_deg(res.up_world, [0, 0, 1]) < 1e-6

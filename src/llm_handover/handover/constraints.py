@@ -401,6 +401,7 @@ def container_axis_world(
     rim_center_world: np.ndarray | None = None,
     body_center_world: np.ndarray | None = None,
     min_wall_fraction: float = MIN_WALL_FRACTION,
+    axis_hint_world: np.ndarray | None = None,
 ) -> ContainerAxis | None:
     """The up axis of an open cylindrical container (a mug's body, handle points excluded) from one view.
 
@@ -416,6 +417,10 @@ def container_axis_world(
        whose outward normal points away from the opening;
     3. **rim**: the perceived rim's centre lies toward the opening from the body's;
     4. none: the sign that points up (a standing container).
+
+    ``axis_hint_world``: an axis from elsewhere (e.g. the table normal for a container standing on it)
+    for views whose normals are too noisy to give one (real depth): then only the inner-wall cue may
+    sign it (sign cue ``"inner wall (hinted axis)"``), else None.
     """
     from llm_handover.core.geometry import cylinder_axis_from_normals
 
@@ -427,8 +432,12 @@ def container_axis_world(
         return None
     N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
     a, wall, ratio = cylinder_axis_from_normals(N)
-    if wall < min_wall_fraction or ratio > MAX_EIGEN_RATIO:
-        return None
+    hinted = wall < min_wall_fraction or ratio > MAX_EIGEN_RATIO
+    if hinted:
+        if axis_hint_world is None or np.linalg.norm(axis_hint_world) < 1e-9:
+            return None
+        a = np.asarray(axis_hint_world, float) / np.linalg.norm(axis_hint_world)
+        wall = float(np.mean(np.abs(N @ a) < 0.2))
     c = P.mean(axis=0)
     t = (P - c) @ a
     na = N @ a
@@ -436,6 +445,10 @@ def container_axis_world(
     rn = np.linalg.norm(radial, axis=1)
     inner = ((N * radial).sum(axis=1) < -0.5 * rn) & (np.abs(na) < 0.5) & (rn > 0.01)
     disc = np.abs(na) > 0.85
+    if hinted:
+        if inner.sum() < 30 or np.median(t[inner]) == 0:
+            return None
+        return ContainerAxis(a * float(np.sign(np.median(t[inner]))), wall, "inner wall (hinted axis)")
     if inner.sum() >= 30 and np.median(t[inner]) != 0:
         sign, cue = float(np.sign(np.median(t[inner]))), "inner wall"
     elif disc.sum() >= 10 and np.mean(na[disc]) != 0:
