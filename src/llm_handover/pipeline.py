@@ -328,8 +328,7 @@ def run_pipeline(
                 geometries[human_part].center if human_part in geometries
                 else transform_points(cam2world, object_geometry_cam.center[None])[0]
             )
-            container = _container_axis(obj, objseg, part_points_cam, geometries, cam2world)
-            up_world = _up_axis_world(obj, container, geometries)
+            container, up_world = _perceived_up_axis(obj, objseg, part_points_cam, geometries, cam2world)
             plan = handover_pose(
                 grasp_world, human_center_world, grasp_world.center,
                 HandoverConfig(), object_name=obj, part_geometries=geometries, human_part=human_part,
@@ -386,62 +385,24 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
     return out, moved, clear
 
 
-def _container_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray], geometries: Mapping[str, Any],
-                    cam2world: np.ndarray) -> Any:
-    """A mug's up axis from its body's normals (:func:`llm_handover.handover.constraints.container_axis_world`;
-    the handle's points left out), or None for other classes or a view that is not cylinder-like."""
-    from llm_handover.handover.constraints import CYLINDRICAL_CONTAINERS, container_axis_world
-
-    if obj not in CYLINDRICAL_CONTAINERS or getattr(objseg, "normals_cam", None) is None:
-        return None
-    P, N = np.asarray(objseg.points_cam), np.asarray(objseg.normals_cam)
-    keep = np.ones(len(P), bool)
-    handle = [pts for name, pts in part_points_cam.items() if "handle" in name.split("+") and len(pts)]
-    if handle:
-        from scipy.spatial import cKDTree
-
-        d, _ = cKDTree(np.vstack(handle)).query(P, k=1)
-        keep = d > 1e-6
-    rim = geometries.get("rim")
-    body = geometries.get("body")
-    R, t = cam2world[:3, :3], cam2world[:3, 3]
-    # for normals too noisy to give an axis (real depth): the parts' axis, snapped to the table normal
-    # when within 30 deg of it (a container on a table stands, is upside down or lies)
-    hint = _parts_up_axis(obj, geometries)
-    table = getattr(objseg, "table", None)
-    if table is not None:
-        n = R @ np.asarray(table.normal, float)
-        n /= np.linalg.norm(n)
-        if abs(float(n @ hint)) >= np.cos(np.radians(30.0)):
-            hint = n
-    return container_axis_world(
-        P[keep] @ R.T + t, N[keep] @ R.T,
-        rim_center_world=None if rim is None or rim.frame != "world" else np.asarray(rim.center),
-        body_center_world=None if body is None or body.frame != "world" else np.asarray(body.center),
-        axis_hint_world=hint,
-    )
-
-
-def _up_axis_world(obj: str, container: Any, geometries: Mapping[str, Any]) -> np.ndarray | None:
-    """The up axis a container is planned with (world frame, at pick time): from its body's normals when
-    :func:`_container_axis` found it, else from its parts (:func:`~llm_handover.handover.constraints.upright_axis_world`);
-    None for classes that are not containers."""
-    from llm_handover.handover.constraints import CONTAINER_CLASSES
+def _perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
+                       geometries: Mapping[str, Any], cam2world: np.ndarray) -> tuple[Any, np.ndarray | None]:
+    """:func:`llm_handover.handover.constraints.perceived_up_axis` on the perceived object in the world frame."""
+    from llm_handover.handover.constraints import CONTAINER_CLASSES, perceived_up_axis
 
     if obj not in CONTAINER_CLASSES:
-        return None
-    if container is not None:
-        return np.asarray(container.up_world, float)
-    return _parts_up_axis(obj, geometries)
-
-
-def _parts_up_axis(obj: str, geometries: Mapping[str, Any]) -> np.ndarray:
-    """:func:`~llm_handover.handover.constraints.upright_axis_world` from the world-frame part geometries."""
-    from llm_handover.handover.constraints import part_axes_and_extents, upright_axis_world
-
-    world = {n: g for n, g in geometries.items() if n != "object" and getattr(g, "frame", "world") == "world"}
-    axes, extents = part_axes_and_extents(world)
-    return upright_axis_world(obj, {n: np.asarray(g.center) for n, g in world.items()}, axes or None, extents or None)
+        return None, None
+    R = cam2world[:3, :3]
+    normals = getattr(objseg, "normals_cam", None)
+    table = getattr(objseg, "table", None)
+    handle = [pts for name, pts in part_points_cam.items() if "handle" in name.split("+") and len(pts)]
+    return perceived_up_axis(
+        obj, {n: g for n, g in geometries.items() if getattr(g, "frame", "world") == "world"},
+        points_world=transform_points(cam2world, np.asarray(objseg.points_cam)),
+        normals_world=None if normals is None else np.asarray(normals) @ R.T,
+        exclude_points_world=transform_points(cam2world, np.vstack(handle)) if handle else None,
+        table_normal_world=None if table is None else R @ np.asarray(table.normal, float),
+    )
 
 
 _KINEMATICS: Any = None

@@ -258,3 +258,21 @@ def test_noisy_normals_fall_back_to_a_hinted_axis_signed_by_the_inner_wall():
         res = container_axis_world(P, noisy, axis_hint_world=np.array(hint))
         assert res is not None and res.sign_cue == "inner wall (hinted axis)"
         assert angle_between_deg(res.up_world, [0, 0, 1]) < 1e-6
+
+
+def test_perceived_up_axis_per_class():
+    from llm_handover.core.geometry import geometry_from_points
+    from llm_handover.handover.constraints import perceived_up_axis
+
+    rng = np.random.default_rng(5)
+    body = geometry_from_points(rng.normal(size=(200, 3)) * [0.04, 0.04, 0.05], "body", frame="world")
+    rim = geometry_from_points(rng.normal(size=(200, 3)) * [0.04, 0.04, 0.002] + [0, 0, 0.05], "rim", frame="world")
+    assert perceived_up_axis("hammer", {"body": body}) == (None, None)
+    # no normals: the parts' rule (rim above the body)
+    container, up = perceived_up_axis("mug", {"body": body, "rim": rim})
+    assert container is None and angle_between_deg(up, [0, 0, 1]) < 5.0
+    # a lying cup's points and normals, the handle's points excluded, the table normal given
+    P, N = _cylinder_view([0.0, 1.0, 0.0], -1, (0.3, 0.15, 0.3))
+    container, up = perceived_up_axis("mug", {"body": body}, P, N, exclude_points_world=P[:10],
+                                      table_normal_world=np.array([0.0, 0.0, 1.0]))
+    assert container is not None and angle_between_deg(up, [0, -1, 0]) < 3.0

@@ -461,6 +461,51 @@ def container_axis_world(
     return ContainerAxis(a * sign, wall, cue)
 
 
+def perceived_up_axis(
+    object_name: str,
+    part_geometries_world: Mapping[str, Any],
+    points_world: np.ndarray | None = None,
+    normals_world: np.ndarray | None = None,
+    exclude_points_world: np.ndarray | None = None,
+    table_normal_world: np.ndarray | None = None,
+    snap_to_table_deg: float = 30.0,
+) -> tuple[ContainerAxis | None, np.ndarray | None]:
+    """The up axis a container is planned with, from what was perceived (world frame, at pick time):
+    ``(container axis or None, up axis or None)``.
+
+    For a cylindrical container (a mug) with points and normals: :func:`container_axis_world` on the
+    points minus ``exclude_points_world`` (its handle), with the parts' axis as the hint for noisy
+    normals -- snapped to ``table_normal_world`` when within ``snap_to_table_deg`` of it (a container on
+    a table stands, is upside down or lies). Otherwise, or when that finds nothing, the parts' rule
+    :func:`upright_axis_world`. ``(None, None)`` for a class that is not a container."""
+    if object_name not in CONTAINER_CLASSES:
+        return None, None
+    geoms = {n: g for n, g in part_geometries_world.items() if n != "object"}
+    axes, extents = part_axes_and_extents(geoms)
+    parts_up = upright_axis_world(object_name, {n: np.asarray(g.center, float) for n, g in geoms.items()},
+                                  axes or None, extents or None)
+    container = None
+    if object_name in CYLINDRICAL_CONTAINERS and points_world is not None and normals_world is not None:
+        P = np.asarray(points_world, float).reshape(-1, 3)
+        N = np.asarray(normals_world, float).reshape(-1, 3)
+        if exclude_points_world is not None and len(exclude_points_world):
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(np.asarray(exclude_points_world, float).reshape(-1, 3)).query(P, k=1)
+            P, N = P[d > 1e-6], N[d > 1e-6]
+        hint = parts_up
+        if table_normal_world is not None and np.linalg.norm(table_normal_world) > 1e-9:
+            n = np.asarray(table_normal_world, float) / np.linalg.norm(table_normal_world)
+            if abs(float(n @ hint)) >= np.cos(np.radians(snap_to_table_deg)):
+                hint = n
+        rim, body = geoms.get("rim"), geoms.get("body")
+        container = container_axis_world(
+            P, N, rim_center_world=None if rim is None else np.asarray(rim.center, float),
+            body_center_world=None if body is None else np.asarray(body.center, float), axis_hint_world=hint,
+        )
+    return container, (np.asarray(container.up_world, float) if container is not None else parts_up)
+
+
 def part_axes_and_extents(part_geometries: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Each part's thinnest PCA axis and its PCA extents (from ``PartGeometry.obb_rotation`` /
     ``obb_extent``), the inputs :func:`upright_axis_world` takes besides the centres."""
