@@ -237,9 +237,9 @@ def part_points_object(
     return np.vstack(chunks)
 
 
-#: Bounding boxes (link frame, lo, hi) of the Panda hand and finger meshes: the bound a clearance
-#: measured on them can not exceed by more than the boxes' slack (the tapered finger is 14.4 mm thick
-#: at its tip but 26.4 mm at its root; its bounding box is 26.4 mm thick everywhere).
+#: Bounding boxes (link frame, lo, hi) of the Panda hand and finger meshes, for
+#: :func:`gripper_box_clearance`, a lower bound of the mesh clearance (the tapered finger is 14.4 mm
+#: thick at its tip and 26.4 mm at its root; its bounding box is 26.4 mm thick everywhere).
 _HAND_BOX = (np.array([-0.0316, -0.104, -0.026]), np.array([0.0316, 0.1004, 0.066]))
 _FINGER_BOX = (np.array([-0.0105, 0.0, 0.0]), np.array([0.0105, 0.0264, 0.0538]))
 #: surface samples per mesh for the clearance measurement (mean spacing ~0.5 mm on a finger, ~1.2 mm
