@@ -138,6 +138,12 @@ def test_generate_dataset_layout_and_reload(tmp_path):
     body = trimesh.load(d / "meshes" / "body.ply")
     pts_obj = transform_points(invert_transform(o2w), gt["points_world"][gt["labels"] == 2][:40])
     assert _surface_distance(body, pts_obj).max() < 1e-4
+    # the centre of mass the resting pose used reaches the simulation through meta.json
+    from llm_handover.simulation import as_sim_object
+
+    com = np.array(sc.meta["center_of_mass_object"])
+    assert np.allclose(as_sim_object(d).com_object, com)
+    assert np.allclose(com, make_scene("spraying bottle", instance=0, pose=0, seed=5).model.center_of_mass(), atol=1e-6)
 
 
 def test_cli_generate_and_show(tmp_path, capsys):

@@ -254,6 +254,9 @@ def _render_model(model: ObjectModel, pose: int, seed: int, instance: int | str,
         "part_visible_fraction": vis_frac,
         "visible_parts": visible_parts,
         "object2world": object2world.tolist(),
+        # the mass distribution the resting pose was computed with (object frame, metres): a simulation
+        # that assumed uniform density instead rested a spoon 32 deg from its rendered pose
+        "center_of_mass_object": [round(float(v), 6) for v in model.center_of_mass()],
         "params": dict(model.params),
         "source": model.source,
         "resting_pose": {"group": int(group), "n_groups": len(rest), "probability": round(rest[group].probability, 4),
