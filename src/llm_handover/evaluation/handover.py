@@ -283,22 +283,15 @@ class Record:
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
-              cls: str, constraints_on: bool, cfg: Any, kin: Any, geometries: dict | None = None,
-              up_world: Any = None) -> Any:
-    from llm_handover.handover.constraints import (
-        DEFAULT_CONSTRAINTS,
-        HandoverContext,
-        constrained_handover_pose,
-        part_axes_and_extents,
-        upright_axis_world,
-    )
+              cls: str, constraints_on: bool, cfg: Any, kin: Any, up_world: Any = None) -> Any:
+    """The constrained handover plan: on the true up axis with ``sim_obj`` (GT mode), else on
+    ``up_world`` (the one the pipeline planned with; +z when it has none: not a container)."""
+    from llm_handover.handover.constraints import DEFAULT_CONSTRAINTS, HandoverContext, constrained_handover_pose
 
-    axes, extents = part_axes_and_extents(
-        {n: g for n, g in (geometries or {}).items() if getattr(g, "frame", "world") == "world"})
     if sim_obj is not None:  # ground truth
         up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls)
-    elif up_world is None:  # as the pipeline estimates it (a mug's body normals come in as up_world)
-        up_world = upright_axis_world(cls, part_centers_world, axes or None, extents or None)
+    elif up_world is None:
+        up_world = np.array([0.0, 0.0, 1.0])
     ctx = HandoverContext(
         object_name=cls, grasp2world=np.asarray(grasp_world.pose), part_centers_world=part_centers_world,
         human_part=human, location_world=cfg.handover_location(), receive_world=cfg.receive_point(),
@@ -452,10 +445,9 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
                                  + f" (perceived parts: {sorted(r.geometries)})")
-        container = r.extras.get("container_axis")
+        up = r.extras.get("up_axis_world")  # the pipeline's perceived up axis (containers)
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
-                       constraints_on, cfg, kin, geometries=r.geometries,
-                       up_world=None if not container else np.asarray(container["up_world"], float))
+                       constraints_on, cfg, kin, up_world=None if up is None else np.asarray(up, float))
         res = simulate_handover(
             sim_obj, grasp_world, ch.plan, judged, config=cfg, robot_part=gt_robot,
             record=None if record_dir is None else record_dir / f"{case.scene_id}_{pair.task.replace(' ', '_')}",

@@ -444,13 +444,12 @@ def container_axis_world(
     radial = (P - c) - np.outer(t, a)
     rn = np.linalg.norm(radial, axis=1)
     inner = ((N * radial).sum(axis=1) < -0.5 * rn) & (np.abs(na) < 0.5) & (rn > 0.01)
-    disc = np.abs(na) > 0.85
+    inner_sign = float(np.sign(np.median(t[inner]))) if inner.sum() >= 30 else 0.0
     if hinted:
-        if inner.sum() < 30 or np.median(t[inner]) == 0:
-            return None
-        return ContainerAxis(a * float(np.sign(np.median(t[inner]))), wall, "inner wall (hinted axis)")
-    if inner.sum() >= 30 and np.median(t[inner]) != 0:
-        sign, cue = float(np.sign(np.median(t[inner]))), "inner wall"
+        return ContainerAxis(a * inner_sign, wall, "inner wall (hinted axis)") if inner_sign else None
+    disc = np.abs(na) > 0.85
+    if inner_sign:
+        sign, cue = inner_sign, "inner wall"
     elif disc.sum() >= 10 and np.mean(na[disc]) != 0:
         sign, cue = -float(np.sign(np.mean(na[disc]))), "outside bottom"
     elif rim_center_world is not None and body_center_world is not None and \

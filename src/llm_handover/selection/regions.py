@@ -56,6 +56,14 @@ class RegionDecision:
     gap_joint_end_m: float | None = None
 
 
+def _with_free_half(parts: dict[str, np.ndarray], human_part: str, H: np.ndarray, free: np.ndarray) -> dict[str, np.ndarray]:
+    """``parts`` with the human part cut to its ``free`` points and the rest under ``"<part> (rest)"``."""
+    out = dict(parts)
+    out[human_part] = H[free]
+    out[f"{human_part} (rest)"] = H[~free]
+    return out
+
+
 def human_region(
     part_points: Mapping[str, np.ndarray], human_part: str, up: np.ndarray
 ) -> tuple[dict[str, np.ndarray], RegionDecision]:
@@ -112,11 +120,8 @@ def human_region(
     mid = 0.5 * (sH.min() + sH.max())
     over_hi, over_lo = float(sB.max() - sH.max()), float(sH.min() - sB.min())
     if abs(over_hi - over_lo) >= MIN_OVERHANG_DIFFERENCE_M:
-        free = sH >= mid if over_hi > over_lo else sH < mid
-        out[human_part] = H[free]
-        out[f"{human_part} (rest)"] = H[~free]
         o_free, o_joint = (over_hi, over_lo) if over_hi > over_lo else (over_lo, over_hi)
-        return out, RegionDecision(
+        return _with_free_half(out, human_part, H, sH >= mid if over_hi > over_lo else sH < mid), RegionDecision(
             True,
             f"the {human_part} lies over the {below}, which sticks out {o_free * 100:.1f} cm beyond one end of it "
             f"and {o_joint * 100:.1f} cm at the other, its joint; the person needs the free half",
@@ -133,11 +138,8 @@ def human_region(
     if not np.isfinite(gaps).any() or abs(gaps[0] - gaps[1]) < MIN_GAP_DIFFERENCE_M:
         return out, RegionDecision(False, f"the {human_part} lies over the {below} but neither end is its joint",
                                    below, *sorted(g for g in gaps if np.isfinite(g))[::-1][:2])
-    free = sH >= mid if gaps[1] > gaps[0] else sH < mid
-    out[human_part] = H[free]
-    out[f"{human_part} (rest)"] = H[~free]
     g_free, g_joint = (gaps[1], gaps[0]) if gaps[1] > gaps[0] else (gaps[0], gaps[1])
-    return out, RegionDecision(
+    return _with_free_half(out, human_part, H, sH >= mid if gaps[1] > gaps[0] else sH < mid), RegionDecision(
         True,
         f"the {human_part} lies over the {below} and turns about the end where the {below} rises to it "
         f"(gap {g_joint * 100:.1f} cm vs {g_free * 100:.1f} cm); the person needs its free half",

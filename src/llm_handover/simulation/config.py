@@ -189,6 +189,7 @@ def overrides_from_strings(items: Sequence[str]) -> dict[str, Any]:
     import typing
 
     hints = typing.get_type_hints(SimulationConfig)
+    defaults = SimulationConfig()
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
@@ -197,7 +198,7 @@ def overrides_from_strings(items: Sequence[str]) -> dict[str, Any]:
             raise ConfigError(f"simulation setting {item!r} is not KEY=VALUE")
         if key not in hints:
             raise ConfigError(f"unknown simulation setting {key!r}; valid settings: {sorted(hints)}")
-        default = getattr(SimulationConfig(), key)
+        default = getattr(defaults, key)
         try:
             if raw.lower() == "none":
                 value: Any = None

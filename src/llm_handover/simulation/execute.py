@@ -39,6 +39,10 @@ OTHER_RGBA = (0.75, 0.75, 0.75, 1.0)
 
 
 # ------------------------------------------------------------------------------------------ inputs
+#: ``meta.json["generator"]`` of this project's dataset scenes (object frame: the canonical upright pose)
+GENERATOR_PREFIX = "llm_handover.datasets"
+
+
 @dataclass(frozen=True)
 class SimObject:
     """The object to simulate: per-part meshes in the object frame and where the object is."""
@@ -139,10 +143,6 @@ def as_sim_object(scene_or_generated: Any) -> SimObject:
         scene_id=str(meta.get("id") or d.name),
         up_object=np.array([0.0, 0.0, 1.0]) if str(meta.get("generator", "")).startswith(GENERATOR_PREFIX) else None,
     )
-
-
-#: ``meta.json["generator"]`` of this project's dataset scenes (object frame: the canonical upright pose)
-GENERATOR_PREFIX = "llm_handover.datasets"
 
 
 def settled_object(scene_or_generated: Any, config: SimulationConfig | None = None) -> SimObject:

@@ -186,10 +186,10 @@ def _run_pipeline_result(result: Any, scene: Any, run_dir: Any, config: Simulati
     if "upright" in names:
         # judged against the true up axis when the scene knows it (a generated scene), else against the
         # up axis the pipeline perceived and planned with (a real capture has no ground truth)
-        up_est = result.extras.get("up_axis_world")
         if getattr(obj, "up_object", None) is not None:
             upright = np.asarray(obj.up_object, float)
         else:
+            up_est = result.extras.get("up_axis_world")
             upright = invert_transform(obj.object2world)[:3, :3] @ (
                 np.asarray(up_est, float) if up_est is not None else np.array([0.0, 0.0, 1.0]))
     sharp = tuple(n.split(":", 1)[1] for n in names if n.startswith("sharp_away:"))
