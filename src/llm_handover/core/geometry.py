@@ -180,3 +180,10 @@ def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, 
     vals, vecs = np.linalg.eigh(N.T @ N / len(N))
     axis = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
     return axis, float(np.mean(np.abs(N @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12))
+
+
+def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Distance of (..., 3) points to the axis-aligned box [lo, hi] (0 inside)."""
+    p = np.asarray(points, float)
+    d = np.maximum(np.maximum(np.asarray(lo, float) - p, 0.0), p - np.asarray(hi, float))
+    return np.linalg.norm(d, axis=-1)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from llm_handover.core.geometry import voxel_mean
+from llm_handover.core.geometry import box_distance, voxel_mean
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.grasping.gripper import PANDA, PandaHand, to_grasp_frame
 
@@ -63,17 +63,11 @@ class Refinement:
         return bool(self.shift_m[0] or self.shift_m[1])
 
 
-def _box_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Distance of (..., 3) points to an axis-aligned box (0 inside)."""
-    d = np.maximum(np.maximum(lo - p, 0.0), p - hi)
-    return np.linalg.norm(d, axis=-1)
-
-
 def hand_clearance_local(points_grasp: np.ndarray, width: float, hand: PandaHand = PANDA) -> np.ndarray:
     """Per point (..., 3 in the gripper frame): distance to the hand (pads, finger roots, palm) with the
     jaws at ``width``; 0 for points inside."""
     boxes = hand.hand_boxes(width)
-    return np.min(np.stack([_box_distance(points_grasp, lo, hi) for lo, hi in boxes]), axis=0)
+    return np.min(np.stack([box_distance(points_grasp, lo, hi) for lo, hi in boxes]), axis=0)
 
 
 def _hand_boxes_many(widths: np.ndarray, hand: PandaHand) -> tuple[np.ndarray, np.ndarray]:

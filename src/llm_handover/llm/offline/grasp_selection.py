@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_handover.core.geometry import box_distance
 from llm_handover.llm.queries.grasp_selection import GraspSelectionAnswer
 from llm_handover.llm.reasoner import OfflineContext, register_offline_solver
 
@@ -51,8 +52,7 @@ def _v(x) -> np.ndarray | None:
 
 
 def _box_distance(p: np.ndarray, lo, hi) -> float:
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return float(np.linalg.norm(np.maximum(np.maximum(lo - p, 0.0), p - hi)))
+    return float(box_distance(p, lo, hi))
 
 
 def _reach(c, u: np.ndarray) -> float:
