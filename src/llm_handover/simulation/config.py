@@ -48,7 +48,7 @@ class SimulationConfig:
     handover_xyz: tuple[float, float, float] = (0.05, 0.0, 0.30)
     # --- physics
     time_step: float = 1.0 / 240.0
-    solver_iterations: int = 50
+    solver_iterations: int = 200  # converged: same outcomes as 400 and as a 4x finer step (benchmarks/bench_sim_fidelity.py)
     object_friction: float = 1.0
     # torsional (spinning) and tilting (rolling) friction, as lever arms in metres. Bullet combines them
     # per contact as r_a * mu_b + r_b * mu_a (btManifoldResult.cpp; the previous 0.05/0.1 gave 0.15 m at

@@ -715,6 +715,8 @@ def simulate_handover(
             held = min(cfg.hold_s, (i + check_every) * dt)
         if slip() > cfg.slip_max_m and not lost:
             lost = True
+        if not lost:  # the whole hold ran (the step count rounds hold_s / dt down)
+            held = cfg.hold_s
         phase_slip["hold"] = slip()
         if recorder is not None:
             recorder.capture(c, "hold")
