@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -219,7 +219,6 @@ def run_pipeline(
     backends may use). ``run_dir``: where the run folder is written (nothing is written when None).
     ``reasoner``: an already-built reasoner (else built from ``config.reasoner``)."""
     from llm_handover import grasping, selection
-    from llm_handover.handover import HandoverConfig, handover_pose
     from llm_handover.llm import make_reasoner
     from llm_handover.part_reasoning import refine_parts
     from llm_handover.perception import object_segmentation
@@ -323,19 +322,8 @@ def run_pipeline(
     with timer("handover_pose"):
         if frame.cam2world is not None:
             cam2world = np.asarray(frame.cam2world)
-            grasp_world = sel.grasp.transformed(cam2world, "world")
-            human_center_world = (
-                geometries[human_part].center if human_part in geometries
-                else transform_points(cam2world, object_geometry_cam.center[None])[0]
-            )
             container, up_world = _perceived_up_axis(obj, objseg, part_points_cam, geometries, cam2world)
-            plan = handover_pose(
-                grasp_world, human_center_world, grasp_world.center,
-                HandoverConfig(), object_name=obj, part_geometries=geometries, human_part=human_part,
-                robot_part=getattr(sel, "part", "") or "", constraints=config.constraints,
-                reachable=_reachability() if config.check_reachability else None,
-                up_world=up_world,
-            )
+            plan = _handover_plan(sel, cam2world, obj, geometries, objseg, human_part, up_world, config)
         else:
             log.warning("no cam2world for this frame: the handover pose needs the camera pose; skipped")
     timer.ms["total"] = (time.perf_counter() - t_start) * 1e3
@@ -350,11 +338,82 @@ def run_pipeline(
                 "container_axis": None if container is None else container.to_dict(),
                 "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
-                "objseg": objseg, "part_points_cam": part_points_cam},
+                "objseg": objseg, "part_points_cam": part_points_cam, "config": config,
+                "cam2world": None if frame.cam2world is None else np.asarray(frame.cam2world, float)},
     )
     if run_path is not None and config.write_artifacts:
         result = write_run_folder(result, frame, run_path, config)
     return result
+
+
+def _handover_plan(sel: Any, cam2world: np.ndarray, obj: str, geometries: Mapping[str, Any], objseg: Any,
+                   human_part: str, up_world: np.ndarray | None, config: PipelineConfig) -> HandoverPlan:
+    """Stage 6 for the selected grasp ``sel``: the handover pose in the world frame (the paper's axis rule
+    plus the task-aware constraints), checked for a Panda IK solution when configured."""
+    from llm_handover.handover import HandoverConfig, handover_pose
+
+    grasp_world = sel.grasp.transformed(cam2world, "world")
+    human_center_world = (
+        geometries[human_part].center if human_part in geometries
+        else transform_points(cam2world, geometry_in_frame(objseg.points_cam, "object", None).center[None])[0]
+    )
+    return handover_pose(
+        grasp_world, human_center_world, grasp_world.center,
+        HandoverConfig(), object_name=obj, part_geometries=geometries, human_part=human_part,
+        robot_part=getattr(sel, "part", "") or "", constraints=config.constraints,
+        reachable=_reachability() if config.check_reachability else None,
+        up_world=up_world,
+    )
+
+
+def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
+    """The selector's next-best choice: the pipeline's selector run again on its diverse candidates
+    without those already ``tried`` (indices into ``result.candidates``), as a ``Selection`` whose
+    ``index`` points into ``result.candidates``; None when none is left. What a system with a motion
+    planner does when the planner rejects the chosen grasp."""
+    from dataclasses import replace
+
+    from llm_handover import selection
+    from llm_handover.reasoning.task import task_from_utterance
+
+    keep = [i for i in range(len(result.candidates)) if i not in set(tried)]
+    if not keep:
+        return None
+    part_points_cam = result.extras.get("part_points_cam") or {}
+    objseg = result.extras.get("objseg")
+    config = result.extras.get("config") or PipelineConfig()
+    if objseg is None:  # a result without its perception (e.g. rebuilt from JSON): the next by order
+        return replace(result.selection, grasp=result.candidates[keep[0]], index=keep[0],
+                       reason=f"candidate {keep[0]}: the next one in order (no perception to select with)")
+    geometries_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items()}
+    clear = result.extras.get("hand_clearances")
+    sel = selection.select_grasp(
+        [result.candidates[i] for i in keep], geometries_cam, part_points_cam,
+        geometry_in_frame(objseg.points_cam, "object", None), result.extras.get("human_part"),
+        selector=getattr(result.selection, "selector", config.selector), seed=config.seed,
+        object_name=result.object_name, task=task_from_utterance(result.task),
+        robot_part=resolve_part(result.reasoning.robot_grasp_part, part_points_cam),
+        hand_clearances=None if clear is None else [clear[i] for i in keep],
+    )
+    return replace(sel, index=keep[int(sel.index)])
+
+
+def with_selection(result: PipelineResult, sel: Any) -> PipelineResult:
+    """``result`` with ``sel`` (e.g. from :func:`next_selection`) as the chosen grasp and the handover
+    pose planned again for it (stage 6 with the run's inputs)."""
+    from dataclasses import replace
+
+    if not 0 <= int(sel.index) < len(result.candidates):
+        raise InputError(f"candidate index {sel.index} out of range: the run has {len(result.candidates)} candidates")
+    plan = result.handover
+    cam2world = result.extras.get("cam2world")
+    if cam2world is not None and result.extras.get("objseg") is not None:
+        up = result.extras.get("up_axis_world")
+        plan = _handover_plan(sel, np.asarray(cam2world, float), result.object_name, result.geometries,
+                              result.extras["objseg"], str(result.extras.get("human_part")),
+                              None if up is None else np.asarray(up, float),
+                              result.extras.get("config") or PipelineConfig())
+    return replace(result, selection=sel, grasp=sel.grasp, handover=plan)
 
 
 def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np.ndarray | None,
@@ -495,6 +554,10 @@ def summary_lines(result: PipelineResult) -> list[str]:
             f"simulation: {'SUCCESS' if s.get('success') else 'FAILED (' + str(s.get('failure_cause')) + ')'}  "
             f"held {s.get('held_s')} s, clearance {s.get('clearance_m')} m, facing {s.get('facing_angle_deg')} deg"
         )
+        for rej in s.get("reselections") or ():
+            lines.append(f"  candidate {rej['index']} rejected before moving: {rej['motion_failure']}")
+        if not s.get("success") and s.get("message"):
+            lines.append(f"  {s['message']}")
     t = result.timings_ms
     lines.append("timings (ms): " + ", ".join(f"{k} {v:.0f}" for k, v in t.items()) + f"   LLM calls: {result.llm_calls}")
     for k, v in result.artifacts.items():
@@ -502,15 +565,40 @@ def summary_lines(result: PipelineResult) -> list[str]:
     return lines
 
 
-def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: str | Path | None) -> PipelineResult:
-    """Execute the chosen grasp and handover in PyBullet and attach the ``simulation`` JSON object."""
+def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: str | Path | None,
+                    max_reselections: int | None = None) -> PipelineResult:
+    """Execute the chosen grasp and handover in PyBullet and attach the ``simulation`` JSON object.
+
+    The simulation plans the whole motion before it moves; when that check fails (``motion_failure``:
+    the approach collides, no IK) the selector's next-best candidate is planned and executed instead
+    (:func:`next_selection`), like a system with a motion planner, until one passes the check or the
+    candidates run out (``max_reselections``: at most that many; None: all). The returned result has the
+    executed grasp and its handover pose; ``simulation.reselections`` lists the rejected choices."""
     from dataclasses import replace
 
     from llm_handover.simulation import run_and_record
 
-    sim = run_and_record(result, scene, run_dir)
-    out = replace(result, simulation=dict(sim.get("simulation", sim)) if isinstance(sim, dict) else sim)
+    rejected: list[dict[str, Any]] = []
+    tried = [int(getattr(result.selection, "index", 0))]
+    while True:
+        sim = run_and_record(result, scene, run_dir)
+        info = dict(sim.get("simulation", sim))
+        if info.get("failure_cause") != "motion_failure" or (
+                max_reselections is not None and len(rejected) >= max_reselections):
+            break
+        nxt = next_selection(result, tried)
+        if nxt is None:
+            break
+        rejected.append({"index": tried[-1], "motion_failure": info.get("message", "")})
+        log.info("candidate %d: %s; re-selected candidate %d", tried[-1], info.get("message", ""), nxt.index)
+        tried.append(int(nxt.index))
+        result = with_selection(result, nxt)
+    info["reselections"] = rejected
+    out = replace(result, simulation=info)
     if run_dir is not None and result.artifacts:
+        if rejected and result.extras.get("objseg") is not None:  # the overlays show the executed grasp
+            frame = scene.frame if isinstance(scene, Scene) else scene
+            out = write_run_folder(out, frame, Path(run_dir), result.extras.get("config") or PipelineConfig())
         arts = dict(out.artifacts)
         for k, v in (sim.get("artifacts", {}) if isinstance(sim, dict) else {}).items():
             arts[k] = v

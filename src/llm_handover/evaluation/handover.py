@@ -367,10 +367,11 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
-    from llm_handover.pipeline import PipelineConfig, run_pipeline
+    from llm_handover.pipeline import PipelineConfig, next_selection, run_pipeline
     from llm_handover.simulation import as_sim_object, simulate_handover
 
-    max_fallbacks = MAX_FALLBACKS if max_fallbacks is None else max_fallbacks
+    if max_fallbacks is None:  # every candidate may be tried
+        max_fallbacks = MAX_FALLBACKS if MAX_FALLBACKS is not None else 10**6
     pair = case.pair
     gt_humans, gt_robots = gt_parts(pair)
     rec = Record(case.scene_id, pair.object, pair.task, pair.group, constraints_on, False, None)
@@ -464,11 +465,11 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
            and len(r.candidates) > len(tried)):
         if not first_detail:
             first_detail = res.message
-        nxt = _next_choice(r, tried, seed)
+        nxt = next_selection(r, tried)
         if nxt is None:
             break
-        tried.append(nxt)
-        res, upstream, detail = attempt(r.candidates[nxt])
+        tried.append(int(nxt.index))
+        res, upstream, detail = attempt(r.candidates[tried[-1]])
     rec.fallbacks = len(tried) - 1
     rec.first_choice = {"index": tried[0], "motion_failure": first_detail} if rec.fallbacks else {}
     if upstream is not None:
@@ -495,40 +496,9 @@ def on_true_human_part_cause(grasp_center: np.ndarray, part_points: dict, human:
     return "human_part_blocked" if near and min(near, key=near.get) == human else "part_segmentation"
 
 
-#: how many times pipeline mode re-selects after a failed pre-execution motion check
-MAX_FALLBACKS = 3
-
-
-def _next_choice(r: Any, tried: list[int], seed: int) -> int | None:
-    """The pipeline's selector run again on its candidates without those already ``tried`` (the
-    selector's next-best choice), as an index into ``r.candidates``; None when none is left."""
-    from llm_handover import selection
-    from llm_handover.core.geometry import geometry_in_frame
-    from llm_handover.pipeline import resolve_part
-
-    keep = [i for i in range(len(r.candidates)) if i not in tried]
-    if not keep:
-        return None
-    part_points_cam = r.extras.get("part_points_cam") or {}
-    objseg = r.extras.get("objseg")
-    if objseg is None:
-        return keep[0]
-    geometries_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items()}
-    clear = r.extras.get("hand_clearances")
-    sel = selection.select_grasp(
-        [r.candidates[i] for i in keep], geometries_cam, part_points_cam,
-        geometry_in_frame(objseg.points_cam, "object", None), r.extras.get("human_part"),
-        selector=getattr(r.selection, "selector", "llm"), seed=seed, object_name=r.object_name,
-        task=_task_of(r), robot_part=resolve_part(r.reasoning.robot_grasp_part, part_points_cam),
-        hand_clearances=None if clear is None else [clear[i] for i in keep],
-    )
-    return keep[int(sel.index)]
-
-
-def _task_of(r: Any) -> str:
-    from llm_handover.reasoning.task import task_from_utterance
-
-    return task_from_utterance(r.task)
+#: how many times pipeline mode re-selects after a failed pre-execution motion check (None: until the
+#: candidates run out, as a planner-driven system would)
+MAX_FALLBACKS: int | None = None
 
 
 def pipeline_available() -> bool:
