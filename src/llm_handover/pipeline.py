@@ -28,6 +28,7 @@ from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, HandoverPlan, Mask, PartGeometry, PartMask, RGBDFrame
 from llm_handover.errors import InputError
 from llm_handover.io.scene import Scene
+from llm_handover.part_reasoning.arms import extend_arms
 
 log = logging.getLogger(__name__)
 
@@ -112,6 +113,7 @@ class PipelineResult:
             "container_axis": self.extras.get("container_axis"),
             "part_report": [_step_json(s) for s in self.part_report],
             "human_region": self.extras.get("human_region"),
+            "arms": self.extras.get("arms"),
             "timings_ms": {k: round(v, 2) for k, v in self.timings_ms.items()},
             "llm_calls": self.llm_calls,
             "artifacts": dict(self.artifacts),
@@ -279,6 +281,16 @@ def run_pipeline(
         geometries.setdefault(name, geometry_in_frame(pts, name, frame.cam2world))
     geometries.setdefault("object", geometry_in_frame(objseg.points_cam, "object", frame.cam2world))
     human_part = resolve_part(reasoning.human_grasp_part, part_points_cam)
+    arms = None
+    if objseg.table is not None and reasoning.human_grasp_part:
+        # a two-armed tool's handles begin where it forks (the shanks look like the jaws' metal)
+        part_points_cam, arms = extend_arms(part_points_cam, human_part, objseg.table.normal)
+        for name in (arms.moved or {}):
+            geometries.pop(name, None)
+            if name in part_points_cam:
+                geometries[name] = geometry_in_frame(part_points_cam[name], name, frame.cam2world)
+        if arms.moved:
+            geometries[human_part] = geometry_in_frame(part_points_cam[human_part], human_part, frame.cam2world)
     region = None
     if objseg.table is not None and reasoning.human_grasp_part:
         # a lever lying over another part (a stapler's upper arm): the person needs its free half
@@ -338,6 +350,7 @@ def run_pipeline(
                 "container_axis": None if container is None else container.to_dict(),
                 "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
+                "arms": None if arms is None or not arms.applied else arms.reason,
                 "objseg": objseg, "part_points_cam": part_points_cam, "config": config,
                 "cam2world": None if frame.cam2world is None else np.asarray(frame.cam2world, float)},
     )
