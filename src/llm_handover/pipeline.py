@@ -382,8 +382,9 @@ def _handover_plan(sel: Any, cam2world: np.ndarray, obj: str, geometries: Mappin
 def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
     """The selector's next-best choice: the pipeline's selector run again on its diverse candidates
     without those already ``tried`` (indices into ``result.candidates``), as a ``Selection`` whose
-    ``index`` points into ``result.candidates``; None when none is left. What a system with a motion
-    planner does when the planner rejects the chosen grasp."""
+    ``index`` points into ``result.candidates``; None when none is left, or when the selector's choice
+    lies on the human part (only such candidates remain). What a system with a motion planner does when
+    the planner rejects the chosen grasp."""
     from dataclasses import replace
 
     from llm_handover import selection
@@ -408,6 +409,11 @@ def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
         robot_part=resolve_part(result.reasoning.robot_grasp_part, part_points_cam),
         hand_clearances=None if clear is None else [clear[i] for i in keep],
     )
+    human = str(result.extras.get("human_part") or "")
+    if sel.part is not None and sel.part in human.split("+"):
+        # only grasps on the person's part are left: handing it over by that part is no handover
+        log.info("no candidate off the %s is left to re-select", human)
+        return None
     return replace(sel, index=keep[int(sel.index)])
 
 

@@ -31,8 +31,15 @@ def test_next_selection_is_the_selectors_ranking_without_the_tried(hammer_run):
     while (nxt := next_selection(res, tried)) is not None:
         assert nxt.index not in tried and 0 <= nxt.index < len(res.candidates)
         assert nxt.grasp is res.candidates[nxt.index]
+        assert nxt.part != "handle"  # never a grasp on the person's part
         tried.append(nxt.index)
-    assert sorted(tried) == list(range(len(res.candidates)))
+    # it stops when only grasps on the handle are left, before the candidates run out
+    assert 2 <= len(tried) < len(res.candidates)
+    from llm_handover.selection.features import candidate_features
+
+    feats = candidate_features(list(res.candidates), {}, res.extras["part_points_cam"])
+    left = [i for i in range(len(res.candidates)) if i not in tried]
+    assert any(feats[i].nearest_part == "handle" for i in left)
 
 
 def test_with_selection_replans_the_handover_for_the_new_grasp(hammer_run):
