@@ -1,6 +1,7 @@
 """Wall time of one simulated Panda handover (build the cell, IK + approach check, pick, carry, 2 s hold).
 
 Usage: python3 benchmarks/bench_simulation.py [--repeats 5] [--object mug] [--record]
+       [--setting "solver_iterations=50" --setting "" ...]   (variants side by side; "" = the defaults)
 Prints every run, the median, the split (IK/planning vs physics is inside ``simulate_handover``) and the
 machine load (os.getloadavg) before and after: the machine is shared, read timings with the load.
 Target (issue 7): <= 3 s per handover on this machine. Object: a generated dataset scene when the
@@ -39,16 +40,18 @@ def _boxes_case():
 def _dataset_case(object_class: str):
     from llm_handover.datasets import make_scene
     from llm_handover.evaluation.handover import (
-        GT_PARTS,
         _plan_for,
         _sample_parts_world,
         _sim_checks,
         gt_grasp,
+        gt_parts,
+        hardware_pairs,
     )
     from llm_handover.simulation import PandaKinematics, SimulationConfig, as_sim_object
 
-    task = next(t for (o, t) in GT_PARTS if o == object_class)
-    human, robot = GT_PARTS[(object_class, task)]
+    pair = next(p for p in hardware_pairs() if p.object == object_class)
+    humans, robots = gt_parts(pair)
+    human, robot = humans[0], robots[0]
     obj = as_sim_object(make_scene(object_class, instance=0, pose=0, seed=0))
     cfg = SimulationConfig()
     with PandaKinematics(cfg) as kin:
@@ -64,36 +67,51 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--object", default="mug", help="dataset class to simulate (falls back to a box hammer)")
     ap.add_argument("--record", action="store_true", help="also render the PNG strip + GIF (160x120)")
+    ap.add_argument("--setting", action="append", default=None,
+                    help="';'-separated SimulationConfig overrides to time side by side (repeat; default: the defaults)")
     args = ap.parse_args()
 
     from llm_handover.simulation import simulate_handover
 
     try:
-        obj, g, plan, human, kw = _dataset_case(args.object)
-        what = f"generated {args.object} (dataset scene 0)"
-    except Exception as e:
-        print(f"dataset case unavailable ({type(e).__name__}: {e}); using the box hammer")
+        import llm_handover.datasets  # noqa: F401  (the generator needs trimesh's rendering extras)
+    except ImportError as e:
+        print(f"dataset generator unavailable ({e}); using the box hammer")
         obj, g, plan, human, kw = _boxes_case()
         what = "box hammer"
+    else:  # a broken dataset case is an error, not a silent fallback
+        obj, g, plan, human, kw = _dataset_case(args.object)
+        what = f"generated {args.object} (dataset scene 0)"
+    from llm_handover.simulation import SimulationConfig
+    from llm_handover.simulation.config import overrides_from_strings
+
+    settings = args.setting or [""]
     load_before = os.getloadavg()
-    times, sims = [], []
+    rows = []
+    # interleaved rounds, so a change of machine load hits every setting alike
+    cfgs = [SimulationConfig().with_overrides(overrides_from_strings([x for x in st.split(";") if x])) for st in settings]
+    times: list[list[float]] = [[] for _ in settings]
+    sims: list[list[float]] = [[] for _ in settings]
     for r in range(args.repeats):
-        rec = Path(tempfile.mkdtemp(prefix="bench_sim_")) if args.record else None
-        t = time.perf_counter()
-        res = simulate_handover(obj, g, plan, human, record=rec, **kw)
-        dt = time.perf_counter() - t
-        times.append(dt)
-        sims.append(res.sim_time_s)
-        print(f"run {r + 1}: {dt:.2f} s wall for {res.sim_time_s:.1f} s simulated  success={res.success} "
-              f"cause={res.failure_cause} load={os.getloadavg()[0]:.2f}")
+        for k, (st, cfg) in enumerate(zip(settings, cfgs)):
+            rec = Path(tempfile.mkdtemp(prefix="bench_sim_")) if args.record else None
+            t = time.perf_counter()
+            res = simulate_handover(obj, g, plan, human, config=cfg, record=rec, **kw)
+            dt = time.perf_counter() - t
+            times[k].append(dt)
+            sims[k].append(res.sim_time_s)
+            print(f"run {r + 1} [{st or 'default'}]: {dt:.2f} s wall for {res.sim_time_s:.1f} s simulated  "
+                  f"success={res.success} cause={res.failure_cause} load={os.getloadavg()[0]:.2f}")
     load_after = os.getloadavg()
-    med = statistics.median(times)
     print(f"object: {what}; record={args.record}")
-    print(f"median wall time of one handover: {med:.2f} s (min {min(times):.2f}, max {max(times):.2f}); "
-          f"real-time factor {statistics.median(sims) / med:.1f}x")
+    for k, st in enumerate(settings):
+        med = statistics.median(times[k])
+        rows.append(med)
+        print(f"[{st or 'default'}] median wall time of one handover: {med:.2f} s (min {min(times[k]):.2f}, "
+              f"max {max(times[k]):.2f}); real-time factor {statistics.median(sims[k]) / med:.1f}x")
     print(f"load before {tuple(round(x, 2) for x in load_before)}, after {tuple(round(x, 2) for x in load_after)}; "
           f"{os.cpu_count()} cores")
-    print(f"target <= 3 s: {'met' if med <= 3.0 else 'NOT met'}")
+    print(f"target <= 3 s (first setting): {'met' if rows[0] <= 3.0 else 'NOT met'}")
     return 0
 
 

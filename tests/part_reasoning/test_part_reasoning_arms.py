@@ -38,7 +38,7 @@ def test_shanks_labelled_as_jaws_go_to_the_handles():
     # the frame does not matter: the same cloud rotated, with the table normal rotated with it
     c, s = np.cos(0.7), np.sin(0.7)
     R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]]) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    out_r, dec_r = extend_arms({k: v @ R.T for k, v in parts.items()}, "handles", R @ np.array([0.0, 0.0, 1.0]))
+    _, dec_r = extend_arms({k: v @ R.T for k, v in parts.items()}, "handles", R @ np.array([0.0, 0.0, 1.0]))
     assert dec_r.moved == dec.moved
 
 

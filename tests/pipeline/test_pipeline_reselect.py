@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from llm_handover.errors import InputError
-from llm_handover.pipeline import PipelineConfig, next_selection, run_pipeline, simulate_result, with_selection
+from llm_handover.pipeline import (
+    PipelineConfig,
+    next_selection,
+    run_pipeline,
+    simulate_result,
+    with_selection,
+)
 
 
 @pytest.fixture(scope="module")

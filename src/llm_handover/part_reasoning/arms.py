@@ -14,8 +14,8 @@ tool whose arms touch all along shows no fork and is returned unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -115,7 +115,7 @@ def extend_arms(part_points: Mapping[str, np.ndarray], human_part: str,
         return out, ArmsDecision(True, f"the {human_part} fork {float(s.max() - fork) * 100:.1f} cm from the grip "
                                        "end; no other part reaches beyond it", float(s.max() - fork), {})
     add = [out[human_part]]
-    for n, k in moved.items():
+    for n in moved:
         keep = ~(beyond[lab == names.index(n)])
         add.append(out[n][~keep])
         out[n] = out[n][keep]
