@@ -187,3 +187,15 @@ def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
     p = np.asarray(points, float)
     d = np.maximum(np.maximum(np.asarray(lo, float) - p, 0.0), p - np.asarray(hi, float))
     return np.linalg.norm(d, axis=-1)
+
+
+def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two orthonormal vectors spanning the plane perpendicular to ``normal`` (e.g. a table's in-plane
+    axes: ``np.column_stack([P @ e1, P @ e2])`` are points' coordinates seen from above)."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    e1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)

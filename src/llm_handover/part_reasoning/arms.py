@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from llm_handover.core.geometry import plane_basis
+
 #: names of a two-armed tool's grip (the human part this applies to)
 ARMS_PARTS = frozenset({"handles"})
 #: slice thickness along the dominant axis, metres
@@ -70,12 +72,7 @@ def extend_arms(part_points: Mapping[str, np.ndarray], human_part: str,
     names = [n for n, v in out.items() if len(v)]
     P = np.vstack([out[n] for n in names])
     lab = np.concatenate([np.full(len(out[n]), i) for i, n in enumerate(names)])
-    up = np.asarray(up, float) / np.linalg.norm(up)
-    e1 = np.cross(up, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(up, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
+    e1, e2 = plane_basis(up)
     X = np.column_stack([P @ e1, P @ e2])
     c = X.mean(axis=0)
     _, _, vt = np.linalg.svd(X - c, full_matrices=False)

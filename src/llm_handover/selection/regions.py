@@ -28,6 +28,8 @@ from typing import Mapping
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.geometry import plane_basis
+
 #: the lever must span at least this share of the part below it, along its own axis
 MIN_COVER = 0.6
 #: share of the lever's points that must have points of the other part beside-and-below them
@@ -79,11 +81,7 @@ def human_region(
     H = out[human_part]
     hH = H @ up
     # horizontal coordinates in the table plane
-    e1 = np.cross(up, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(up, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
+    e1, e2 = plane_basis(up)
     flat = lambda P: np.column_stack([P @ e1, P @ e2])  # noqa: E731
     H2 = flat(H)
     c = H2.mean(axis=0)
