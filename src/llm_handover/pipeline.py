@@ -53,6 +53,8 @@ class PipelineConfig:
     clearance_target_m: float = 0.025
     # clearances are measured from the human part extruded along the view rays by its width (its hidden side)
     hidden_side: bool = True
+    # up to half the diverse candidates are sampled among the grasps off the perceived human part first
+    prefer_off_human_part: bool = True
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -312,6 +314,7 @@ def run_pipeline(
         diverse = selection.diverse_subset(
             gset.grasps, k=config.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
             regenerate=lambda attempt: _generate(config.seed + 1000 * attempt).grasps,
+            preferred=selection.off_part_mask(part_points_cam, human_part) if config.prefer_off_human_part else None,
         )
         human_pts = part_points_cam.get(human_part)
         if human_pts is not None and len(human_pts) and config.hidden_side:

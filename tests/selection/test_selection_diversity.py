@@ -72,3 +72,38 @@ def test_bad_arguments():
         diverse_subset([_grasp([0, 0, 0])], k=0)
     with pytest.raises(InputError):
         diverse_subset([_grasp([0, 0, 0])], k=3, min_separation_m=-1.0)
+
+
+def test_fps_continues_from_chosen_indices():
+    pts = np.array([[0, 0, 0], [0.01, 0, 0], [0.1, 0, 0], [0.05, 0.0, 0], [0.1, 0.1, 0]], float)
+    idx = fps_indices(pts, 3, chosen=[1, 3])
+    assert list(idx[:2]) == [1, 3] and idx[2] == 4  # the point farthest from both chosen ones
+    assert list(fps_indices(pts, 1, chosen=[2, 3])) == [2]
+
+
+def test_preferred_grasps_get_a_share_of_the_candidates():
+    """A handle of 40 grasps along 20 cm and a 3 cm head of 6: plain FPS gives the head one or two of
+    ten; with the head preferred it gets half, and the spread check still holds."""
+    rng = np.random.default_rng(1)
+    handle = [_grasp([x, 0, 0], score=0.9) for x in np.linspace(0.0, 0.20, 40)]
+    head = [_grasp([0.22 + 0.005 * i, rng.uniform(-0.005, 0.005), 0], score=0.3) for i in range(6)]
+    pool = handle + head
+    on_head = lambda gs: np.array([g.center[0] > 0.21 for g in gs])  # noqa: E731
+    plain = diverse_subset(pool, k=10, dominant_side_m=0.25)
+    pref = diverse_subset(pool, k=10, dominant_side_m=0.25, preferred=on_head)
+    assert sum(on_head(plain.grasps)) <= 2
+    assert sum(on_head(pref.grasps)) == 5 and len(set(pref.indices)) == 10 and pref.satisfied
+    # fewer preferred grasps than the share: all of them
+    few = diverse_subset(handle + head[:2], k=10, dominant_side_m=0.25, preferred=on_head)
+    assert sum(on_head(few.grasps)) == 2
+
+
+def test_off_part_mask_marks_grasps_nearest_another_part():
+    from llm_handover.selection import off_part_mask
+
+    parts = {"handle": np.array([[x, 0, 0] for x in np.linspace(0, 0.2, 20)]),
+             "head": np.array([[0.22, y, 0] for y in np.linspace(-0.02, 0.02, 5)])}
+    m = off_part_mask(parts, "handle")
+    assert list(m([_grasp([0.05, 0, 0.01]), _grasp([0.225, 0.01, 0.01])])) == [False, True]
+    assert list(off_part_mask(parts, "handle+head")([_grasp([0.225, 0, 0])])) == [False]
+    assert off_part_mask(parts, "blade") is None and off_part_mask({}, "handle") is None

@@ -240,6 +240,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         div = selection.diverse_subset(
             gset.grasps, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
             regenerate=lambda a: grasping.generate_grasps(points_cam, normals_cam, table, seed=seed + 1000 * a).grasps,
+            preferred=selection.off_part_mask(part_points, human_part),  # as the pipeline does
         )
         t_div = (time.perf_counter() - t2) * 1e3
     except NoFeasibleGraspError as e:

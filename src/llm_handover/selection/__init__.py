@@ -7,6 +7,7 @@ from llm_handover.selection.diversity import (
     diverse_subset,
     fps_indices,
     max_pair_distance,
+    off_part_mask,
     spread_required,
 )
 from llm_handover.selection.regions import RegionDecision, human_region
@@ -26,6 +27,7 @@ __all__ = [
     "fps_indices",
     "human_region",
     "max_pair_distance",
+    "off_part_mask",
     "select_grasp",
     "spread_required",
 ]

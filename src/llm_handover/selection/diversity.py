@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -23,7 +23,8 @@ SPREAD_FRACTION = 1.0 / 3.0
 
 @dataclass(frozen=True)
 class DiverseSubset:
-    """``grasps``: the k (or fewer) FPS-diverse candidates, the first being the best-scored grasp.
+    """``grasps``: the k (or fewer) FPS-diverse candidates, the first being the best-scored grasp (of the
+    preferred ones, when ``diverse_subset`` was given a preference).
 
     ``max_pair_distance_m``: largest distance between two of their centres; ``required_m``: the spread
     the check asked for; ``satisfied``: whether it was met; ``regenerations``: how many times the
@@ -40,17 +41,19 @@ class DiverseSubset:
     pool_size: int
 
 
-def fps_indices(centers: np.ndarray, k: int, start: int = 0) -> np.ndarray:
-    """Greedy furthest point sampling of ``k`` of (N, 3) ``centers`` starting from index ``start``."""
+def fps_indices(centers: np.ndarray, k: int, start: int = 0, chosen: Sequence[int] = ()) -> np.ndarray:
+    """Greedy furthest point sampling of ``k`` of (N, 3) ``centers`` starting from index ``start``, or
+    continuing from the indices already ``chosen`` (they come first in the result and count toward k)."""
     c = np.asarray(centers, float)
     n = len(c)
     k = min(int(k), n)
     idx = np.empty(k, dtype=np.int64)
     if k == 0:
         return idx
-    idx[0] = start
-    d = np.linalg.norm(c - c[start], axis=1)
-    for i in range(1, k):
+    first = [int(i) for i in chosen][:k] or [int(start)]
+    idx[: len(first)] = first
+    d = np.min(np.linalg.norm(c[:, None] - c[first][None], axis=-1), axis=1)
+    for i in range(len(first), k):
         j = int(np.argmax(d))
         idx[i] = j
         d = np.minimum(d, np.linalg.norm(c - c[j], axis=1))
@@ -77,6 +80,8 @@ def diverse_subset(
     dominant_side_m: float | None = None,
     regenerate: Callable[[int], Iterable[Grasp]] | None = None,
     max_regenerations: int = 3,
+    preferred: Callable[[Sequence[Grasp]], np.ndarray] | None = None,
+    preferred_share: float = 0.5,
 ) -> DiverseSubset:
     """The ``k`` most spatially diverse grasps (FPS on centres, starting at the best score).
 
@@ -85,6 +90,11 @@ def diverse_subset(
     ...) is called for new candidates, which join the pool, at most ``max_regenerations`` times. If the
     check still fails the subset is returned with ``satisfied=False`` (reported, not an error): a small
     object may not offer such a spread.
+
+    ``preferred``: a mask over the pool (e.g. the grasps off the person's part); up to
+    ``preferred_share`` of the k candidates are sampled among those first (FPS from their best score),
+    the rest by FPS over the whole pool continuing from them -- so a small part the robot should hold
+    (a toothbrush head, a bottle's neck) is not left with one or two candidates of ten.
     """
     if k < 1:
         raise InputError(f"k must be >= 1, got {k}")
@@ -98,7 +108,14 @@ def diverse_subset(
         if pool:
             scores = np.array([g.score for g in pool])
             centers = np.array([g.center for g in pool])
-            idx = fps_indices(centers, k, start=int(np.argmax(scores)))
+            chosen: list[int] = []
+            if preferred is not None:
+                pref = np.flatnonzero(np.asarray(preferred(pool), bool))
+                n_pref = min(len(pref), int(np.ceil(preferred_share * k)))
+                if n_pref:
+                    sub = fps_indices(centers[pref], n_pref, start=int(np.argmax(scores[pref])))
+                    chosen = [int(pref[i]) for i in sub]
+            idx = fps_indices(centers, k, start=int(np.argmax(scores)), chosen=chosen)
             spread = max_pair_distance(centers[idx])
         else:
             idx, spread = np.empty(0, np.int64), 0.0
@@ -128,3 +145,27 @@ def diverse_subset(
         regenerations=regenerations,
         pool_size=len(pool),
     )
+
+
+def off_part_mask(part_points: Mapping[str, np.ndarray], human_part: str
+                  ) -> Callable[[Sequence[Grasp]], np.ndarray] | None:
+    """A ``preferred`` mask for :func:`diverse_subset`: True where a grasp's nearest point among
+    ``part_points`` (same frame as the grasps) belongs to a part other than ``human_part`` (``a+b``: any of
+    them). None when the human part has no points (nothing to prefer against)."""
+    from scipy.spatial import cKDTree
+
+    names = [n for n, p in part_points.items() if len(p)]
+    human = set(human_part.split("+")) if human_part else set()
+    if not names or not (human & set(names)):
+        return None
+    tree = cKDTree(np.vstack([np.asarray(part_points[n], float) for n in names]))
+    label = np.concatenate([np.full(len(part_points[n]), i) for i, n in enumerate(names)])
+    off = np.array([n not in human for n in names])
+
+    def mask(grasps: Sequence[Grasp]) -> np.ndarray:
+        if not len(grasps):
+            return np.zeros(0, bool)
+        _, i = tree.query(np.array([g.center for g in grasps]))
+        return off[label[i]]
+
+    return mask
