@@ -88,7 +88,7 @@ def test_preferred_grasps_get_a_share_of_the_candidates():
     handle = [_grasp([x, 0, 0], score=0.9) for x in np.linspace(0.0, 0.20, 40)]
     head = [_grasp([0.22 + 0.005 * i, rng.uniform(-0.005, 0.005), 0], score=0.3) for i in range(6)]
     pool = handle + head
-    on_head = lambda gs: np.array([g.center[0] > 0.21 for g in gs])  # noqa: E731
+    on_head = lambda gs: np.array([g.center[0] > 0.21 for g in gs])
     plain = diverse_subset(pool, k=10, dominant_side_m=0.25)
     pref = diverse_subset(pool, k=10, dominant_side_m=0.25, preferred=on_head)
     assert sum(on_head(plain.grasps)) <= 2
