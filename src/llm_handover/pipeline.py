@@ -55,6 +55,8 @@ class PipelineConfig:
     hidden_side: bool = True
     # up to half the diverse candidates are sampled among the grasps off the perceived human part first
     prefer_off_human_part: bool = True
+    # a two-armed tool's handles extend to where it forks (part_reasoning.arms)
+    two_armed_fork: bool = True
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -284,7 +286,7 @@ def run_pipeline(
     geometries.setdefault("object", geometry_in_frame(objseg.points_cam, "object", frame.cam2world))
     human_part = resolve_part(reasoning.human_grasp_part, part_points_cam)
     arms = None
-    if objseg.table is not None and reasoning.human_grasp_part:
+    if config.two_armed_fork and objseg.table is not None and reasoning.human_grasp_part:
         # a two-armed tool's handles begin where it forks (the shanks look like the jaws' metal)
         part_points_cam, arms = extend_arms(part_points_cam, human_part, objseg.table.normal)
         for name in (arms.moved or {}):
