@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -422,22 +422,54 @@ def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
     return replace(sel, index=keep[int(sel.index)])
 
 
-def with_selection(result: PipelineResult, sel: Any) -> PipelineResult:
+def with_selection(result: PipelineResult, sel: Any, replan: bool = True) -> PipelineResult:
     """``result`` with ``sel`` (e.g. from :func:`next_selection`) as the chosen grasp and the handover
-    pose planned again for it (stage 6 with the run's inputs)."""
+    pose planned again for it (stage 6 with the run's inputs; ``replan=False`` keeps the old plan, for a
+    caller that plans the handover itself)."""
     from dataclasses import replace
 
     if not 0 <= int(sel.index) < len(result.candidates):
         raise InputError(f"candidate index {sel.index} out of range: the run has {len(result.candidates)} candidates")
     plan = result.handover
     cam2world = result.extras.get("cam2world")
-    if cam2world is not None and result.extras.get("objseg") is not None:
+    if replan and cam2world is not None and result.extras.get("objseg") is not None:
         up = result.extras.get("up_axis_world")
         plan = _handover_plan(sel, np.asarray(cam2world, float), result.object_name, result.geometries,
                               result.extras["objseg"], str(result.extras.get("human_part")),
                               None if up is None else np.asarray(up, float),
                               result.extras.get("config") or PipelineConfig())
     return replace(result, selection=sel, grasp=sel.grasp, handover=plan)
+
+
+def execute_with_reselection(
+    result: PipelineResult,
+    execute: Callable[[PipelineResult], Any],
+    motion_failure: Callable[[Any], str | None],
+    max_reselections: int | None = None,
+    replan: bool = True,
+) -> tuple[PipelineResult, Any, list[dict[str, Any]]]:
+    """Execute the chosen grasp; while the motion check rejects it, the selector's next-best candidate.
+
+    ``execute(result) -> outcome`` runs ``result``'s chosen grasp; ``motion_failure(outcome)`` is the
+    motion check's message when it rejected the grasp (before the robot moved), else None. Stops when a
+    grasp passes the check, when :func:`next_selection` has no candidate left (or only ones on the human
+    part), or after ``max_reselections`` (None: no limit). ``replan``: see :func:`with_selection`.
+    Returns ``(the result that was executed last, its outcome, [{"index", "motion_failure"}, ...] of
+    the rejected choices)``."""
+    rejected: list[dict[str, Any]] = []
+    tried = [int(getattr(result.selection, "index", 0))]
+    outcome = execute(result)
+    while (msg := motion_failure(outcome)) is not None and (
+            max_reselections is None or len(rejected) < max_reselections):
+        nxt = next_selection(result, tried)
+        if nxt is None:
+            break
+        rejected.append({"index": tried[-1], "motion_failure": msg})
+        log.info("candidate %d: %s; re-selected candidate %d", tried[-1], msg, nxt.index)
+        tried.append(int(nxt.index))
+        result = with_selection(result, nxt, replan=replan)
+        outcome = execute(result)
+    return result, outcome, rejected
 
 
 def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np.ndarray | None,
@@ -602,21 +634,15 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
 
     from llm_handover.simulation import run_and_record
 
-    rejected: list[dict[str, Any]] = []
-    tried = [int(getattr(result.selection, "index", 0))]
-    while True:
-        sim = run_and_record(result, scene, run_dir)
-        info = dict(sim.get("simulation", sim))
-        if info.get("failure_cause") != "motion_failure" or (
-                max_reselections is not None and len(rejected) >= max_reselections):
-            break
-        nxt = next_selection(result, tried)
-        if nxt is None:
-            break
-        rejected.append({"index": tried[-1], "motion_failure": info.get("message", "")})
-        log.info("candidate %d: %s; re-selected candidate %d", tried[-1], info.get("message", ""), nxt.index)
-        tried.append(int(nxt.index))
-        result = with_selection(result, nxt)
+    def sim_info(sim: Any) -> dict[str, Any]:
+        return dict(sim.get("simulation", sim))
+
+    result, sim, rejected = execute_with_reselection(
+        result, lambda r: run_and_record(r, scene, run_dir),
+        lambda sim: sim_info(sim).get("message", "") if sim_info(sim).get("failure_cause") == "motion_failure" else None,
+        max_reselections=max_reselections,
+    )
+    info = sim_info(sim)
     info["reselections"] = rejected
     out = replace(result, simulation=info)
     if run_dir is not None and result.artifacts:

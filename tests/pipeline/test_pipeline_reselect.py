@@ -90,3 +90,21 @@ def test_simulate_result_reselects_after_a_motion_failure(hammer_run, monkeypatc
     out0 = simulate_result(res, gen.scene, None, max_reselections=0)
     assert executed == [first] and out0.simulation["failure_cause"] == "motion_failure"
     assert out0.simulation["reselections"] == []
+
+
+def test_execute_with_reselection_without_replanning_keeps_the_plan(hammer_run):
+    from llm_handover.pipeline import execute_with_reselection
+
+    _, res, _ = hammer_run
+    first = res.selection.index
+    seen = []
+
+    def execute(r):
+        seen.append(r.selection.index)
+        return "collides" if r.selection.index == first else "ok"
+
+    done, outcome, rejected = execute_with_reselection(
+        res, execute, lambda o: "the approach collides" if o == "collides" else None, replan=False)
+    assert outcome == "ok" and seen[0] == first and done.selection.index == seen[1] != first
+    assert rejected == [{"index": first, "motion_failure": "the approach collides"}]
+    assert done.handover is res.handover  # the caller plans the handover itself

@@ -367,11 +367,9 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
-    from llm_handover.pipeline import PipelineConfig, next_selection, run_pipeline
+    from llm_handover.pipeline import PipelineConfig, execute_with_reselection, run_pipeline
     from llm_handover.simulation import as_sim_object, simulate_handover
 
-    if max_fallbacks is None:  # every candidate may be tried
-        max_fallbacks = MAX_FALLBACKS if MAX_FALLBACKS is not None else 10**6
     pair = case.pair
     gt_humans, gt_robots = gt_parts(pair)
     rec = Record(case.scene_id, pair.object, pair.task, pair.group, constraints_on, False, None)
@@ -456,29 +454,22 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         )
         return res, None, ""
 
-    res, upstream, detail = attempt(r.grasp)
-    tried = [int(getattr(r.selection, "index", -1))]
-    first_detail = ""
     # the pre-execution motion check failed (the approach collides with geometry the camera did not see,
     # or no IK): like a real system with a motion planner, try the selector's next-best candidate
-    while (res is not None and res.failure_cause == "motion_failure" and max_fallbacks > len(tried) - 1
-           and len(r.candidates) > len(tried)):
-        if not first_detail:
-            first_detail = res.message
-        nxt = next_selection(r, tried)
-        if nxt is None:
-            break
-        tried.append(int(nxt.index))
-        res, upstream, detail = attempt(r.candidates[tried[-1]])
-    rec.fallbacks = len(tried) - 1
-    rec.first_choice = {"index": tried[0], "motion_failure": first_detail} if rec.fallbacks else {}
+    executed, (res, upstream, detail), rejected = execute_with_reselection(
+        r, lambda rr: attempt(rr.grasp),
+        lambda o: o[0].message if o[0] is not None and o[0].failure_cause == "motion_failure" else None,
+        max_reselections=MAX_FALLBACKS if max_fallbacks is None else max_fallbacks, replan=False,
+    )
+    rec.fallbacks = len(rejected)
+    rec.first_choice = dict(rejected[0]) if rejected else {}
     if upstream is not None:
         rec.cause, rec.detail = upstream, detail
         return rec
     _fill(rec, res)
     if rec.fallbacks:
-        rec.detail = (f"candidate {tried[-1]} after {rec.fallbacks} re-selection(s) (first choice {tried[0]}: "
-                      f"{first_detail[:120]}); {rec.detail}")
+        rec.detail = (f"candidate {executed.selection.index} after {rec.fallbacks} re-selection(s) (first choice "
+                      f"{rejected[0]['index']}: {rejected[0]['motion_failure'][:120]}); {rec.detail}")
     if not rec.success and human_missing and rec.cause in ("human_part_blocked", "orientation"):
         rec.detail = f"human part {human!r} was not segmented; {rec.detail}"
         rec.cause = "part_segmentation"
