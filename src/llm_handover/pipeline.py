@@ -57,6 +57,9 @@ class PipelineConfig:
     prefer_off_human_part: bool = True
     # a two-armed tool's handles extend to where it forks (part_reasoning.arms)
     two_armed_fork: bool = True
+    # each candidate's estimated chance of holding the object (grasping.hold), shown to the selector:
+    # "shipped" (the model fitted on simulated trials), a path to another hold-model JSON, or "" (off)
+    hold_model: str = "shipped"
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -325,11 +328,12 @@ def run_pipeline(
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
             human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
         candidates, refined, clearances = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
+        holds = _hold_probabilities(candidates, objseg, config)
         sel = selection.select_grasp(
             candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
             selector=config.selector, reasoner=reasoner, seed=config.seed, object_name=obj,
             task=task_from_utterance(task), robot_part=resolve_part(reasoning.robot_grasp_part, part_points_cam),
-            hand_clearances=clearances,
+            hand_clearances=clearances, hold_probabilities=holds,
         )
 
     # --- stage 6: handover pose in the world frame (needs cam2world)
@@ -352,6 +356,7 @@ def run_pipeline(
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
                 "clearance_refinement": refined, "hand_clearances": clearances,
+                "hold_probabilities": holds,
                 "container_axis": None if container is None else container.to_dict(),
                 "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
@@ -406,6 +411,7 @@ def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
                        reason=f"candidate {keep[0]}: the next one in order (no perception to select with)")
     geometries_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items()}
     clear = result.extras.get("hand_clearances")
+    holds = result.extras.get("hold_probabilities")
     sel = selection.select_grasp(
         [result.candidates[i] for i in keep], geometries_cam, part_points_cam,
         geometry_in_frame(objseg.points_cam, "object", None), result.extras.get("human_part"),
@@ -413,6 +419,7 @@ def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
         object_name=result.object_name, task=task_from_utterance(result.task),
         robot_part=resolve_part(result.reasoning.robot_grasp_part, part_points_cam),
         hand_clearances=None if clear is None else [clear[i] for i in keep],
+        hold_probabilities=None if holds is None else [holds[i] for i in keep],
     )
     human = str(result.extras.get("human_part") or "")
     if sel.part is not None and sel.part in human.split("+"):
@@ -498,6 +505,18 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
                           "clearance_before_m": round(r.clearance_before_m, 4),
                           "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
     return out, moved, clear
+
+
+def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: PipelineConfig) -> list[float] | None:
+    """Each candidate's :func:`llm_handover.grasping.hold.hold_probabilities` on the perceived object
+    (None when ``config.hold_model`` is off or there is no table to know gravity by)."""
+    if not config.hold_model or objseg.table is None or not len(candidates):
+        return None
+    from llm_handover.grasping.hold import HoldModel, hold_probabilities
+
+    model = None if config.hold_model == "shipped" else HoldModel.load(config.hold_model)
+    p = hold_probabilities(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table, model)
+    return [float(v) for v in p]
 
 
 def _perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
@@ -611,7 +630,7 @@ def summary_lines(result: PipelineResult) -> list[str]:
             f"held {s.get('held_s')} s, clearance {s.get('clearance_m')} m, facing {s.get('facing_angle_deg')} deg"
         )
         for rej in s.get("reselections") or ():
-            lines.append(f"  candidate {rej['index']} rejected before moving: {rej['motion_failure']}")
+            lines.append(f"  candidate {rej['index']} rejected: {rej['motion_failure']}")
         if not s.get("success") and s.get("message"):
             lines.append(f"  {s['message']}")
     t = result.timings_ms
@@ -626,8 +645,10 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
     """Execute the chosen grasp and handover in PyBullet and attach the ``simulation`` JSON object.
 
     The simulation plans the whole motion before it moves; when that check fails (``motion_failure``:
-    the approach collides, no IK) the selector's next-best candidate is planned and executed instead
-    (:func:`next_selection`), like a system with a motion planner, until one passes the check or the
+    the approach collides, no IK), or when the grasp check after closing fails on an object that did not
+    move (``retryable``: a finger does not touch it), the selector's next-best candidate is planned and
+    executed instead (:func:`next_selection`), like a system with a motion planner and a gripper that
+    reports a failed grasp, until one passes the checks or the
     candidates run out (``max_reselections``: at most that many; None: all). The returned result has the
     executed grasp and its handover pose; ``simulation.reselections`` lists the rejected choices."""
     from dataclasses import replace
@@ -639,7 +660,8 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
 
     result, sim, rejected = execute_with_reselection(
         result, lambda r: run_and_record(r, scene, run_dir),
-        lambda sim: sim_info(sim).get("message", "") if sim_info(sim).get("failure_cause") == "motion_failure" else None,
+        lambda sim: sim_info(sim).get("message", "") if (sim_info(sim).get("failure_cause") == "motion_failure"
+                                                          or sim_info(sim).get("retryable")) else None,
         max_reselections=max_reselections,
     )
     info = sim_info(sim)

@@ -173,3 +173,30 @@ def test_measured_hand_clearance_reaches_the_query_and_decides(hammer):
     assert "no candidate keeps the fingers clearly off it" in s.reason
     with pytest.raises(InputError):
         select_grasp(cands, parts, pts, obj, "handle", hand_clearances=measured[:2])
+
+
+def test_hold_probabilities_reach_the_query_and_break_near_ties(hammer):
+    """Each candidate's estimated chance to hold reaches the query; the offline selector prefers, among
+    the candidates that keep the handle free, one likely to hold over a slightly better-placed one the
+    hold model expects to drop; a wrong-length list is an input error."""
+    from llm_handover.errors import InputError
+
+    cands, parts, pts, obj = hammer
+    mirror = cands[5].pose.copy()
+    mirror[1, 3] = -0.03  # the far head's other half, a little nearer the middle
+    cands = list(cands) + [Grasp(pose=mirror, width=cands[5].width, score=0.25)]
+    kw = dict(object_name="hammer", task="hammer a nail")
+    f = candidate_features(cands, parts, pts)
+    q = build_query(f, parts, obj, "handle", "hammer", "x", hold_probabilities=[0.5] * len(cands)).render()
+    assert "hold_probability=0.5" in q
+    assert "hold_probability" not in build_query(f, parts, obj, "handle", "hammer", "x").render()
+    base = select_grasp(cands, parts, pts, obj, "handle", **kw).index
+    assert base in (5, 6)
+    # equal estimates change nothing
+    assert select_grasp(cands, parts, pts, obj, "handle", hold_probabilities=[0.7] * len(cands), **kw).index == base
+    hold = [0.9] * len(cands)
+    hold[base] = 0.1  # the usual choice is expected to drop the hammer
+    s = select_grasp(cands, parts, pts, obj, "handle", hold_probabilities=hold, **kw)
+    assert s.index == 11 - base and "0.90 chance to hold" in s.reason
+    with pytest.raises(InputError):
+        select_grasp(cands, parts, pts, obj, "handle", hold_probabilities=[0.5], **kw)

@@ -152,3 +152,21 @@ def test_settled_object_is_where_the_hull_body_rests():
         assert angle(W.object_pose(world.client, body), rested.object2world) < 3.0
     finally:
         world.close()
+
+
+def test_a_grasp_that_closes_on_air_is_a_retryable_grasp_check_failure():
+    """The jaws close 4 cm beside a box: no finger touches it and it has not moved, so the failure
+    (grasp_slip_drop) is marked retryable -- another candidate can be tried; one on the box holds."""
+    from llm_handover.simulation import SimulationConfig, simulate_handover
+
+    cfg = SimulationConfig()
+    miss = Grasp(_top_down([0.0, 0.075, 0.03]), width=0.02, frame="world")
+    plan = HandoverPlan(grasp=miss, gripper2world=transform_from(miss.pose[:3, :3], (0.05, 0.0, 0.40)))
+    r = simulate_handover(_wide_box(), miss, plan, "tag", config=cfg)
+    assert r.failure_cause == "grasp_slip_drop" and r.retryable
+    assert "does not touch" in r.message and "another grasp can be tried" in r.message
+    assert r.to_json()["retryable"] is True
+    hit = Grasp(_top_down([0.0, 0.0, 0.03]), width=0.06, frame="world")
+    ok = simulate_handover(_wide_box(), hit, HandoverPlan(grasp=hit, gripper2world=transform_from(
+        hit.pose[:3, :3], (0.05, 0.0, 0.40))), "tag", config=cfg)
+    assert ok.held_s >= 2.0 and not ok.retryable and "retryable" not in ok.to_json()

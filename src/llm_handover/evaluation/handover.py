@@ -458,7 +458,8 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     # or no IK): like a real system with a motion planner, try the selector's next-best candidate
     executed, (res, upstream, detail), rejected = execute_with_reselection(
         r, lambda rr: attempt(rr.grasp),
-        lambda o: o[0].message if o[0] is not None and o[0].failure_cause == "motion_failure" else None,
+        lambda o: o[0].message if o[0] is not None and (o[0].failure_cause == "motion_failure" or o[0].retryable)
+        else None,
         max_reselections=MAX_FALLBACKS if max_fallbacks is None else max_fallbacks, replan=False,
     )
     rec.fallbacks = len(rejected)

@@ -57,6 +57,7 @@ def build_query(
     robot_part: str | None = None,
     detail: str = "full",
     hand_clearances: Sequence[float] | None = None,
+    hold_probabilities: Sequence[float] | None = None,
 ):
     """The ``grasp_selection`` query for these candidates (``detail``: "full" or "centers")."""
     from llm_handover.llm.queries._common import GeometryInfo, GraspCandidate
@@ -78,6 +79,8 @@ def build_query(
             hand_clearance_to_human_part=(round(float(hand_clearances[f.index]), 3)
                                           if full and human_part and hand_clearances is not None
                                           and np.isfinite(hand_clearances[f.index]) else None),
+            hold_probability=(round(float(hold_probabilities[f.index]), 2)
+                              if full and hold_probabilities is not None else None),
         ))
     part_infos = [GeometryInfo.from_part(g, name=n) for n, g in parts.items() if n != "object"]
     return GraspSelectionQuery(
@@ -105,6 +108,7 @@ def select_grasp(
     task: str = "",
     robot_part: str | None = None,
     hand_clearances: Sequence[float] | None = None,
+    hold_probabilities: Sequence[float] | None = None,
 ) -> Selection:
     """Choose one of ``candidates`` (all in the frame of ``parts``/``part_points``).
 
@@ -112,6 +116,8 @@ def select_grasp(
     ``hand_clearances``: per candidate, the distance from the Panda hand closed on the object to the
     human part's points (the grasping stage's box model; the caller computes it), shown to the ``llm``
     selector.
+    ``hold_probabilities``: per candidate, the estimate that it holds the object through lift, carry and
+    hold (:func:`llm_handover.grasping.hold.hold_probabilities`), shown to the ``llm`` selector.
     ``reasoner``: for the ``llm*`` selectors (default: the embedded offline reasoner).
     """
     if selector not in SELECTORS:
@@ -156,9 +162,11 @@ def select_grasp(
         hp = None if selector == "llm-nH" else (known_human or human_part)
         if hand_clearances is not None and len(hand_clearances) != len(cands):
             raise InputError(f"hand_clearances has {len(hand_clearances)} values for {len(cands)} candidates")
+        if hold_probabilities is not None and len(hold_probabilities) != len(cands):
+            raise InputError(f"hold_probabilities has {len(hold_probabilities)} values for {len(cands)} candidates")
         q = build_query(feats, parts, object_geometry, hp, object_name, task,
                         robot_part=None if selector == "llm-nH" else robot_part, detail=detail,
-                        hand_clearances=hand_clearances if known_human else None)
+                        hand_clearances=hand_clearances if known_human else None, hold_probabilities=hold_probabilities)
         before = int(getattr(reasoner, "n_calls", 0))
         ans = reasoner.ask(q)
         calls = int(getattr(reasoner, "n_calls", 0)) - before

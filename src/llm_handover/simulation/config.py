@@ -105,6 +105,10 @@ class SimulationConfig:
     # side the camera did not see is wider than the grasp assumed), approach with the jaws fully open
     # (8 cm), as a Franka Hand does by default, if that clears it
     approach_full_open: bool = True
+    # a failed grasp check after closing (a finger does not touch the object) is retryable -- another
+    # candidate is tried, as after a motion failure -- when the object moved at most this much
+    retry_max_shift_m: float = 0.005
+    retry_max_turn_deg: float = 5.0
     # --- success rule (HSR)
     held_min_s: float = 2.0
     slip_max_m: float = 0.03

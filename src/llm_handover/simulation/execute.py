@@ -188,6 +188,10 @@ class SimulationResult:
     #: slip (m) at the end of each phase reached: ``lift``, ``carry``, ``handover`` (after settling at the
     #: pose) and ``hold`` -- where a dropped object was lost
     slip_by_phase_m: Mapping[str, float] = field(default_factory=dict)
+    #: the grasp check after closing failed (a finger does not touch the object, as a Franka Hand's
+    #: ``is_grasped`` would report) and the object has not moved: the robot can open, back off along the
+    #: approach and try another grasp on the scene it perceived, as after a motion failure
+    retryable: bool = False
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -200,6 +204,8 @@ class SimulationResult:
             "constraints": [c.to_dict() for c in self.constraints],
             "message": self.message,
         }
+        if self.retryable:
+            out["retryable"] = True
         if self.slip_by_phase_m:
             out["slip_by_phase_m"] = {k: round(float(v), 4) for k, v in self.slip_by_phase_m.items()}
         if self.frames_path is not None:
@@ -620,13 +626,13 @@ def simulate_handover(
             recorder.capture(c, "scene", scene_camera=True)
 
         def fail(cause: FailureCause, msg: str, held: float = 0.0, clear: float = float("nan"),
-                 facing: float = float("nan"), checks: tuple = ()) -> SimulationResult:
+                 facing: float = float("nan"), checks: tuple = (), retryable: bool = False) -> SimulationResult:
             frames = recorder.save(Path(record)) if recorder is not None else None
             return SimulationResult(
                 success=False, failure_cause=cause.value, held_s=held, clearance_m=clear, facing_angle_deg=facing,
                 constraints=checks, mass_kg=body.mass_kg, message=msg, frames_path=frames,
                 sim_time_s=sim_steps * cfg.time_step, wall_time_s=time.perf_counter() - t_wall,
-                scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
+                scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg, retryable=retryable,
             )
 
         try:
@@ -668,8 +674,18 @@ def simulate_handover(
         grip_obj2gripper = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
         left, right = panda.finger_contacts(body.body_id)
         if left == 0 or right == 0:
+            # retryable when the closing left the object where it rested (the next grasp, planned on the
+            # same perception, then meets the same scene)
+            after = W.object_pose(c, body)
+            shift_m = float(np.linalg.norm(after[:3, 3] - obj_now[:3, 3]))
+            R_rel = after[:3, :3] @ obj_now[:3, :3].T
+            turn_deg = float(np.degrees(np.arccos(np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0))))
+            still = shift_m <= cfg.retry_max_shift_m and turn_deg <= cfg.retry_max_turn_deg
             return fail(FailureCause.GRASP_SLIP_DROP,
-                        f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object")
+                        f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object"
+                        + (f" (it did not move: {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg; another grasp can be tried)"
+                           if still else f" (it moved {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg)"),
+                        retryable=still)
         # slip: how far the object point that was between the pads has moved away from them (a
         # rotation about the grasp point -- the object pivoting in the grip -- is not slip)
         grasp_point_obj = invert_transform(grip_obj2gripper)[:3, 3]

@@ -11,7 +11,9 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
   that part, which is worse;
 * among the candidates that keep the human part free, prefer more distance from it (up to 6 cm: part
   boundaries seen by a camera are uncertain), finger clearance, a higher generator score, the stated
-  robot grasp part, and a grasp near the object's centre (its weight twists a grasp held far from it).
+  robot grasp part, a grasp near the object's centre (its weight twists a grasp held far from it), and,
+  when the query gives it, a higher estimated chance that the grasp holds the object (the sim-trained
+  hold model of ``llm_handover.grasping.hold``: pads that hang over an end, a weight far off the grasp).
 
 When the human part is named but was not perceived (no geometry), it is probably small, hidden or
 merged where the perceived parts meet: a well-scored grasp near the centre and away from the seams
@@ -44,7 +46,14 @@ SAFE_DISTANCE_M = 0.06
 SAFE_CLEARANCE_M = 0.05
 #: how the offline solver trades its cues off (see ``solve``)
 WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.3, "score": 0.35, "side": 0.15, "robot_part": 0.1,
-           "torque": 0.4}
+           "torque": 0.4, "hold": 1.0}
+
+
+def _hold(c) -> float:
+    """The candidate's estimated chance of holding the object (0 for every candidate when the query does
+    not give it, so it does not rank them)."""
+    v = getattr(c, "hold_probability", None)
+    return 0.0 if v is None else float(np.clip(v, 0.0, 1.0))
 
 
 def _v(x) -> np.ndarray | None:
@@ -137,7 +146,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
              - WEIGHTS["torque"] * min(float(np.linalg.norm(np.asarray(cands[k].position, float) - oc)) / max(L, 1e-3), 1.0))
         if i.robot_grasp_part and n == i.robot_grasp_part:
             u += WEIGHTS["robot_part"]
-        return u
+        return u + WEIGHTS["hold"] * _hold(cands[k])
 
     if ok:
         k = max(ok, key=util)
@@ -145,7 +154,8 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
         why = (f"the person holds the {human}; {len(ok)} of {len(cands)} candidates keep it free. Candidate {k} "
                f"lies on the {n}, {d_h:.3f} m from the {human}"
                + ("" if centers_only else f" with {cl:.3f} m clearance beyond the fingers")
-               + f", generator score {scores[k]:.2f}")
+               + f", generator score {scores[k]:.2f}"
+               + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
     elif away:
         # off the human part, but the fingers may come close to it: the one with the most clearance
         k = max(away, key=lambda j: (rows[j][2], rows[j][1]))
@@ -164,7 +174,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
 
 
 #: the unseen-human-part case (see ``_solve_unseen``)
-UNSEEN_WEIGHTS = {"seam": 0.5, "score": 0.6, "centre": 0.4}
+UNSEEN_WEIGHTS = {"seam": 0.5, "score": 0.6, "centre": 0.4, "hold": 1.0}
 SEAM_CAP_FRACTION = 0.4
 SEAM_FLOOR_M = 0.015
 
@@ -188,11 +198,12 @@ def _solve_unseen(i: Any, cands: list, parts: dict, scores: np.ndarray, s_norm: 
     cap = max(SEAM_CAP_FRACTION * L, 2 * SEAM_FLOOR_M)
     seam_credit = np.clip((np.array([r[1] for r in rows]) - SEAM_FLOOR_M) / (cap - SEAM_FLOOR_M), 0.0, 1.0)
     util = [w["score"] * s_norm[k] - w["centre"] * min(rows[k][2] / max(L, 1e-3), 1.0) + w["seam"] * seam_credit[k]
-            for k in range(len(cands))]
+            + w["hold"] * _hold(cands[k]) for k in range(len(cands))]
     k = int(np.argmax(util))
     own, seam, dc = rows[k]
     why = (f"the person holds the {i.human_grasp_part}, which is not among the perceived parts "
            f"({', '.join(parts)}): it is probably small or merged where they meet, so candidate {k} lies on "
            f"the {own}, {seam:.3f} m from the other parts' bounds, generator score {scores[k]:.2f}, "
-           f"{dc:.3f} m from the object's centre")
+           f"{dc:.3f} m from the object's centre"
+           + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
     return GraspSelectionAnswer(reasoning=why, index=k)

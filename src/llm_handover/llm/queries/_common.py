@@ -70,6 +70,9 @@ class GraspCandidate(BaseModel):
     distance_to_human_part: float | None = None
     #: smallest distance from the gripper's fingers and palm (closed on the object) to the human part
     hand_clearance_to_human_part: float | None = None
+    #: the sim-trained estimate (0-1) that the grasp holds the object through lift, carry and hold
+    #: (``llm_handover.grasping.hold``)
+    hold_probability: float | None = None
 
     def describe(self) -> str:
         d = self.model_dump(exclude_none=True)

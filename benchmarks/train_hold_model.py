@@ -1,0 +1,172 @@
+"""Fit the grasp hold model (``llm_handover.grasping.hold``) on simulated pick-carry-hold trials.
+
+    # 1. trials: every diverse candidate of the pipeline on each case, executed in the simulated cell
+    python3 benchmarks/train_hold_model.py collect --data DS_SEED11 --per-task 8 --trials t11.json
+    # 2. fit on some trial files, validate on others, write the model
+    python3 benchmarks/train_hold_model.py fit --trials t11.json --trials t13.json --validate dev.json \
+        --out src/llm_handover/grasping/hold_model.json
+
+``collect`` runs the whole pipeline (offline default, without a hold model: the candidates do not
+depend on it, only the choice among them) on the hardware table's cases of a data set
+(``dataset generate --seed S``; never the test set, seed 0), computes every candidate's
+:func:`hold_features` on the perceived cloud and executes each candidate in the simulated cell with the
+evaluation's handover planning (``eval handover`` in pipeline mode), whether or not it lies on the
+human part. A trial's label is *held*: the object stayed in the hand through lift, carry and the 2 s
+hold (success, or a failure for clearance or orientation); *dropped*: ``grasp_slip_drop``; trials
+whose motion failed (nothing was lifted) are left out.
+
+``fit`` standardises the features and fits an L2 logistic regression, its strength chosen by 5-fold
+cross-validation grouped by case; prints the cross-validated and the validation AUC and log-loss next
+to the generator's score alone (the baseline), and writes the model JSON. The regularisation is the
+strongest whose cross-validated log-loss is within 0.002 of the best.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def collect(data: Path, per_task: int, out: Path, seed: int = 0) -> int:
+    import llm_handover.evaluation.handover as H
+    from llm_handover.errors import HandoverError
+    from llm_handover.grasping.hold import FEATURES, hold_features
+    from llm_handover.io.scene import load_scene
+    from llm_handover.pipeline import PipelineConfig, run_pipeline
+    from llm_handover.simulation import PandaKinematics, SimulationConfig, as_sim_object, simulate_handover
+
+    cfg = SimulationConfig()
+    rows: list[dict] = []
+    with PandaKinematics(cfg) as kin:
+        for case in H.build_cases(H.hardware_pairs(), per_task, data, seed):
+            pair, t0 = case.pair, time.perf_counter()
+            scene = load_scene(data / case.scene_id)
+            try:
+                r = run_pipeline(scene, H.task_text(pair), pair.object,
+                                 PipelineConfig(seed=seed, write_artifacts=False, hold_model=""))
+            except HandoverError as e:
+                print(f"{case.scene_id}: {type(e).__name__}: {e}", file=sys.stderr)
+                continue
+            ob = r.extras["objseg"]
+            F = hold_features(r.candidates, ob.points_cam, getattr(ob, "normals_cam", None), ob.table)
+            sim_obj = as_sim_object(data / case.scene_id)
+            gt_humans, gt_robots = H.gt_parts(pair)
+            judged, extra = H._region_kwargs(sim_obj, pair.object, gt_humans[0])
+            cam2world = np.asarray(scene.frame.cam2world)
+            centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
+            human = r.extras.get("human_part", r.reasoning.human_grasp_part)
+            if not any(h in centers for h in human.split("+")):
+                centers[human] = np.asarray(r.geometries["object"].center)
+            up = r.extras.get("up_axis_world")
+            for i, g in enumerate(r.candidates):
+                gw = g.transformed(cam2world, "world")
+                ch = H._plan_for(gw, None, centers, human, r.reasoning.robot_grasp_part, pair.object, True, cfg, kin,
+                                 up_world=None if up is None else np.asarray(up, float))
+                res = simulate_handover(sim_obj, gw, ch.plan, judged, config=cfg, robot_part=gt_robots[0],
+                                        **H._sim_checks(pair.object, gt_humans[0]), **extra)
+                rows.append({"scene_id": case.scene_id, "task": pair.task, "object": pair.object, "index": i,
+                             "features": [round(float(v), 6) for v in F[i]], "success": bool(res.success),
+                             "cause": res.failure_cause, "held_s": round(float(res.held_s), 3)})
+            print(f"{case.scene_id} / {pair.task}: {len(r.candidates)} trials, {time.perf_counter() - t0:.1f} s",
+                  flush=True)
+            out.write_text(json.dumps({"features": list(FEATURES), "data": str(data), "rows": rows}))
+    return len(rows)
+
+
+def load_trials(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, held labels, scene groups) of the trials whose motion existed."""
+    from llm_handover.grasping.hold import FEATURES
+
+    X, y, groups = [], [], []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        if list(d["features"]) != list(FEATURES):
+            raise SystemExit(f"{p}: its features {d['features']} are not this version's {list(FEATURES)}; collect again")
+        for r in d["rows"]:
+            if r["cause"] == "motion_failure":
+                continue
+            X.append(r["features"])
+            y.append(r["cause"] != "grasp_slip_drop")
+            groups.append(f"{p}:{r['scene_id']}")
+    return np.asarray(X, float), np.asarray(y, bool), np.asarray(groups)
+
+
+def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)) -> dict:
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.metrics import log_loss, roc_auc_score
+    from sklearn.model_selection import GroupKFold
+
+    from llm_handover.grasping.hold import FEATURES, HoldModel
+
+    X, y, groups = load_trials(trials)
+    print(f"training trials: {len(y)} ({int((~y).sum())} dropped) from {len(set(groups))} cases")
+    mean, scale = X.mean(0), X.std(0)
+    scale[scale < 1e-9] = 1.0
+    Z = (X - mean) / scale
+    cv = GroupKFold(n_splits=5)
+    scores = []
+    for C in cs:
+        p = np.zeros(len(y))
+        for tr, te in cv.split(Z, y, groups):
+            m = LogisticRegression(C=C, max_iter=2000).fit(Z[tr], y[tr])
+            p[te] = m.predict_proba(Z[te])[:, 1]
+        auc, ll = roc_auc_score(y, p), log_loss(y, p)
+        print(f"  C={C:<5} cross-validated AUC {auc:.3f}, log-loss {ll:.3f}")
+        scores.append((C, auc, ll))
+    # the strongest regularisation within 0.002 of the best log-loss (collinear lever features otherwise
+    # trade large opposite coefficients for nothing)
+    low = min(s[2] for s in scores)
+    best = next(s for s in scores if s[2] <= low + 0.002)
+    print(f"  chosen C={best[0]}")
+    score_col = FEATURES.index("score")
+    print(f"  baseline (generator score alone): AUC {roc_auc_score(y, X[:, score_col]):.3f}")
+    C = best[0]
+    m = LogisticRegression(C=C, max_iter=2000).fit(Z, y)
+    info = {"C": C, "cv_auc": round(best[1], 4), "cv_log_loss": round(best[2], 4), "n_trials": int(len(y)),
+            "n_dropped": int((~y).sum()), "trials": [Path(t).name for t in trials]}
+    if validate:
+        Xv, yv, _ = load_trials(validate)
+        pv = m.predict_proba((Xv - mean) / scale)[:, 1]
+        info.update(validation_auc=round(float(roc_auc_score(yv, pv)), 4),
+                    validation_log_loss=round(float(log_loss(yv, pv)), 4),
+                    validation_score_auc=round(float(roc_auc_score(yv, Xv[:, score_col])), 4),
+                    validation=[Path(t).name for t in validate], n_validation=int(len(yv)))
+        print(f"validation: {len(yv)} trials ({int((~yv).sum())} dropped): AUC {info['validation_auc']:.3f}, "
+              f"log-loss {info['validation_log_loss']:.3f}; generator score alone AUC {info['validation_score_auc']:.3f}")
+    model = HoldModel(tuple(FEATURES), mean, scale, m.coef_[0], float(m.intercept_[0]), info)
+    print("coefficients (per standard deviation):")
+    for f, c in sorted(zip(FEATURES, m.coef_[0]), key=lambda t: -abs(t[1])):
+        print(f"  {f:18s} {c:+.3f}")
+    if out is not None:
+        out.write_text(json.dumps(model.to_dict(), indent=1) + "\n")
+        print(f"wrote {out}")
+    return info
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("collect", help="simulate every candidate of the pipeline on a data set's cases")
+    c.add_argument("--data", type=Path, required=True)
+    c.add_argument("--per-task", type=int, default=5)
+    c.add_argument("--trials", type=Path, required=True, help="output JSON")
+    f = sub.add_parser("fit", help="fit the logistic hold model on trial files")
+    f.add_argument("--trials", type=Path, action="append", required=True)
+    f.add_argument("--validate", type=Path, action="append", default=[])
+    f.add_argument("--out", type=Path, default=None, help="model JSON to write")
+    a = ap.parse_args(argv)
+    if a.cmd == "collect":
+        n = collect(a.data, a.per_task, a.trials)
+        print(f"{n} trials -> {a.trials}")
+    else:
+        fit(a.trials, a.validate, a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

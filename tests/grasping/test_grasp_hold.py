@@ -1,0 +1,123 @@
+"""grasping.hold: the perceived-geometry features of a grasp's hold, and the logistic hold model."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from llm_handover.core.types import Grasp, TablePlane
+from llm_handover.errors import ConfigError, InputError
+from llm_handover.grasping.gripper import PANDA
+from llm_handover.grasping.hold import FEATURES, HoldModel, hold_features, hold_probabilities
+
+
+def _bar(x0, x1, half_w, z0, z1, step=0.001):
+    xs = np.arange(x0, x1 + 1e-9, step)
+    zs = np.arange(z0, z1 + 1e-9, step)
+    ys = np.arange(-half_w, half_w + 1e-9, step)
+    X, Z = np.meshgrid(xs, zs, indexing="ij")
+    sides = [np.column_stack([X.ravel(), np.full(X.size, s * half_w), Z.ravel()]) for s in (-1, 1)]
+    normals = [np.tile([0.0, s, 0.0], (X.size, 1)) for s in (-1, 1)]
+    X2, Y2 = np.meshgrid(xs, ys, indexing="ij")
+    top = np.column_stack([X2.ravel(), Y2.ravel(), np.full(X2.size, z1)])
+    return np.vstack([*sides, top]), np.vstack([*normals, np.tile([0.0, 0.0, 1.0], (len(top), 1))])
+
+
+def _top_down(x, z=0.01, width=0.02):
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # x along the bar, closing across, down
+    T[:3, 3] = [x, 0.0, z]
+    return Grasp(pose=T, width=width, score=0.4, frame="world")
+
+
+@pytest.fixture()
+def bar():
+    """A 20 cm bar along x (2 cm wide, 2 cm tall) on a z-up table, with its side normals."""
+    P, N = _bar(-0.10, 0.10, 0.01, 0.0, 0.02)
+    return P, N, TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, "world")
+
+
+def test_features_of_a_middle_and_an_end_grasp(bar):
+    P, N, table = bar
+    F = hold_features([_top_down(0.0), _top_down(0.10), _top_down(0.05)], P, N, table)
+    assert F.shape == (3, len(FEATURES))
+    f = {name: F[:, k] for k, name in enumerate(FEATURES)}
+    # the pads are filled in the middle, half of them hangs over the bar's end
+    assert f["cover_x"][0] >= 0.85  # 16 of 17.6 mm on the 1 mm grid
+    assert 0.4 <= f["cover_x"][1] <= 0.6
+    assert f["cover_z"][0] == pytest.approx(1.0, abs=0.1)
+    # the pads press the side faces: normals along the closing axis
+    assert f["normal_y"][0] > 0.6 and f["normal_x"][0] < 0.05
+    assert f["approach_down"] == pytest.approx([1, 1, 1]) and f["closing_vertical"] == pytest.approx([0, 0, 0])
+    assert f["width"][0] == pytest.approx(0.02 / PANDA.max_width)
+    # the weight (at the centroid, near x = 0) twists the end grasp about its closing axis by ~10 cm
+    assert f["torque_arm_y_m"][1] == pytest.approx(0.10, abs=0.01) and f["torque_arm_y_m"][0] < 0.005
+    assert f["torque_arm_y_m"][2] == pytest.approx(0.05, abs=0.01)
+    assert f["com_distance_rel"][1] == pytest.approx(0.5, abs=0.05)
+    assert f["object_length_m"][0] == pytest.approx(0.20, abs=0.01)
+    assert f["grasp_height_m"][0] == pytest.approx(0.01) and f["score"][0] == pytest.approx(0.4)
+    # without normals the normal features are neutral
+    assert np.allclose(hold_features([_top_down(0.0)], P, None, table)[0, 2:5], 0.5)
+
+
+def test_features_reject_bad_input(bar):
+    P, N, table = bar
+    with pytest.raises(InputError):
+        hold_features([_top_down(0.0)], np.zeros((0, 3)), None, table)
+    with pytest.raises(InputError):
+        hold_features([_top_down(0.0)], P, N[:10], table)
+
+
+def _model(coef_cover=2.0):
+    n = len(FEATURES)
+    coef = np.zeros(n)
+    coef[FEATURES.index("cover_x")] = coef_cover
+    return HoldModel(tuple(FEATURES), np.full(n, 0.5), np.ones(n), coef, 0.5, {"note": "test"})
+
+
+def test_model_predicts_and_round_trips(bar, tmp_path):
+    P, N, table = bar
+    m = _model()
+    p = hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table, model=m)
+    assert 0.0 < p[1] < p[0] < 1.0  # fuller pads, likelier to hold under this model
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(m.to_dict()))
+    m2 = HoldModel.load(path)
+    F = hold_features([_top_down(0.03)], P, N, table)
+    assert m2.predict(F) == pytest.approx(m.predict(F))
+    with pytest.raises(InputError):
+        m.predict(np.zeros((1, 3)))
+
+
+def test_bad_model_files_are_config_errors(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        HoldModel.load(bad)
+    with pytest.raises(ConfigError, match="not found"):
+        HoldModel.load(tmp_path / "missing.json")
+    d = _model().to_dict()
+    d["coef"] = d["coef"][:3]
+    bad.write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="coef"):
+        HoldModel.load(bad)
+    d = _model().to_dict()
+    d["features"][0] = "colour"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="unknown feature"):
+        HoldModel.load(bad)
+    bad.write_text(json.dumps({"mean": []}))
+    with pytest.raises(ConfigError, match="not a hold model"):
+        HoldModel.load(bad)
+
+
+def test_shipped_model_loads_and_prefers_the_full_middle_grasp(bar):
+    """The shipped model (fitted by benchmarks/train_hold_model.py on simulated trials) gives the pads
+    full in the middle of a bar a better chance than the ones hanging over its end."""
+    P, N, table = bar
+    m = HoldModel.load()
+    assert set(m.features) <= set(FEATURES) and m.info.get("n_trials", 0) > 500
+    p = hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table)
+    assert np.all((p > 0) & (p < 1)) and p[0] > p[1]
