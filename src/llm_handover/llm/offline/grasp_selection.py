@@ -92,10 +92,12 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
         oc = np.asarray(i.object.center, float)
         L = float(i.object.length or 0.1)
         d = np.array([np.linalg.norm(np.asarray(c.position) - oc) for c in cands])
-        util = 0.6 * s_norm - 0.4 * np.clip(d / max(L, 1e-3), 0, 1)
+        hold = np.array([_hold(c) for c in cands])
+        util = 0.6 * s_norm - 0.4 * np.clip(d / max(L, 1e-3), 0, 1) + WEIGHTS["hold"] * hold
         k = int(np.argmax(util))
         why = (f"no human part is given, so candidate {k} is chosen as a secure grasp: generator score "
-               f"{scores[k]:.2f}, {d[k]:.3f} m from the object's centre")
+               f"{scores[k]:.2f}, {d[k]:.3f} m from the object's centre"
+               + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
         return GraspSelectionAnswer(reasoning=why, index=k)
 
     hp = parts[human]
