@@ -25,7 +25,8 @@ def test_grasp_force_scales_with_mass_within_the_franka_range():
 
     cfg = SimulationConfig()
     assert cfg.grasp_force_n(0.03) == pytest.approx(cfg.finger_force_n)
-    assert cfg.grasp_force_n(0.4) == pytest.approx(40.0)
+    assert cfg.grasp_force_n(0.2) == pytest.approx(40.0)  # 200 N/kg
+    assert cfg.grasp_force_n(0.4) == pytest.approx(70.0)
     assert cfg.grasp_force_n(5.0) == pytest.approx(70.0)  # datasheet: 70 N continuous
     assert cfg.with_overrides({"max_grasp_force_n": 140.0}).grasp_force_n(5.0) == pytest.approx(140.0)
 

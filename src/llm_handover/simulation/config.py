@@ -69,9 +69,13 @@ class SimulationConfig:
     # object: ``grasp_force_per_kg`` x mass, within [``finger_force_n``, ``max_grasp_force_n``]. A fixed
     # 70 N squeezes light thin objects (3 mm hull plates of spoons, scissors, screwdriver shafts) out of
     # the simulated pads -- a contact-solver artefact, not what a real 70 N pinch does.
+    # 200 N/kg since session 5 (was 100): the squeeze must also hold the weight's torque about the closing
+    # axis, which only the pads' torsional friction resists, (2/3) mu N a per pad (a ~ 5 mm): N >= 3 m g r /
+    # (4 mu a), ~74 N/kg per 5 cm of lever r at mu = 1 -- 100 N/kg covered levers up to ~7 cm, 200 N/kg
+    # covers ~13 cm (a hammer or a stapler held at its head). Objects under 0.1 kg keep the 20 N minimum.
     finger_force_n: float = 20.0  # minimum (light objects)
     max_grasp_force_n: float = 70.0
-    grasp_force_per_kg: float = 100.0
+    grasp_force_per_kg: float = 200.0
     default_density: float = 800.0
     min_mass_kg: float = 0.03
     max_mass_kg: float = 0.8
