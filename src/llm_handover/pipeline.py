@@ -113,6 +113,9 @@ class PipelineResult:
                 "n_generated": self.n_generated,
                 "selector": getattr(self.selection, "selector", None),
                 "clearance_refinement": list(self.extras.get("clearance_refinement") or []),
+                # the hold model's estimate for every candidate (None: off), in candidate order
+                "hold_probabilities": (None if self.extras.get("hold_probabilities") is None
+                                       else [round(float(v), 3) for v in self.extras["hold_probabilities"]]),
             },
             "handover_pose": None if self.handover is None else np.asarray(self.handover.gripper2world).tolist(),
             "handover_constraints": [] if self.handover is None else list(self.handover.constraints),

@@ -57,6 +57,9 @@ def test_run_on_generated_scene(hammer_scene_dir, tmp_path):
         assert m["clearance_m"] > m["clearance_before_m"] and 0 <= m["index"] < len(res.candidates)
     if max(clear) >= 0.02:
         assert clear[res.selection.index] >= 0.02
+    # the hold model's estimate per candidate reaches result.json, one probability each
+    hold = doc["grasp"]["hold_probabilities"]
+    assert len(hold) == len(res.candidates) and all(0.0 < p < 1.0 for p in hold)
 
 
 def test_cli_run_json_is_pure_json(hammer_scene_dir, tmp_path):
