@@ -78,6 +78,47 @@ def collect(data: Path, per_task: int, out: Path, seed: int = 0) -> int:
     return len(rows)
 
 
+def _pairs(Z: np.ndarray, y: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Feature differences held - dropped between candidates of the same case."""
+    out = []
+    for g in np.unique(groups):
+        m = groups == g
+        h, d = Z[m & y], Z[m & ~y]
+        if len(h) and len(d):
+            out.append((h[:, None, :] - d[None, :, :]).reshape(-1, Z.shape[1]))
+    return np.vstack(out) if out else np.zeros((0, Z.shape[1]))
+
+
+def _fit(Z: np.ndarray, y: np.ndarray, groups: np.ndarray, C: float, objective: str) -> tuple[np.ndarray, float]:
+    """(coefficients, intercept) on standardised features. ``pointwise``: logistic regression of held on
+    the features. ``pairwise``: the direction from a logistic regression on within-case differences
+    (what the selector needs: which of one object's candidates holds), then its scale and intercept
+    from a one-dimensional logistic fit of held on that score, so the output stays a probability."""
+    from sklearn.linear_model import LogisticRegression
+
+    if objective == "pointwise":
+        m = LogisticRegression(C=C, max_iter=2000).fit(Z, y)
+        return m.coef_[0], float(m.intercept_[0])
+    D = _pairs(Z, y, groups)
+    w = LogisticRegression(C=C, fit_intercept=False, max_iter=2000).fit(
+        np.vstack([D, -D]), np.r_[np.ones(len(D)), np.zeros(len(D))]).coef_[0]
+    cal = LogisticRegression(C=1e4, max_iter=2000).fit((Z @ w)[:, None], y)
+    return w * float(cal.coef_[0, 0]), float(cal.intercept_[0])
+
+
+def within_case_auc(p: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
+    """Share of (held, dropped) candidate pairs of the same case that ``p`` orders right."""
+    n = c = 0.0
+    for g in np.unique(groups):
+        m = groups == g
+        h, d = p[m & y], p[m & ~y]
+        if len(h) and len(d):
+            diff = h[:, None] - d[None, :]
+            n += diff.size
+            c += float((diff > 0).sum() + 0.5 * (diff == 0).sum())
+    return c / n if n else float("nan")
+
+
 def load_trials(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(features, held labels, scene groups) of the trials whose motion existed."""
     from llm_handover.grasping.hold import FEATURES
@@ -96,8 +137,8 @@ def load_trials(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(X, float), np.asarray(y, bool), np.asarray(groups)
 
 
-def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)) -> dict:
-    from sklearn.linear_model import LogisticRegression
+def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
+        objective: str = "pointwise") -> dict:
     from sklearn.metrics import log_loss, roc_auc_score
     from sklearn.model_selection import GroupKFold
 
@@ -113,10 +154,11 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
     for C in cs:
         p = np.zeros(len(y))
         for tr, te in cv.split(Z, y, groups):
-            m = LogisticRegression(C=C, max_iter=2000).fit(Z[tr], y[tr])
-            p[te] = m.predict_proba(Z[te])[:, 1]
+            coef, icpt = _fit(Z[tr], y[tr], groups[tr], C, objective)
+            p[te] = 1.0 / (1.0 + np.exp(-(Z[te] @ coef + icpt)))
         auc, ll = roc_auc_score(y, p), log_loss(y, p)
-        print(f"  C={C:<5} cross-validated AUC {auc:.3f}, log-loss {ll:.3f}")
+        print(f"  C={C:<5} cross-validated AUC {auc:.3f}, within-case {within_case_auc(p, y, groups):.3f}, "
+              f"log-loss {ll:.3f}")
         scores.append((C, auc, ll))
     # the strongest regularisation within 0.002 of the best log-loss (collinear lever features otherwise
     # trade large opposite coefficients for nothing)
@@ -126,21 +168,25 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
     score_col = FEATURES.index("score")
     print(f"  baseline (generator score alone): AUC {roc_auc_score(y, X[:, score_col]):.3f}")
     C = best[0]
-    m = LogisticRegression(C=C, max_iter=2000).fit(Z, y)
-    info = {"C": C, "cv_auc": round(best[1], 4), "cv_log_loss": round(best[2], 4), "n_trials": int(len(y)),
+    coef, icpt = _fit(Z, y, groups, C, objective)
+    info = {"objective": objective, "C": C, "cv_auc": round(best[1], 4), "cv_log_loss": round(best[2], 4), "n_trials": int(len(y)),
             "n_dropped": int((~y).sum()), "trials": [Path(t).name for t in trials]}
     if validate:
-        Xv, yv, _ = load_trials(validate)
-        pv = m.predict_proba((Xv - mean) / scale)[:, 1]
+        Xv, yv, gv = load_trials(validate)
+        pv = 1.0 / (1.0 + np.exp(-(((Xv - mean) / scale) @ coef + icpt)))
         info.update(validation_auc=round(float(roc_auc_score(yv, pv)), 4),
                     validation_log_loss=round(float(log_loss(yv, pv)), 4),
                     validation_score_auc=round(float(roc_auc_score(yv, Xv[:, score_col])), 4),
+                    validation_within_case_auc=round(within_case_auc(pv, yv, gv), 4),
+                    validation_score_within_case_auc=round(within_case_auc(Xv[:, score_col], yv, gv), 4),
                     validation=[Path(t).name for t in validate], n_validation=int(len(yv)))
         print(f"validation: {len(yv)} trials ({int((~yv).sum())} dropped): AUC {info['validation_auc']:.3f}, "
-              f"log-loss {info['validation_log_loss']:.3f}; generator score alone AUC {info['validation_score_auc']:.3f}")
-    model = HoldModel(tuple(FEATURES), mean, scale, m.coef_[0], float(m.intercept_[0]), info)
+              f"log-loss {info['validation_log_loss']:.3f}, within-case {info['validation_within_case_auc']:.3f}; "
+              f"generator score alone AUC {info['validation_score_auc']:.3f}, "
+              f"within-case {info['validation_score_within_case_auc']:.3f}")
+    model = HoldModel(tuple(FEATURES), mean, scale, coef, icpt, info)
     print("coefficients (per standard deviation):")
-    for f, c in sorted(zip(FEATURES, m.coef_[0]), key=lambda t: -abs(t[1])):
+    for f, c in sorted(zip(FEATURES, coef), key=lambda t: -abs(t[1])):
         print(f"  {f:18s} {c:+.3f}")
     if out is not None:
         out.write_text(json.dumps(model.to_dict(), indent=1) + "\n")
@@ -159,12 +205,14 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--trials", type=Path, action="append", required=True)
     f.add_argument("--validate", type=Path, action="append", default=[])
     f.add_argument("--out", type=Path, default=None, help="model JSON to write")
+    f.add_argument("--objective", choices=("pointwise", "pairwise"), default="pointwise",
+                   help="pointwise: held vs dropped over all trials; pairwise: within each case, then calibrated")
     a = ap.parse_args(argv)
     if a.cmd == "collect":
         n = collect(a.data, a.per_task, a.trials)
         print(f"{n} trials -> {a.trials}")
     else:
-        fit(a.trials, a.validate, a.out)
+        fit(a.trials, a.validate, a.out, objective=a.objective)
     return 0
 
 
