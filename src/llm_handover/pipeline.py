@@ -451,6 +451,12 @@ def with_selection(result: PipelineResult, sel: Any, replan: bool = True) -> Pip
     return replace(result, selection=sel, grasp=sel.grasp, handover=plan)
 
 
+def reselection_reason(failure_cause: str | None, retryable: bool, message: str) -> str | None:
+    """Why a simulated execution hands over to the next candidate -- the motion check rejected the grasp
+    before the robot moved, or the grasp check failed on an object that did not move -- else None."""
+    return message if failure_cause == "motion_failure" or retryable else None
+
+
 def execute_with_reselection(
     result: PipelineResult,
     execute: Callable[[PipelineResult], Any],
@@ -663,8 +669,8 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
 
     result, sim, rejected = execute_with_reselection(
         result, lambda r: run_and_record(r, scene, run_dir),
-        lambda sim: sim_info(sim).get("message", "") if (sim_info(sim).get("failure_cause") == "motion_failure"
-                                                          or sim_info(sim).get("retryable")) else None,
+        lambda sim: reselection_reason(sim_info(sim).get("failure_cause"), bool(sim_info(sim).get("retryable")),
+                                       sim_info(sim).get("message", "")),
         max_reselections=max_reselections,
     )
     info = sim_info(sim)

@@ -12,17 +12,7 @@ from llm_handover.errors import ConfigError, InputError
 from llm_handover.grasping.gripper import PANDA
 from llm_handover.grasping.hold import FEATURES, HoldModel, hold_features, hold_probabilities
 
-
-def _bar(x0, x1, half_w, z0, z1, step=0.001):
-    xs = np.arange(x0, x1 + 1e-9, step)
-    zs = np.arange(z0, z1 + 1e-9, step)
-    ys = np.arange(-half_w, half_w + 1e-9, step)
-    X, Z = np.meshgrid(xs, zs, indexing="ij")
-    sides = [np.column_stack([X.ravel(), np.full(X.size, s * half_w), Z.ravel()]) for s in (-1, 1)]
-    normals = [np.tile([0.0, s, 0.0], (X.size, 1)) for s in (-1, 1)]
-    X2, Y2 = np.meshgrid(xs, ys, indexing="ij")
-    top = np.column_stack([X2.ravel(), Y2.ravel(), np.full(X2.size, z1)])
-    return np.vstack([*sides, top]), np.vstack([*normals, np.tile([0.0, 0.0, 1.0], (len(top), 1))])
+from _shapes import bar_surface
 
 
 def _top_down(x, z=0.01, width=0.02):
@@ -35,7 +25,7 @@ def _top_down(x, z=0.01, width=0.02):
 @pytest.fixture()
 def bar():
     """A 20 cm bar along x (2 cm wide, 2 cm tall) on a z-up table, with its side normals."""
-    P, N = _bar(-0.10, 0.10, 0.01, 0.0, 0.02)
+    P, N = bar_surface(-0.10, 0.10, 0.01, 0.0, 0.02)
     return P, N, TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, "world")
 
 

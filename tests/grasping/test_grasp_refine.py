@@ -8,17 +8,12 @@ import pytest
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.grasping.refine import RefineConfig, hand_clearance, slide_clear
 
+from _shapes import bar_surface
+
 
 def _bar(x0, x1, half_w, z0, z1, step=0.001):
     """Surface samples of an axis-aligned box x in [x0, x1], y in +-half_w, z in [z0, z1]."""
-    xs = np.arange(x0, x1 + 1e-9, step)
-    zs = np.arange(z0, z1 + 1e-9, step)
-    ys = np.arange(-half_w, half_w + 1e-9, step)
-    X, Z = np.meshgrid(xs, zs, indexing="ij")
-    sides = [np.column_stack([X.ravel(), np.full(X.size, s * half_w), Z.ravel()]) for s in (-1, 1)]
-    X2, Y2 = np.meshgrid(xs, ys, indexing="ij")
-    top = np.column_stack([X2.ravel(), Y2.ravel(), np.full(X2.size, z1)])
-    return np.vstack([*sides, top])
+    return bar_surface(x0, x1, half_w, z0, z1, step)[0]
 
 
 @pytest.fixture()

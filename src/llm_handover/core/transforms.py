@@ -148,3 +148,9 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
     b = np.asarray(b, float)
     c = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle of the rotation ``R`` (3x3, or the rotation block of a 4x4), degrees."""
+    R = np.asarray(R, float)[:3, :3]
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))

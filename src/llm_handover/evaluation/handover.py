@@ -367,7 +367,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
-    from llm_handover.pipeline import PipelineConfig, execute_with_reselection, run_pipeline
+    from llm_handover.pipeline import PipelineConfig, execute_with_reselection, reselection_reason, run_pipeline
     from llm_handover.simulation import as_sim_object, simulate_handover
 
     pair = case.pair
@@ -458,8 +458,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     # or no IK): like a real system with a motion planner, try the selector's next-best candidate
     executed, (res, upstream, detail), rejected = execute_with_reselection(
         r, lambda rr: attempt(rr.grasp),
-        lambda o: o[0].message if o[0] is not None and (o[0].failure_cause == "motion_failure" or o[0].retryable)
-        else None,
+        lambda o: None if o[0] is None else reselection_reason(o[0].failure_cause, o[0].retryable, o[0].message),
         max_reselections=MAX_FALLBACKS if max_fallbacks is None else max_fallbacks, replan=False,
     )
     rec.fallbacks = len(rejected)

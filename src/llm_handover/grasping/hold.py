@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from llm_handover.core.geometry import pca_axes
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.errors import ConfigError, InputError
 from llm_handover.grasping.gripper import PANDA, PandaHand, to_grasp_frame
@@ -50,9 +51,8 @@ def _object_length(P: np.ndarray) -> float:
     """Largest extent of the cloud along its principal axes (m)."""
     if len(P) < 3:
         return float(np.max(np.ptp(P, axis=0))) if len(P) else 0.0
-    C = P - P.mean(0)
-    _, vec = np.linalg.eigh(C.T @ C)
-    return float(np.max(np.ptp(C @ vec, axis=0)))
+    R, _ = pca_axes(P)
+    return float(np.max(np.ptp((P - P.mean(0)) @ R, axis=0)))
 
 
 def hold_features(

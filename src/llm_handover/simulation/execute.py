@@ -23,6 +23,7 @@ from llm_handover.core.transforms import (
     angle_between_deg,
     check_transform,
     invert_transform,
+    rotation_angle_deg,
     transform_points,
 )
 from llm_handover.core.types import Grasp, HandoverPlan
@@ -621,7 +622,7 @@ def simulate_handover(
         obj_now = W.object_pose(c, body)
         drift = obj_now @ invert_transform(obj_in.object2world)
         grasp2world = drift @ grasp_world.pose
-        settle_deg = float(np.degrees(np.arccos(np.clip((np.trace(drift[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
+        settle_deg = rotation_angle_deg(drift)
         if recorder is not None:
             recorder.capture(c, "scene", scene_camera=True)
 
@@ -678,8 +679,7 @@ def simulate_handover(
             # same perception, then meets the same scene)
             after = W.object_pose(c, body)
             shift_m = float(np.linalg.norm(after[:3, 3] - obj_now[:3, 3]))
-            R_rel = after[:3, :3] @ obj_now[:3, :3].T
-            turn_deg = float(np.degrees(np.arccos(np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0))))
+            turn_deg = rotation_angle_deg(after[:3, :3] @ obj_now[:3, :3].T)
             still = shift_m <= cfg.retry_max_shift_m and turn_deg <= cfg.retry_max_turn_deg
             return fail(FailureCause.GRASP_SLIP_DROP,
                         f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object"

@@ -56,6 +56,12 @@ def _hold(c) -> float:
     return 0.0 if v is None else float(np.clip(v, 0.0, 1.0))
 
 
+def _hold_note(c) -> str:
+    """The rationale's mention of the candidate's hold estimate ("" when the query has none)."""
+    v = getattr(c, "hold_probability", None)
+    return "" if v is None else f", estimated {v:.2f} chance to hold"
+
+
 def _v(x) -> np.ndarray | None:
     return None if x is None else np.asarray(x, float)
 
@@ -97,7 +103,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
         k = int(np.argmax(util))
         why = (f"no human part is given, so candidate {k} is chosen as a secure grasp: generator score "
                f"{scores[k]:.2f}, {d[k]:.3f} m from the object's centre"
-               + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
+               + _hold_note(cands[k]))
         return GraspSelectionAnswer(reasoning=why, index=k)
 
     hp = parts[human]
@@ -157,7 +163,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
                f"lies on the {n}, {d_h:.3f} m from the {human}"
                + ("" if centers_only else f" with {cl:.3f} m clearance beyond the fingers")
                + f", generator score {scores[k]:.2f}"
-               + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
+               + _hold_note(cands[k]))
     elif away:
         # off the human part, but the fingers may come close to it: the one with the most clearance
         k = max(away, key=lambda j: (rows[j][2], rows[j][1]))
@@ -207,5 +213,5 @@ def _solve_unseen(i: Any, cands: list, parts: dict, scores: np.ndarray, s_norm: 
            f"({', '.join(parts)}): it is probably small or merged where they meet, so candidate {k} lies on "
            f"the {own}, {seam:.3f} m from the other parts' bounds, generator score {scores[k]:.2f}, "
            f"{dc:.3f} m from the object's centre"
-           + ("" if cands[k].hold_probability is None else f", estimated {cands[k].hold_probability:.2f} chance to hold"))
+           + _hold_note(cands[k]))
     return GraspSelectionAnswer(reasoning=why, index=k)
