@@ -29,6 +29,7 @@ from llm_handover.core.types import Grasp, HandoverPlan, Mask, PartGeometry, Par
 from llm_handover.errors import InputError
 from llm_handover.io.scene import Scene
 from llm_handover.part_reasoning.arms import extend_arms
+from llm_handover.part_reasoning.report import ReasoningStep
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,10 @@ class PipelineConfig:
     prefer_off_human_part: bool = True
     # a two-armed tool's handles extend to where it forks (part_reasoning.arms)
     two_armed_fork: bool = True
+    # a human part the camera did not see is placed from its class layout where the view is occluded
+    # (part_reasoning.hidden: a mug's handle behind its body); the grasp keeps clear of it and the
+    # handover presents it
+    hidden_parts: bool = True
     # each candidate's estimated chance of holding the object (grasping.hold), shown to the selector:
     # "shipped" (the model fitted on simulated trials), a path to another hold-model JSON, or "" (off)
     hold_model: str = "shipped"
@@ -123,6 +128,8 @@ class PipelineResult:
             "container_axis": self.extras.get("container_axis"),
             "part_report": [_step_json(s) for s in self.part_report],
             "human_region": self.extras.get("human_region"),
+            # a human part the camera did not see, placed from its layout (its "parts" entry is this hypothesis)
+            "hidden_part": self.extras.get("hidden_part"),
             "arms": self.extras.get("arms"),
             "timings_ms": {k: round(v, 2) for k, v in self.timings_ms.items()},
             "llm_calls": self.llm_calls,
@@ -305,6 +312,14 @@ def run_pipeline(
     if objseg.table is not None and reasoning.human_grasp_part:
         # a lever lying over another part (a stapler's upper arm): the person needs its free half
         part_points_cam, region = selection.human_region(part_points_cam, human_part, objseg.table.normal)
+    hidden = None
+    if config.hidden_parts and reasoning.human_grasp_part and human_part not in part_points_cam:
+        hidden = _hidden_part(obj, human_part, part_points_cam, geometries, objseg, frame)
+        if hidden is not None:
+            part_points_cam[human_part] = hidden.region_cam  # the grasp keeps clear of every place it may be
+            geometries[human_part] = geometry_in_frame(hidden.points_cam, human_part, frame.cam2world)
+            report = (*report, ReasoningStep("hidden", human_part, "placed from its layout on the object (a hypothesis, "
+                                             f"{len(hidden.region_cam)} points)", hidden.reason))
     geometries_cam = {n: geometry_in_frame(pts, n, None) for n, pts in part_points_cam.items()}
     object_geometry_cam = geometry_in_frame(objseg.points_cam, "object", None)
 
@@ -325,7 +340,7 @@ def run_pipeline(
             preferred=selection.off_part_mask(part_points_cam, human_part) if config.prefer_off_human_part else None,
         )
         human_pts = part_points_cam.get(human_part)
-        if human_pts is not None and len(human_pts) and config.hidden_side:
+        if human_pts is not None and len(human_pts) and config.hidden_side and hidden is None:
             # the camera sees one side: the part may extend behind it by about its width, and a finger
             # closing from the far side meets that hidden half first
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
@@ -363,6 +378,7 @@ def run_pipeline(
                 "container_axis": None if container is None else container.to_dict(),
                 "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
+                "hidden_part": None if hidden is None else hidden.to_dict(),
                 "arms": None if arms is None or not arms.applied else arms.reason,
                 "objseg": objseg, "part_points_cam": part_points_cam, "config": config,
                 "cam2world": None if frame.cam2world is None else np.asarray(frame.cam2world, float)},
@@ -529,8 +545,11 @@ def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: Pipeli
 
 
 def _perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
-                       geometries: Mapping[str, Any], cam2world: np.ndarray) -> tuple[Any, np.ndarray | None]:
-    """:func:`llm_handover.handover.constraints.perceived_up_axis` on the perceived object in the world frame."""
+                       geometries: Mapping[str, Any], cam2world: np.ndarray,
+                       frame: str = "world") -> tuple[Any, np.ndarray | None]:
+    """:func:`llm_handover.handover.constraints.perceived_up_axis` on the perceived object in the world
+    frame (``cam2world`` the camera pose, ``geometries`` those in ``frame``; the camera frame itself with
+    ``cam2world`` the identity and ``frame="cam"``)."""
     from llm_handover.handover.constraints import CONTAINER_CLASSES, perceived_up_axis
 
     if obj not in CONTAINER_CLASSES:
@@ -540,12 +559,28 @@ def _perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.n
     table = getattr(objseg, "table", None)
     handle = [pts for name, pts in part_points_cam.items() if "handle" in name.split("+") and len(pts)]
     return perceived_up_axis(
-        obj, {n: g for n, g in geometries.items() if getattr(g, "frame", "world") == "world"},
+        obj, {n: g for n, g in geometries.items() if getattr(g, "frame", "world") == frame},
         points_world=transform_points(cam2world, np.asarray(objseg.points_cam)),
         normals_world=None if normals is None else np.asarray(normals) @ R.T,
         exclude_points_world=transform_points(cam2world, np.vstack(handle)) if handle else None,
         table_normal_world=None if table is None else R @ np.asarray(table.normal, float),
     )
+
+
+def _hidden_part(obj: str, human_part: str, part_points_cam: Mapping[str, np.ndarray], geometries: Mapping[str, Any],
+                 objseg: Any, frame: RGBDFrame) -> Any:
+    """:func:`llm_handover.part_reasoning.hidden.hypothesize_hidden_part` for a human part that was not
+    perceived, with the container's axis from the perceived body (camera frame); None when there is none."""
+    from llm_handover.part_reasoning.hidden import HIDDEN_PART_LAYOUTS, hypothesize_hidden_part
+
+    if (obj, human_part) not in HIDDEN_PART_LAYOUTS:
+        return None
+    geoms_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items() if len(p)}
+    _, axis_cam = _perceived_up_axis(obj, objseg, part_points_cam, geoms_cam, np.eye(4), frame="cam")
+    hidden, why = hypothesize_hidden_part(obj, human_part, part_points_cam, axis_cam, frame.depth_m,
+                                          frame.intrinsics, getattr(objseg, "table", None))
+    log.info("hidden %s: %s", human_part, why)
+    return hidden
 
 
 _KINEMATICS: Any = None

@@ -9,7 +9,8 @@ from llm_handover.core.types import PartGeometry, PartMask
 from llm_handover.errors import InputError
 
 #: Step names, in pipeline order.
-STEPS = ("refine.input", "refine.spill", "refine.duplicate", "refine.overlap", "missing", "unlabelled", "restore")
+STEPS = ("refine.input", "refine.spill", "refine.duplicate", "refine.overlap", "missing", "unlabelled", "restore",
+         "hidden")
 
 GEOMETRY = "geometry"
 
