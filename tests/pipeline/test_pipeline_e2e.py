@@ -97,3 +97,33 @@ def test_real_standing_mugs_are_planned_upright(real_rgbd, capture):
     up = res.extras["up_axis_world"]
     assert up is not None and angle_between_deg(np.asarray(up), [0.0, 0.0, 1.0]) < 10.0
     assert res.to_json()["container_axis"]["sign_cue"].startswith("inner wall")
+
+
+def test_hidden_mug_handle_is_kept_clear_and_presented():
+    """A mug whose handle is entirely behind its body: the pipeline places the handle from its layout,
+    reports the hypothesis, keeps the chosen grasp 2 cm from the true handle and turns the hypothesis
+    toward the person."""
+    from llm_handover.core.transforms import angle_between_deg, transform_points
+    from llm_handover.datasets import make_scene
+    from llm_handover.grasping.refine import hand_clearance
+
+    gen = make_scene("mug", instance=0, pose=0, seed=0)
+    assert gen.meta["part_visibility"]["handle"] == 0
+    res = run_pipeline(gen.scene, "hand me the mug, I want to drink", "mug", PipelineConfig(write_artifacts=False))
+    hidden = res.extras["hidden_part"]
+    assert hidden is not None and hidden["name"] == "handle"
+    assert any(s.step == "hidden" and s.part == "handle" for s in res.part_report)
+    assert res.to_json()["hidden_part"] == hidden
+    assert not any(p.name == "handle" for p in res.parts)  # a hypothesis, not a segmented mask
+    cam2world = np.asarray(gen.scene.frame.cam2world)
+    handle_world = transform_points(gen.object2world, np.asarray(gen.part_meshes["handle"].vertices))
+    handle_cam = transform_points(np.linalg.inv(cam2world), handle_world)
+    assert hand_clearance(res.grasp.pose, res.grasp.width, handle_cam) >= 0.02
+    # the handover turns the (true) handle toward the person: from the grasp, it lies toward them
+    from llm_handover.handover import HandoverConfig
+
+    assert res.handover is not None
+    g_world = res.grasp.transformed(cam2world, "world")
+    D = res.handover.gripper2world[:3, :3] @ g_world.pose[:3, :3].T
+    offset = D @ (handle_world.mean(axis=0) - g_world.center)
+    assert angle_between_deg(offset, HandoverConfig().direction) <= 45.0
