@@ -182,6 +182,61 @@ def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, 
     return axis, float(np.mean(np.abs(N @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12))
 
 
+def cylinder_axis_with_end_faces(normals: np.ndarray, face_deg: float = 15.0,
+                                  min_face_share: float = 0.1) -> tuple[np.ndarray, float, float, float]:
+    """:func:`cylinder_axis_from_normals` for a view that may show a flat end face (a lying mug seen
+    from its bottom): the face's normals, all along the axis, then swamp the smallest eigenvector. Three
+    axes are tried -- the plain estimate, the largest flat face's mean normal (the face's normals within
+    ``face_deg`` of each other, at least ``min_face_share`` of the view) and the plain estimate on the
+    normals off that face -- and the one that explains the most normals as wall (perpendicular to it)
+    or end face (along it) is kept; a face's axis only when the wall normals fan out around it (not a
+    box's two side faces). Returns (unit axis, wall fraction, eigenvalue ratio, end-face fraction); with
+    a face's axis the wall fraction and ratio are those of the normals off the end face. The axis sign
+    is arbitrary."""
+    N = np.asarray(normals, float).reshape(-1, 3)
+    if len(N) < 3:
+        raise InputError(f"need at least 3 normals to estimate a cylinder axis, got {len(N)}")
+    n = np.linalg.norm(N, axis=1)
+    N = N[n > 1e-9] / n[n > 1e-9, None]
+    if len(N) < 3:
+        raise InputError("the normals are all zero; estimate normals before the cylinder axis")
+    plain = cylinder_axis_from_normals(N)
+    axes = [plain[0]]
+    cos_face = np.cos(np.radians(face_deg))
+    seeds = N[np.linspace(0, len(N) - 1, min(len(N), 300)).astype(int)]
+    counts = (np.abs(seeds @ N.T) >= cos_face).sum(axis=1)
+    best = int(np.argmax(counts))
+    if counts[best] >= min_face_share * len(N):
+        on_face = np.abs(N @ seeds[best]) >= cos_face
+        face = N[on_face] * np.sign(N[on_face] @ seeds[best])[:, None]
+        axes.append(face.mean(axis=0) / np.linalg.norm(face.mean(axis=0)))
+        if (~on_face).sum() >= 3:
+            axes.append(cylinder_axis_from_normals(N[~on_face])[0])
+
+    def explained(a: np.ndarray) -> float:
+        c = np.abs(N @ a)
+        return float(np.mean((c < 0.2) | (c > 0.94)))
+
+    def round_wall(a: np.ndarray) -> bool:
+        # a cylinder's wall normals fan out around the axis; a box's side faces give one or two directions
+        w = N[np.abs(N @ a) < 0.2]
+        if len(w) < 3:
+            return False
+        e1, e2 = plane_basis(a)
+        az = np.degrees(np.arctan2(w @ e2, w @ e1)) % 360.0
+        hist = np.bincount((az // 10).astype(int), minlength=36)
+        return int((hist >= 0.01 * len(w)).sum()) >= 6
+
+    axis = max([axes[0]] + [a for a in axes[1:] if round_wall(a)], key=explained)
+    c = np.abs(N @ axis)
+    end = c > 0.94
+    if axis is axes[0]:  # no end face changes the estimate: the plain one's wall fraction and ratio
+        return axis, plain[1], plain[2], float(end.mean())
+    rest = N[~end] if (~end).sum() >= 3 else N
+    vals = np.linalg.eigvalsh(rest.T @ rest / len(rest))
+    return axis, float(np.mean(np.abs(rest @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12)), float(end.mean())
+
+
 def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Distance of (..., 3) points to the axis-aligned box [lo, hi] (0 inside)."""
     p = np.asarray(points, float)

@@ -405,7 +405,8 @@ def container_axis_world(
 ) -> ContainerAxis | None:
     """The up axis of an open cylindrical container (a mug's body, handle points excluded) from one view.
 
-    The axis is :func:`~llm_handover.core.geometry.cylinder_axis_from_normals`; None when the view is
+    The axis is :func:`~llm_handover.core.geometry.cylinder_axis_with_end_faces` (the normals' cylinder
+    axis, robust to a flat bottom or opening in view); None when the view is
     not cylinder-like enough (wall fraction below ``min_wall_fraction`` or eigenvalue ratio above
     ``MAX_EIGEN_RATIO``). Unlike the rim-ring normal of
     :func:`upright_axis_world` it does not need the rim segmented, which fails for most lying mugs. The
@@ -422,7 +423,7 @@ def container_axis_world(
     for views whose normals are too noisy to give one (real depth): then only the inner-wall cue may
     sign it (sign cue ``"inner wall (hinted axis)"``), else None.
     """
-    from llm_handover.core.geometry import cylinder_axis_from_normals
+    from llm_handover.core.geometry import cylinder_axis_with_end_faces
 
     P = np.asarray(points_world, float).reshape(-1, 3)
     N = np.asarray(normals_world, float).reshape(-1, 3)
@@ -431,7 +432,7 @@ def container_axis_world(
     if len(P) < 50:
         return None
     N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
-    a, wall, ratio = cylinder_axis_from_normals(N)
+    a, wall, ratio, _ = cylinder_axis_with_end_faces(N)
     hinted = wall < min_wall_fraction or ratio > MAX_EIGEN_RATIO
     if hinted:
         if axis_hint_world is None or np.linalg.norm(axis_hint_world) < 1e-9:
