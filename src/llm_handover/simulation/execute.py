@@ -408,6 +408,22 @@ PRE_GRASP_SEEDS: tuple[tuple[float, ...], ...] = (
 )
 
 
+def _hold_where_seen(body: Any, object2world: np.ndarray | None, client: int) -> int:
+    """A fixed constraint holding the object body at ``object2world`` (None: where it is now, at rest);
+    returns the constraint id (removed once the fingers have closed)."""
+    from llm_handover.simulation import world as W
+
+    pb = W.pybullet()
+    if object2world is not None:
+        W.set_object_pose(client, body.body_id, body.com_object, np.asarray(object2world, float))
+        pb.resetBaseVelocity(body.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=client)
+    pos, orn = pb.getBasePositionAndOrientation(body.body_id, physicsClientId=client)
+    cid = pb.createConstraint(body.body_id, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                              childFrameOrientation=orn, physicsClientId=client)
+    pb.changeConstraint(cid, maxForce=1e4, physicsClientId=client)
+    return cid
+
+
 def plan_approach(panda: Any, grasp2world: np.ndarray, width: float, bodies: Mapping[str, int],
                   seeds: Sequence[Any] | None = None) -> tuple[list[np.ndarray], float]:
     """Joint waypoints of the straight approach (pre-grasp -> grasp along +z) that clear ``bodies``, and
@@ -611,18 +627,19 @@ def simulate_handover(
             # the object stays where the camera saw it until the fingers have closed: the simulated body
             # (convex hulls) can rest differently from the real object (a lying knife or spoon rolls
             # 14-33 deg on its hulls), and a real object does not move between perception and grasping
-            pb = W.pybullet()
-            pos, orn = pb.getBasePositionAndOrientation(body.body_id, physicsClientId=c)
-            hold_id = pb.createConstraint(body.body_id, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
-                                          childFrameOrientation=orn, physicsClientId=c)
-            pb.changeConstraint(hold_id, maxForce=1e4, physicsClientId=c)
+            hold_id = _hold_where_seen(body, None, c)
         else:
             # move the arm out of the way while the object settles
             sim_steps += W.settle(world, body, cfg)
         obj_now = W.object_pose(c, body)
         drift = obj_now @ invert_transform(obj_in.object2world)
-        grasp2world = drift @ grasp_world.pose
         settle_deg = rotation_angle_deg(drift)
+        if hold_id is None and 0 < cfg.hold_if_settle_deg < settle_deg:
+            # the hull body came to rest far from the seen pose (a lying spoon rolls on its hulls): a real
+            # object stays where the camera saw it, so it is put back there and held until the grasp
+            hold_id = _hold_where_seen(body, obj_in.object2world, c)
+            drift = np.eye(4)
+        grasp2world = drift @ grasp_world.pose
         if recorder is not None:
             recorder.capture(c, "scene", scene_camera=True)
 
