@@ -200,3 +200,19 @@ def test_hold_probabilities_reach_the_query_and_break_near_ties(hammer):
     assert s.index == 11 - base and "0.90 chance to hold" in s.reason
     with pytest.raises(InputError):
         select_grasp(cands, parts, pts, obj, "handle", hold_probabilities=[0.5], **kw)
+
+
+def test_when_every_candidate_touches_the_human_part_a_far_one_that_holds_is_taken(hammer):
+    """Only handle grasps to choose from (the head's were not generated): the offline selector takes
+    one far from the handle's centre, and among the far ones the hold estimate decides."""
+    cands, parts, pts, obj = hammer
+    on_handle = list(cands[:4])  # x = -0.10, -0.05, 0.0, 0.04 on a handle centred near x = -0.03
+    kw = dict(object_name="hammer", task="hammer a nail")
+    s = select_grasp(on_handle, parts, pts, obj, "handle", **kw)
+    assert "no candidate is clearly away from the handle" in s.reason
+    base = s.index
+    assert base in (0, 3)  # an end of the handle
+    hold = [0.9] * 4
+    hold[base] = 0.05  # that end is expected to drop the hammer
+    s = select_grasp(on_handle, parts, pts, obj, "handle", hold_probabilities=hold, **kw)
+    assert s.index == 3 - base and "0.90 chance to hold" in s.reason

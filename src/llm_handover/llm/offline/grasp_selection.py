@@ -13,7 +13,9 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
   boundaries seen by a camera are uncertain), finger clearance, a higher generator score, the stated
   robot grasp part, a grasp near the object's centre (its weight twists a grasp held far from it), and,
   when the query gives it, a higher estimated chance that the grasp holds the object (the sim-trained
-  hold model of ``llm_handover.grasping.hold``: pads that hang over an end, a weight far off the grasp).
+  hold model of ``llm_handover.grasping.hold``: pads that hang over an end, a weight far off the grasp);
+* when no candidate keeps it free, the same trade-off among those off the human part, and when every
+  candidate touches it as seen, one far from its centre (relative to the object's length) that holds.
 
 When the human part is named but was not perceived (no geometry), it is probably small, hidden or
 merged where the perceived parts meet: a well-scored grasp near the centre and away from the seams
@@ -165,18 +167,22 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
                + f", generator score {scores[k]:.2f}"
                + _hold_note(cands[k]))
     elif away:
-        # off the human part, but the fingers may come close to it: the one with the most clearance
-        k = max(away, key=lambda j: (rows[j][2], rows[j][1]))
+        # off the human part, but the fingers may come close to it: the same trade-off as above (its
+        # clearance term prefers the most room; the hold estimate keeps a slipping grasp out)
+        k = max(away, key=util)
         n, d_h, cl, _ = rows[k]
         why = (f"the person holds the {human}; no candidate keeps the fingers clearly off it, so candidate {k} on "
-               f"the {n}, {d_h:.3f} m away, leaves the most room ({cl:.3f} m beyond the fingers)")
+               f"the {n}, {d_h:.3f} m away, leaves the most room ({cl:.3f} m beyond the fingers)"
+               + _hold_note(cands[k]))
     else:
         # every candidate touches the human part as seen (it may cover most of the object, or be
-        # over-segmented): the candidate farthest from its centre is the least likely to be on it
-        c_h = [float(np.linalg.norm(np.asarray(c.position, float) - hc)) for c in cands]
-        k = int(np.argmax(np.asarray(c_h) + np.asarray([r[1] for r in rows])))
-        why = (f"no candidate is clearly away from the {human}; candidate {k} is the farthest from its centre "
-               f"({c_h[k]:.3f} m) and {rows[k][1]:.3f} m from its surface")
+        # over-segmented): the candidate farthest from its centre is the least likely to be on it --
+        # relative to the object's length, and among those far enough, one that holds the object
+        c_h = np.array([float(np.linalg.norm(np.asarray(c.position, float) - hc)) for c in cands])
+        far = (c_h + np.array([r[1] for r in rows])) / max(L, 1e-3)
+        k = int(np.argmax(far + WEIGHTS["hold"] * np.array([_hold(c) for c in cands])))
+        why = (f"no candidate is clearly away from the {human}; candidate {k} is far from its centre "
+               f"({c_h[k]:.3f} m) and {rows[k][1]:.3f} m from its surface" + _hold_note(cands[k]))
     ctx.notes["feasible"] = ok
     return GraspSelectionAnswer(reasoning=why, index=int(k))
 
