@@ -14,7 +14,8 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
   robot grasp part, a grasp near the object's centre (its weight twists a grasp held far from it), and,
   when the query gives it, a higher estimated chance that the grasp holds the object (the sim-trained
   hold model of ``llm_handover.grasping.hold``: pads that hang over an end, a weight far off the grasp);
-* when no candidate keeps it free, the same trade-off among those off the human part, and when every
+* when no candidate keeps it free, the most clearance among those off the human part (ties within
+  1 mm broken by the same trade-off), and when every
   candidate touches it as seen, one far from its centre (relative to the object's length) that holds.
 
 When the human part is named but was not perceived (no geometry), it is probably small, hidden or
@@ -46,6 +47,8 @@ SAFE_DISTANCE_M = 0.06
 #: hand clearance beyond which more does not count (a camera's part boundary is uncertain by 1-3 cm: a
 #: plier's perceived jaws reach 2-3 cm into its handles when its pivot is not seen)
 SAFE_CLEARANCE_M = 0.05
+#: when no candidate keeps the 2 cm, hand clearances this close to the best one count as equal
+CLEARANCE_TIE_M = 0.001
 #: how the offline solver trades its cues off (see ``solve``)
 WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.3, "score": 0.35, "side": 0.15, "robot_part": 0.1,
            "torque": 0.4, "hold": 1.0}
@@ -167,9 +170,10 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
                + f", generator score {scores[k]:.2f}"
                + _hold_note(cands[k]))
     elif away:
-        # off the human part, but the fingers may come close to it: the same trade-off as above (its
-        # clearance term prefers the most room; the hold estimate keeps a slipping grasp out)
-        k = max(away, key=util)
+        # off the human part, but the fingers may come close to it: the most room first (it is what
+        # fails), then among those within CLEARANCE_TIE_M of it the same trade-off as above
+        best = max(rows[j][2] for j in away)
+        k = max((j for j in away if rows[j][2] >= best - CLEARANCE_TIE_M), key=util)
         n, d_h, cl, _ = rows[k]
         why = (f"the person holds the {human}; no candidate keeps the fingers clearly off it, so candidate {k} on "
                f"the {n}, {d_h:.3f} m away, leaves the most room ({cl:.3f} m beyond the fingers)"
