@@ -163,13 +163,8 @@ def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = No
     return out, nrm
 
 
-def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """The axis of a cylinder-like surface from its normals, which are perpendicular to it: the
-    eigenvector of the normals' scatter matrix with the smallest eigenvalue (a classic estimate that
-    needs only part of the surface seen). Returns (unit axis, wall fraction, eigenvalue ratio): the share
-    of normals within ~11 deg of perpendicular to the axis (a single view of a mug body gives 0.7-0.95; a
-    view dominated by flat end faces much less), and the smallest over the middle eigenvalue (near 0 for
-    a cylinder, 1 when no direction is singled out, e.g. a box's faces). The axis sign is arbitrary."""
+def _unit_normals(normals: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals without the zero ones; :class:`InputError` with fewer than 3."""
     N = np.asarray(normals, float).reshape(-1, 3)
     if len(N) < 3:
         raise InputError(f"need at least 3 normals to estimate a cylinder axis, got {len(N)}")
@@ -177,6 +172,17 @@ def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, 
     N = N[n > 1e-9] / n[n > 1e-9, None]
     if len(N) < 3:
         raise InputError("the normals are all zero; estimate normals before the cylinder axis")
+    return N
+
+
+def cylinder_axis_from_normals(normals: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The axis of a cylinder-like surface from its normals, which are perpendicular to it: the
+    eigenvector of the normals' scatter matrix with the smallest eigenvalue (a classic estimate that
+    needs only part of the surface seen). Returns (unit axis, wall fraction, eigenvalue ratio): the share
+    of normals within ~11 deg of perpendicular to the axis (a single view of a mug body gives 0.7-0.95; a
+    view dominated by flat end faces much less), and the smallest over the middle eigenvalue (near 0 for
+    a cylinder, 1 when no direction is singled out, e.g. a box's faces). The axis sign is arbitrary."""
+    N = _unit_normals(normals)
     vals, vecs = np.linalg.eigh(N.T @ N / len(N))
     axis = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
     return axis, float(np.mean(np.abs(N @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12))
@@ -193,13 +199,7 @@ def cylinder_axis_with_end_faces(normals: np.ndarray, face_deg: float = 15.0,
     box's two side faces). Returns (unit axis, wall fraction, eigenvalue ratio, end-face fraction); with
     a face's axis the wall fraction and ratio are those of the normals off the end face. The axis sign
     is arbitrary."""
-    N = np.asarray(normals, float).reshape(-1, 3)
-    if len(N) < 3:
-        raise InputError(f"need at least 3 normals to estimate a cylinder axis, got {len(N)}")
-    n = np.linalg.norm(N, axis=1)
-    N = N[n > 1e-9] / n[n > 1e-9, None]
-    if len(N) < 3:
-        raise InputError("the normals are all zero; estimate normals before the cylinder axis")
+    N = _unit_normals(normals)
     plain = cylinder_axis_from_normals(N)
     axes = [plain[0]]
     cos_face = np.cos(np.radians(face_deg))
