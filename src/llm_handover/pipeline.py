@@ -634,7 +634,12 @@ def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, co
     else:
         obj_pts, parts_pts, cands, chosen, fr = objseg.points_cam, part_points, list(result.candidates), result.grasp, "cam"
     colors = getattr(objseg, "colors", None)
-    write_scene_html(run_dir / "scene3d.html", obj_pts, parts_pts, cands, chosen, human, colors, title, fr)
+    hidden = result.extras.get("hidden_part")
+    human3d = human
+    if hidden and hidden["name"] in parts_pts:  # the placed part is drawn as what it is
+        human3d = f"{hidden['name']} (not seen: placed from its layout)"
+        parts_pts = {(human3d if n == hidden["name"] else n): p for n, p in parts_pts.items()}
+    write_scene_html(run_dir / "scene3d.html", obj_pts, parts_pts, cands, chosen, human3d, colors, title, fr)
     artifacts["scene3d_html"] = str(run_dir / "scene3d.html")
     transcript = run_dir / "transcript.jsonl"
     if transcript.exists():
@@ -659,6 +664,12 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"human grasps: {r.human_grasp_part}   robot grasps: {r.robot_grasp_part}   "
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
+    ]
+    hidden = result.extras.get("hidden_part")
+    if hidden:
+        lines.append(f"{hidden['name']}: not seen; placed from its layout in the {hidden['sector_deg']:.0f} deg "
+                     "around the body hidden from the camera (a hypothesis, kept clear and presented)")
+    lines += [
         f"grasp: on {getattr(result.selection, 'part', '?')}, candidate {getattr(result.selection, 'index', '?')} "
         f"of {len(result.candidates)} diverse ({result.n_generated} generated), width {g.width * 100:.1f} cm, "
         f"centre (cam) {np.round(g.center, 3).tolist()}",

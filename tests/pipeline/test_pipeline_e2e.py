@@ -115,6 +115,9 @@ def test_hidden_mug_handle_is_kept_clear_and_presented():
     assert any(s.step == "hidden" and s.part == "handle" for s in res.part_report)
     assert res.to_json()["hidden_part"] == hidden
     assert not any(p.name == "handle" for p in res.parts)  # a hypothesis, not a segmented mask
+    from llm_handover.pipeline import summary_lines
+
+    assert any(line.startswith("handle: not seen") for line in summary_lines(res))
     cam2world = np.asarray(gen.scene.frame.cam2world)
     handle_world = transform_points(gen.object2world, np.asarray(gen.part_meshes["handle"].vertices))
     handle_cam = transform_points(np.linalg.inv(cam2world), handle_world)
