@@ -15,7 +15,7 @@ import re
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -52,6 +52,9 @@ class PipelineConfig:
     # candidates whose hand comes closer than this to the perceived human part slide away within their
     # contacts (grasping.refine); 0 disables. The success rule's 2 cm plus perceived-boundary uncertainty.
     clearance_target_m: float = 0.025
+    # when no refined candidate keeps the success rule's 2 cm, the refinement is run again allowing a
+    # contact patch this short along the pad width (default 4 mm); 0 disables
+    relaxed_overlap_m: float = 0.003
     # clearances are measured from the human part extruded along the view rays by its width (its hidden side)
     hidden_side: bool = True
     # up to half the diverse candidates are sampled among the grasps off the perceived human part first
@@ -414,8 +417,6 @@ def next_selection(result: PipelineResult, tried: Sequence[int]) -> Any:
     ``index`` points into ``result.candidates``; None when none is left, or when the selector's choice
     lies on the human part (only such candidates remain). What a system with a motion planner does when
     the planner rejects the chosen grasp."""
-    from dataclasses import replace
-
     from llm_handover import selection
     from llm_handover.reasoning.task import task_from_utterance
 
@@ -452,8 +453,6 @@ def with_selection(result: PipelineResult, sel: Any, replan: bool = True) -> Pip
     """``result`` with ``sel`` (e.g. from :func:`next_selection`) as the chosen grasp and the handover
     pose planned again for it (stage 6 with the run's inputs; ``replan=False`` keeps the old plan, for a
     caller that plans the handover itself)."""
-    from dataclasses import replace
-
     if not 0 <= int(sel.index) < len(result.candidates):
         raise InputError(f"candidate index {sel.index} out of range: the run has {len(result.candidates)} candidates")
     plan = result.handover
@@ -529,6 +528,21 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
             moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
                           "clearance_before_m": round(r.clearance_before_m, 4),
                           "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
+    if config.relaxed_overlap_m and max(clear) < HANDOVER_CLEARANCE_M:
+        # no candidate keeps the person's part 2 cm free (a toothbrush head barely longer than a pad): a
+        # shorter contact patch is a risk to the hold, too little clearance a failed handover
+        rr = replace(rc, min_overlap_m=config.relaxed_overlap_m)
+        for i, g in enumerate(candidates):
+            r = slide_clear(g, objseg.points_cam, human_points_cam, rr, table=objseg.table,
+                            scene_points=getattr(objseg, "scene_points_cam", None))
+            c = hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved else r.clearance_before_m
+            if r.moved and c > clear[i] + 1e-4:
+                out[i], clear[i] = r.grasp, c
+                moved = [m for m in moved if m["index"] != i]
+                moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
+                              "clearance_before_m": round(r.clearance_before_m, 4), "clearance_m": round(c, 4),
+                              "contacts": r.n_contacts, "relaxed_overlap_m": config.relaxed_overlap_m})
+        moved.sort(key=lambda m: m["index"])
     return out, moved, clear
 
 
@@ -583,6 +597,9 @@ def _hidden_part(obj: str, human_part: str, part_points_cam: Mapping[str, np.nda
     return hidden
 
 
+#: the handover success rule's clearance of the person's part from the gripper (simulation.hsr)
+HANDOVER_CLEARANCE_M = 0.02
+
 _KINEMATICS: Any = None
 
 
@@ -609,8 +626,6 @@ def resolve_part(name: str, available: Mapping[str, Any]) -> str:
 # ------------------------------------------------------------------------------------------------ outputs
 def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, config: PipelineConfig) -> PipelineResult:
     """Write result.json, config.json, overlay.png and scene3d.html; return the result with artifact paths."""
-    from dataclasses import replace
-
     from llm_handover.viz.overlay import draw_overlay
     from llm_handover.viz.scene3d import write_scene_html
 
@@ -706,8 +721,6 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
     reports a failed grasp, until one passes the checks or the
     candidates run out (``max_reselections``: at most that many; None: all). The returned result has the
     executed grasp and its handover pose; ``simulation.reselections`` lists the rejected choices."""
-    from dataclasses import replace
-
     from llm_handover.simulation import run_and_record
 
     def sim_info(sim: Any) -> dict[str, Any]:
