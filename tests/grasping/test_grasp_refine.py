@@ -103,3 +103,32 @@ def test_no_move_without_a_millimetre_of_clearance_gained(brush):
     inside = np.vstack([handle, head])  # the avoided points are the whole object: nothing clears it
     r = slide_clear(g, np.vstack([handle, head]), inside, RefineConfig(target_clear_m=0.02), table=table)
     assert not r.moved and r.grasp is g
+
+
+def test_the_pipeline_allows_a_shorter_patch_only_when_nothing_reaches_the_rule():
+    """A head barely longer than a pad: with the default 4 mm contact patch the pads stay well under 2 cm
+    from the handle; the pipeline's second pass with a 3 mm patch slides them further. A longer head,
+    whose candidate reaches the rule, is left to the default refinement."""
+    from types import SimpleNamespace
+
+    from llm_handover.pipeline import HANDOVER_CLEARANCE_M, PipelineConfig, _refine_clearance
+
+    handle = _bar(-0.15, 0.0, 0.004, 0.0, 0.005)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    T[:3, 3] = [0.013, 0.0, 0.006]
+    g = Grasp(pose=T, width=0.012, score=0.5)
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0)
+
+    def run(head_end: float, relaxed: float):
+        head = _bar(0.0005, head_end, 0.006, 0.0, 0.012)
+        objseg = SimpleNamespace(points_cam=np.vstack([handle, head]), table=table)
+        return _refine_clearance([g], objseg, handle, PipelineConfig(relaxed_overlap_m=relaxed))
+
+    _, moved, strict = run(0.0225, 0.0)
+    assert strict[0] < HANDOVER_CLEARANCE_M - 0.003 and "relaxed_overlap_m" not in moved[0]
+    out, moved, relaxed = run(0.0225, 0.003)
+    assert relaxed[0] > strict[0] + 0.002 and moved[0]["relaxed_overlap_m"] == 0.003
+    assert hand_clearance(out[0].pose, out[0].width, handle) == pytest.approx(relaxed[0], abs=1e-6)
+    _, moved, clear = run(0.0265, 0.003)  # reaches the rule: no second pass
+    assert clear[0] >= HANDOVER_CLEARANCE_M and all("relaxed_overlap_m" not in m for m in moved)
