@@ -321,7 +321,8 @@ def run_pipeline(
         hidden = _hidden_part(obj, human_part, part_points_cam, geometries, objseg, frame)
         if hidden is not None:
             part_points_cam[human_part] = hidden.region_cam  # the grasp keeps clear of every place it may be
-            geometries[human_part] = geometry_in_frame(hidden.points_cam, human_part, frame.cam2world)
+            if hidden.present:  # else the handover keeps presenting the object's centre, as without it
+                geometries[human_part] = geometry_in_frame(hidden.points_cam, human_part, frame.cam2world)
             report = (*report, ReasoningStep("hidden", human_part, "placed from its layout on the object (a hypothesis, "
                                              f"{len(hidden.region_cam)} points)", hidden.reason))
     geometries_cam = {n: geometry_in_frame(pts, n, None) for n, pts in part_points_cam.items()}
@@ -586,12 +587,15 @@ def _hidden_part(obj: str, human_part: str, part_points_cam: Mapping[str, np.nda
                  objseg: Any, frame: RGBDFrame) -> Any:
     """:func:`llm_handover.part_reasoning.hidden.hypothesize_hidden_part` for a human part that was not
     perceived, with the container's axis from the perceived body (camera frame); None when there is none."""
-    from llm_handover.part_reasoning.hidden import HIDDEN_PART_LAYOUTS, hypothesize_hidden_part
+    from llm_handover.part_reasoning.hidden import HIDDEN_PART_LAYOUTS, RadialAppendage, hypothesize_hidden_part
 
-    if (obj, human_part) not in HIDDEN_PART_LAYOUTS:
+    layout = HIDDEN_PART_LAYOUTS.get((obj, human_part))
+    if layout is None:
         return None
-    geoms_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items() if len(p)}
-    _, axis_cam = _perceived_up_axis(obj, objseg, part_points_cam, geoms_cam, np.eye(4), frame="cam")
+    axis_cam = None
+    if isinstance(layout, RadialAppendage):  # around a container's axis
+        geoms_cam = {n: geometry_in_frame(p, n, None) for n, p in part_points_cam.items() if len(p)}
+        _, axis_cam = _perceived_up_axis(obj, objseg, part_points_cam, geoms_cam, np.eye(4), frame="cam")
     hidden, why = hypothesize_hidden_part(obj, human_part, part_points_cam, axis_cam, frame.depth_m,
                                           frame.intrinsics, getattr(objseg, "table", None))
     log.info("hidden %s: %s", human_part, why)

@@ -110,3 +110,28 @@ def test_no_hypothesis_without_a_layout_an_axis_or_a_body(hidden_handle_mug):
     # an empty view (no depth anywhere) leaves every azimuth open: too little to place it
     h, why = hypothesize_hidden_part("mug", "handle", points, up_cam, np.zeros_like(f.depth_m), f.intrinsics, None)
     assert h is None and "too wide" in why
+
+
+def test_a_spray_trigger_is_placed_under_the_nozzle_and_not_presented():
+    """A spray bottle's trigger hangs under its nozzle: with the nozzle and body perceived (ground-truth
+    masks here) the region covers the true trigger; it is kept clear of, not turned to the person."""
+    from scipy.spatial import cKDTree
+
+    from llm_handover.core.transforms import transform_points
+    from llm_handover.datasets import make_scene
+
+    gen = make_scene("spraying bottle", instance=0, pose=0, seed=0)
+    f = gen.scene.frame
+    points = {n: backproject(f.depth_m, f.intrinsics, m)[0] for n, m in gen.scene.part_masks.items()
+              if n != "trigger" and m.area}
+    hidden, why = hypothesize_hidden_part("spraying bottle", "trigger", points, None, f.depth_m, f.intrinsics, None)
+    assert hidden is not None and not hidden.present and not hidden.to_dict()["presented"], why
+    world = transform_points(gen.object2world, np.asarray(gen.part_meshes["trigger"].vertices))
+    trigger_cam = transform_points(np.linalg.inv(np.asarray(f.cam2world)), world)
+    d, _ = cKDTree(hidden.region_cam).query(trigger_cam)
+    assert np.mean(d < 0.01) > 0.9
+    assert np.linalg.norm(hidden.region_cam.mean(axis=0) - trigger_cam.mean(axis=0)) < 0.02
+    # without its anchor there is nothing to hang it from
+    h, why = hypothesize_hidden_part("spraying bottle", "trigger", {"body": points["body"]}, None, f.depth_m,
+                                     f.intrinsics, None)
+    assert h is None and "nozzle" in why

@@ -42,6 +42,7 @@ class RadialAppendage:
     20-90 % of the height, 15 mm wide."""
 
     body_parts: tuple[str, ...]
+    present: bool = True  # the handover turns the placed part to the person
     protrusion_m: float = 0.03
     axial_fraction: tuple[float, float] = (0.2, 0.9)
     half_width_m: float = 0.0075
@@ -59,9 +60,29 @@ class RadialAppendage:
         return np.column_stack([R.ravel(), T.ravel(), S.ravel()])
 
 
+@dataclass(frozen=True)
+class UnderAnchor:
+    """A part that hangs below another, toward the object's bottom, between the anchor and the object's
+    axis (a spray bottle's trigger under its nozzle): ``axial_m`` along the long axis from the anchor's
+    centre (negative: toward the bottom), from ``inward_m`` nearer the axis out to the anchor, and
+    ``half_width_m`` to either side. A trigger is often visible but merged into the body (it hangs
+    inside the sprayer head's profile), so the view is not carved: this region is only kept clear of
+    (``present=False``), the handover does not turn it to the person."""
+
+    anchor: str
+    axial_m: tuple[float, float] = (-0.065, -0.005)
+    inward_m: float = 0.045
+    half_width_m: float = 0.015
+    present: bool = False
+    n_axial: int = 7
+    n_radial: int = 4
+    n_across: int = 3
+
+
 #: (class, part) -> the part's layout on its object; only parts whose place follows from the body
-HIDDEN_PART_LAYOUTS: dict[tuple[str, str], RadialAppendage] = {
+HIDDEN_PART_LAYOUTS: dict[tuple[str, str], RadialAppendage | UnderAnchor] = {
     ("mug", "handle"): RadialAppendage(body_parts=("body", "rim")),
+    ("spraying bottle", "trigger"): UnderAnchor(anchor="nozzle"),
 }
 
 
@@ -89,16 +110,17 @@ class HiddenPart:
     center_line_cam: np.ndarray  # a point on the body's axis, at its bottom
     radius_m: float
     height_m: float
-    sector_deg: float  # width of the consistent run of azimuths
+    sector_deg: float  # width of the consistent run of azimuths (0: not carved)
     n_consistent: int
     reason: str
+    present: bool = True  # whether the handover should turn it to the person
 
     def to_dict(self) -> dict[str, Any]:
         r = lambda v: [round(float(x), 4) for x in v]  # noqa: E731
         return {"name": self.name, "direction_cam": r(self.direction_cam), "axis_cam": r(self.axis_cam),
                 "center_cam": r(self.points_cam.mean(axis=0)), "radius_m": round(self.radius_m, 4),
                 "height_m": round(self.height_m, 4), "sector_deg": round(self.sector_deg, 1),
-                "n_region_points": int(len(self.region_cam)), "reason": self.reason}
+                "n_region_points": int(len(self.region_cam)), "presented": self.present, "reason": self.reason}
 
 
 def fit_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
@@ -190,6 +212,8 @@ def hypothesize_hidden_part(
     layout = HIDDEN_PART_LAYOUTS.get((object_name, part))
     if layout is None:
         return None, f"no layout known for the {object_name}'s {part}"
+    if isinstance(layout, UnderAnchor):
+        return _under_anchor(object_name, part, layout, part_points_cam, cfg)
     if axis_cam is None or not np.all(np.isfinite(axis_cam)) or np.linalg.norm(axis_cam) < 1e-9:
         return None, f"the {object_name}'s axis was not perceived"
     a = np.asarray(axis_cam, float) / np.linalg.norm(axis_cam)
@@ -251,3 +275,43 @@ def hypothesize_hidden_part(
               f"the body is hidden from the camera; placed in its middle")
     return HiddenPart(part, pts, region, u, a, bottom, float(radius), float(height), float(sector),
                       int(length), reason), reason
+
+
+def _under_anchor(object_name: str, part: str, layout: UnderAnchor, part_points_cam: Mapping[str, np.ndarray],
+                  cfg: HiddenPartConfig) -> tuple[HiddenPart | None, str]:
+    """:class:`UnderAnchor`: the object's long axis (principal axis of all perceived points, signed
+    toward the anchor), its centre line across it (:func:`fit_circle` on the points that are not the
+    anchor), then the template below the anchor's centre, between it and the axis."""
+    from llm_handover.core.geometry import pca_axes
+
+    A = np.asarray(part_points_cam.get(layout.anchor, np.zeros((0, 3))), float).reshape(-1, 3)
+    rest = [np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if n != layout.anchor and len(p)]
+    if len(A) < 10 or not rest:
+        return None, f"the {object_name}'s {layout.anchor} was not perceived, so the {part} cannot be placed under it"
+    B = np.vstack(rest)
+    if len(B) < cfg.min_body_points:
+        return None, f"too few body points ({len(B)}) to place the {part}"
+    R, _ = pca_axes(np.vstack([A, B]))
+    a = R[:, 0] / np.linalg.norm(R[:, 0])
+    if float((A.mean(axis=0) - B.mean(axis=0)) @ a) < 0:
+        a = -a  # toward the anchor (the top)
+    e1, e2 = plane_basis(a)
+    c2, _ = fit_circle(np.column_stack([B @ e1, B @ e2]))
+    base = c2[0] * e1 + c2[1] * e2
+    n = A.mean(axis=0)
+    t_n = float((n - base) @ a)
+    radial = (n - base) - t_n * a
+    rho = float(np.linalg.norm(radial))
+    if rho < 1e-3:
+        return None, f"the {layout.anchor} lies on the {object_name}'s axis; the {part}'s side is unknown"
+    u = radial / rho
+    w = np.cross(a, u)
+    t = np.linspace(t_n + layout.axial_m[0], t_n + layout.axial_m[1], layout.n_axial)
+    r = np.linspace(max(0.0, rho - layout.inward_m), rho, layout.n_radial)
+    sw = np.linspace(-layout.half_width_m, layout.half_width_m, layout.n_across)
+    T, Rr, S = np.meshgrid(t, r, sw, indexing="ij")
+    pts = base + T.reshape(-1, 1) * a + Rr.reshape(-1, 1) * u + S.reshape(-1, 1) * w
+    reason = (f"the {part} was not segmented: a {object_name}'s {part} hangs under its {layout.anchor}, toward the "
+              f"bottom, so the region {-layout.axial_m[1] * 1000:.0f}-{-layout.axial_m[0] * 1000:.0f} mm below the "
+              f"{layout.anchor}'s centre is kept clear (not turned to the person: its place is a guess)")
+    return HiddenPart(part, pts, pts, u, a, base + t_n * a, rho, 0.0, 0.0, 0, reason, present=layout.present), reason
