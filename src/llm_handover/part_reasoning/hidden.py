@@ -17,6 +17,10 @@ has no free space. :func:`hypothesize_hidden_part` turns that into points:
    likely points (where the handover presents it), the union over the run the region a grasp keeps
    clear of. A run wider than ``max_sector_deg`` says too little and gives no hypothesis.
 
+A part that is in view but merged into a neighbour has a second kind of layout, :class:`UnderAnchor`
+(a spray bottle's trigger under its nozzle): placed from a perceived anchor part without carving, and
+only kept clear of, not presented (``HiddenPart.present``).
+
 This is a geometric prior, not perception: the result is reported as a hypothesis
 (``PipelineResult.extras["hidden_part"]``) and the evaluation still counts the part as not segmented.
 """
@@ -206,8 +210,9 @@ def hypothesize_hidden_part(
     config: HiddenPartConfig | None = None,
 ) -> tuple[HiddenPart | None, str]:
     """A hypothesis for ``part`` of ``object_name`` that was not perceived (see the module docstring):
-    ``(HiddenPart, reason)``, or ``(None, why not)`` when the class has no layout for the part, the body
-    or its axis is missing, or the view does not narrow the part's place down."""
+    ``(HiddenPart, reason)``, or ``(None, why not)`` when the class has no layout for the part, the body,
+    its axis (``axis_cam``, needed by a :class:`RadialAppendage`) or the anchor is missing, or the view
+    does not narrow the part's place down."""
     cfg = config or HiddenPartConfig()
     layout = HIDDEN_PART_LAYOUTS.get((object_name, part))
     if layout is None:
