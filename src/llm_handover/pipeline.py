@@ -587,7 +587,11 @@ def _hidden_part(obj: str, human_part: str, part_points_cam: Mapping[str, np.nda
                  objseg: Any, frame: RGBDFrame) -> Any:
     """:func:`llm_handover.part_reasoning.hidden.hypothesize_hidden_part` for a human part that was not
     perceived, with the container's axis from the perceived body (camera frame); None when there is none."""
-    from llm_handover.part_reasoning.hidden import HIDDEN_PART_LAYOUTS, RadialAppendage, hypothesize_hidden_part
+    from llm_handover.part_reasoning.hidden import (
+        HIDDEN_PART_LAYOUTS,
+        RadialAppendage,
+        hypothesize_hidden_part,
+    )
 
     layout = HIDDEN_PART_LAYOUTS.get((obj, human_part))
     if layout is None:

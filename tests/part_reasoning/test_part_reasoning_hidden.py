@@ -73,7 +73,7 @@ def hidden_handle_mug():
 
 
 def test_hidden_mug_handle_is_placed_behind_the_body(hidden_handle_mug):
-    gen, f, points, up_cam, handle_dir_cam, table = hidden_handle_mug
+    _, f, points, up_cam, handle_dir_cam, table = hidden_handle_mug
     hidden, why = hypothesize_hidden_part("mug", "handle", points, up_cam, f.depth_m, f.intrinsics, table)
     assert hidden is not None, why
     assert angle_between_deg(hidden.direction_cam, handle_dir_cam) < 20.0
@@ -90,7 +90,7 @@ def test_hidden_mug_handle_is_placed_behind_the_body(hidden_handle_mug):
 
 
 def test_the_side_the_camera_sees_is_contradicted(hidden_handle_mug):
-    gen, f, points, up_cam, handle_dir_cam, table = hidden_handle_mug
+    _, f, points, up_cam, _, table = hidden_handle_mug
     hidden, _ = hypothesize_hidden_part("mug", "handle", points, up_cam, f.depth_m, f.intrinsics, table)
     # the same template turned to face the camera: the view passes through it
     c = hidden.center_line_cam + 0.5 * hidden.height_m * hidden.axis_cam
@@ -99,7 +99,7 @@ def test_the_side_the_camera_sees_is_contradicted(hidden_handle_mug):
 
 
 def test_no_hypothesis_without_a_layout_an_axis_or_a_body(hidden_handle_mug):
-    gen, f, points, up_cam, _, table = hidden_handle_mug
+    _, f, points, up_cam, _, table = hidden_handle_mug
     assert ("knife", "handle") not in HIDDEN_PART_LAYOUTS
     h, why = hypothesize_hidden_part("knife", "handle", points, up_cam, f.depth_m, f.intrinsics, table)
     assert h is None and "no layout" in why

@@ -28,7 +28,8 @@ This is a geometric prior, not perception: the result is reported as a hypothesi
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -120,11 +121,13 @@ class HiddenPart:
     present: bool = True  # whether the handover should turn it to the person
 
     def to_dict(self) -> dict[str, Any]:
-        r = lambda v: [round(float(x), 4) for x in v]  # noqa: E731
+        def r(v: np.ndarray) -> list[float]:
+            return [round(float(x), 4) for x in v]
+
         return {"name": self.name, "direction_cam": r(self.direction_cam), "axis_cam": r(self.axis_cam),
                 "center_cam": r(self.points_cam.mean(axis=0)), "radius_m": round(self.radius_m, 4),
                 "height_m": round(self.height_m, 4), "sector_deg": round(self.sector_deg, 1),
-                "n_region_points": int(len(self.region_cam)), "presented": self.present, "reason": self.reason}
+                "n_region_points": len(self.region_cam), "presented": self.present, "reason": self.reason}
 
 
 def fit_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
