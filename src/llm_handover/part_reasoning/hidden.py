@@ -27,8 +27,8 @@ This is a geometric prior, not perception: the result is reported as a hypothesi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
