@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             t = time.perf_counter()
             rep = H.evaluate(mode=mode, per_task=args.per_task, data=data, constraints=(True,))
             (out / f"seed_{seed}_{mode}.json").write_text(json.dumps(rep, indent=1, default=str))
-            n = rep["n_handovers"]
+            n = rep["n_handovers"]["constraints"]
             hsr = rep["overall_hsr"]["constraints"]
             row[mode] = (hsr, round(hsr * n), n, rep["failure_breakdown"]["constraints"])
             print(f"seed {seed} {mode}: HSR {100 * hsr:.1f} % ({round(hsr * n)}/{n}) in {time.perf_counter() - t:.0f} s; "
