@@ -643,11 +643,14 @@ def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, co
     artifacts: dict[str, str] = {}
     masks = {p.name: p.mask for p in result.parts}
     title = f"{result.object_name}: {result.task}  |  human: {result.reasoning.human_grasp_part}  robot: {result.reasoning.robot_grasp_part}"
-    draw_overlay(frame.color, frame.intrinsics, result.object_mask, masks, result.candidates, result.grasp, human,
-                 title, run_dir / "overlay.png")
-    artifacts["overlay_png"] = str(run_dir / "overlay.png")
     objseg = result.extras["objseg"]
     part_points = result.extras["part_points_cam"]
+    hidden = result.extras.get("hidden_part")
+    placed_label = f"{hidden['name']} (not seen: placed)" if hidden else ""
+    draw_overlay(frame.color, frame.intrinsics, result.object_mask, masks, result.candidates, result.grasp, human,
+                 title, run_dir / "overlay.png", placed_points_cam=part_points.get(hidden["name"]) if hidden else None,
+                 placed_label=placed_label)
+    artifacts["overlay_png"] = str(run_dir / "overlay.png")
     if frame.cam2world is not None:
         c2w = np.asarray(frame.cam2world)
         obj_pts = transform_points(c2w, objseg.points_cam)
@@ -658,7 +661,6 @@ def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, co
     else:
         obj_pts, parts_pts, cands, chosen, fr = objseg.points_cam, part_points, list(result.candidates), result.grasp, "cam"
     colors = getattr(objseg, "colors", None)
-    hidden = result.extras.get("hidden_part")
     human3d = human
     if hidden and hidden["name"] in parts_pts:  # the placed part is drawn as what it is
         human3d = f"{hidden['name']} (not seen: placed from its layout)"

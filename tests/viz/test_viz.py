@@ -41,6 +41,21 @@ def test_overlay_colours_human_part_and_chosen_grasp(tmp_path):
     assert tuple(CHOSEN_COLOR) != tuple(HUMAN_COLOR)
 
 
+def test_overlay_draws_a_placed_part_where_it_projects():
+    """A part placed from its layout (not segmented) is dotted in the human colour where its points
+    project, and nowhere else."""
+    color = np.full((120, 160, 3), 128, np.uint8)
+    # a 2 cm x 2 cm patch 0.5 m in front of the camera, left of the centre: u = 80 + 200 x / 0.5 -> 40..56
+    xs, ys = np.meshgrid(np.linspace(-0.10, -0.06, 30), np.linspace(-0.01, 0.01, 15))
+    pts = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.5)])
+    img = np.asarray(draw_overlay(color, INTR, None, {}, [], None, "handle", "", None,
+                                  placed_points_cam=pts, placed_label="handle (not seen: placed)"))
+    red = (img[:, :, 0] == HUMAN_COLOR[0]) & (img[:, :, 1] == HUMAN_COLOR[1]) & (img[:, :, 2] == HUMAN_COLOR[2])
+    cols = np.nonzero(red[50:70].any(axis=0))[0]
+    assert len(cols) and 38 <= cols.min() and cols.max() <= 58
+    assert not red[50:70, 100:].any()
+
+
 def test_html_is_self_contained(tmp_path):
     pts = np.random.default_rng(0).normal(size=(500, 3)) * 0.05
     g = Grasp(np.eye(4), 0.03)

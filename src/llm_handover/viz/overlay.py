@@ -80,8 +80,12 @@ def draw_overlay(
     human_part: str | None = None,
     title: str = "",
     out_path: str | Path | None = None,
+    placed_points_cam: np.ndarray | None = None,
+    placed_label: str = "",
 ) -> Image.Image:
-    """Render the overlay; save it to ``out_path`` when given. Grasps must be in the camera frame."""
+    """Render the overlay; save it to ``out_path`` when given. Grasps must be in the camera frame.
+    ``placed_points_cam``: a part that was not seen but placed from its layout (drawn as red dots where
+    it projects, labelled ``placed_label``)."""
     img = np.asarray(color, dtype=np.float32).copy()
     if object_mask is not None and not object_mask.empty:
         img[~object_mask.data] *= 0.55  # dim the background
@@ -98,6 +102,12 @@ def draw_overlay(
         rr, cc = np.nonzero(edge)
         for r, c_ in zip(rr[::2], cc[::2]):
             draw.point((int(c_), int(r)), fill=(255, 255, 255))
+    placed_uv = np.zeros((0, 2))
+    if placed_points_cam is not None and len(placed_points_cam):  # under the labels
+        P = np.asarray(placed_points_cam, float).reshape(-1, 3)
+        placed_uv = intrinsics.project(P[P[:, 2] > 1e-6])
+        for u, v in placed_uv[::2]:
+            draw.point((float(u), float(v)), fill=HUMAN_COLOR)
     for i, name in enumerate(names):
         m = part_masks[name]
         if m.empty:
@@ -110,6 +120,11 @@ def draw_overlay(
         draw.rectangle([u - tw / 2 - 3, v - 9, u + tw / 2 + 3, v + 9], fill=(0, 0, 0))
         fill = HUMAN_COLOR if is_human else PART_COLORS[i % len(PART_COLORS)]
         draw.text((u - tw / 2, v - 8), label, fill=tuple(min(255, x + 60) for x in fill), font=font)
+    if placed_label and len(placed_uv):
+        u, v = float(np.median(placed_uv[:, 0])), float(np.min(placed_uv[:, 1])) - 12.0  # above it
+        tw = draw.textlength(placed_label, font=font)
+        draw.rectangle([u - tw / 2 - 3, v - 9, u + tw / 2 + 3, v + 9], fill=(0, 0, 0))
+        draw.text((u - tw / 2, v - 8), placed_label, fill=tuple(min(255, x + 60) for x in HUMAN_COLOR), font=font)
     # grasps last, so labels never hide them
     for g in candidates_cam:
         _draw_grasp(draw, intrinsics, g.pose, g.width, CANDIDATE_COLOR, 1)
