@@ -515,37 +515,40 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
         return candidates, [], None
     from llm_handover.grasping.refine import RefineConfig, hand_clearance, slide_clear
 
-    out, moved, clear = [], [], []
     if config.clearance_target_m <= 0:
         return candidates, [], [hand_clearance(g.pose, g.width, human_points_cam) for g in candidates]
-    rc = RefineConfig(target_clear_m=config.clearance_target_m)
-    for i, g in enumerate(candidates):
+    from llm_handover.simulation.config import SimulationConfig
+
+    def slide(g: Grasp, rc: RefineConfig) -> tuple[Any, float]:
         r = slide_clear(g, objseg.points_cam, human_points_cam, rc, table=objseg.table,
                         scene_points=getattr(objseg, "scene_points_cam", None))
-        out.append(r.grasp)
         # the refinement measured the unmoved grasp exactly; a moved one is measured again on all points
-        clear.append(hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved
-                     else r.clearance_before_m)
+        return r, (hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved else r.clearance_before_m)
+
+    def record(i: int, r: Any, clearance_m: float, **extra: Any) -> dict[str, Any]:
+        return {"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
+                "clearance_before_m": round(r.clearance_before_m, 4), "clearance_m": round(clearance_m, 4),
+                "contacts": r.n_contacts, **extra}
+
+    rc = RefineConfig(target_clear_m=config.clearance_target_m)
+    out, clear, moved = [], [], {}
+    for i, g in enumerate(candidates):
+        r, c = slide(g, rc)
+        out.append(r.grasp)
+        clear.append(c)
         if r.moved:
-            moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
-                          "clearance_before_m": round(r.clearance_before_m, 4),
-                          "clearance_m": round(r.clearance_m, 4), "contacts": r.n_contacts})
-    if config.relaxed_overlap_m and max(clear) < HANDOVER_CLEARANCE_M:
-        # no candidate keeps the person's part 2 cm free (a toothbrush head barely longer than a pad): a
-        # shorter contact patch is a risk to the hold, too little clearance a failed handover
+            moved[i] = record(i, r, r.clearance_m)
+    if config.relaxed_overlap_m and max(clear) < SimulationConfig.clearance_min_m:
+        # no candidate keeps the person's part clear by the success rule's 2 cm (a toothbrush head barely
+        # longer than a pad): a shorter contact patch is a risk to the hold, too little clearance a failed
+        # handover
         rr = replace(rc, min_overlap_m=config.relaxed_overlap_m)
         for i, g in enumerate(candidates):
-            r = slide_clear(g, objseg.points_cam, human_points_cam, rr, table=objseg.table,
-                            scene_points=getattr(objseg, "scene_points_cam", None))
-            c = hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved else r.clearance_before_m
+            r, c = slide(g, rr)
             if r.moved and c > clear[i] + 1e-4:
                 out[i], clear[i] = r.grasp, c
-                moved = [m for m in moved if m["index"] != i]
-                moved.append({"index": i, "shift_x_m": round(r.shift_m[0], 4), "shift_z_m": round(r.shift_m[1], 4),
-                              "clearance_before_m": round(r.clearance_before_m, 4), "clearance_m": round(c, 4),
-                              "contacts": r.n_contacts, "relaxed_overlap_m": config.relaxed_overlap_m})
-        moved.sort(key=lambda m: m["index"])
-    return out, moved, clear
+                moved[i] = record(i, r, c, relaxed_overlap_m=config.relaxed_overlap_m)
+    return out, [moved[i] for i in sorted(moved)], clear
 
 
 def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: PipelineConfig) -> list[float] | None:
@@ -605,9 +608,6 @@ def _hidden_part(obj: str, human_part: str, part_points_cam: Mapping[str, np.nda
     log.info("hidden %s: %s", human_part, why)
     return hidden
 
-
-#: the handover success rule's clearance of the person's part from the gripper (simulation.hsr)
-HANDOVER_CLEARANCE_M = 0.02
 
 _KINEMATICS: Any = None
 

@@ -111,7 +111,10 @@ def test_the_pipeline_allows_a_shorter_patch_only_when_nothing_reaches_the_rule(
     whose candidate reaches the rule, is left to the default refinement."""
     from types import SimpleNamespace
 
-    from llm_handover.pipeline import HANDOVER_CLEARANCE_M, PipelineConfig, _refine_clearance
+    from llm_handover.pipeline import PipelineConfig, _refine_clearance
+    from llm_handover.simulation.config import SimulationConfig
+
+    HANDOVER_CLEARANCE_M = SimulationConfig.clearance_min_m  # the success rule's 2 cm
 
     handle = _bar(-0.15, 0.0, 0.004, 0.0, 0.005)
     T = np.eye(4)

@@ -222,6 +222,14 @@ def hypothesize_hidden_part(
         return None, f"no layout known for the {object_name}'s {part}"
     if isinstance(layout, UnderAnchor):
         return _under_anchor(object_name, part, layout, part_points_cam, cfg)
+    return _radial_appendage(object_name, part, layout, part_points_cam, axis_cam, depth_m, intrinsics, table, cfg)
+
+
+def _radial_appendage(object_name: str, part: str, layout: RadialAppendage, part_points_cam: Mapping[str, np.ndarray],
+                      axis_cam: np.ndarray | None, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
+                      table: TablePlane | None, cfg: HiddenPartConfig) -> tuple[HiddenPart | None, str]:
+    """:class:`RadialAppendage`: the body's cylinder, the template at every azimuth carved against the
+    view, the largest consistent run (steps 1-4 of the module docstring)."""
     if axis_cam is None or not np.all(np.isfinite(axis_cam)) or np.linalg.norm(axis_cam) < 1e-9:
         return None, f"the {object_name}'s axis was not perceived"
     a = np.asarray(axis_cam, float) / np.linalg.norm(axis_cam)

@@ -6,7 +6,7 @@ Only depends on core types; the pipeline calls :func:`draw_overlay` and writes t
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -70,6 +70,13 @@ def _draw_grasp(draw: ImageDraw.ImageDraw, intr: CameraIntrinsics, grasp2cam: np
         draw.line([(u0, v0), (u1, v1)], fill=color, width=line)
 
 
+def _label(draw: ImageDraw.ImageDraw, u: float, v: float, text: str, color: Sequence[int], font: Any) -> None:
+    """``text`` centred at pixel (u, v) on a black box, in a lighter shade of ``color``."""
+    tw = draw.textlength(text, font=font)
+    draw.rectangle([u - tw / 2 - 3, v - 9, u + tw / 2 + 3, v + 9], fill=(0, 0, 0))
+    draw.text((u - tw / 2, v - 8), text, fill=tuple(min(255, x + 60) for x in color), font=font)
+
+
 def draw_overlay(
     color: np.ndarray,
     intrinsics: CameraIntrinsics,
@@ -116,15 +123,10 @@ def draw_overlay(
         u, v = float(np.median(cc)), float(np.median(rr))
         is_human = bool(human_part and human_part in name.split("+"))
         label = f"{name} (human)" if is_human else name
-        tw = draw.textlength(label, font=font)
-        draw.rectangle([u - tw / 2 - 3, v - 9, u + tw / 2 + 3, v + 9], fill=(0, 0, 0))
-        fill = HUMAN_COLOR if is_human else PART_COLORS[i % len(PART_COLORS)]
-        draw.text((u - tw / 2, v - 8), label, fill=tuple(min(255, x + 60) for x in fill), font=font)
-    if placed_label and len(placed_uv):
-        u, v = float(np.median(placed_uv[:, 0])), float(np.min(placed_uv[:, 1])) - 12.0  # above it
-        tw = draw.textlength(placed_label, font=font)
-        draw.rectangle([u - tw / 2 - 3, v - 9, u + tw / 2 + 3, v + 9], fill=(0, 0, 0))
-        draw.text((u - tw / 2, v - 8), placed_label, fill=tuple(min(255, x + 60) for x in HUMAN_COLOR), font=font)
+        _label(draw, u, v, label, HUMAN_COLOR if is_human else PART_COLORS[i % len(PART_COLORS)], font)
+    if placed_label and len(placed_uv):  # above the placed part
+        _label(draw, float(np.median(placed_uv[:, 0])), float(np.min(placed_uv[:, 1])) - 12.0, placed_label,
+               HUMAN_COLOR, font)
     # grasps last, so labels never hide them
     for g in candidates_cam:
         _draw_grasp(draw, intrinsics, g.pose, g.width, CANDIDATE_COLOR, 1)
