@@ -693,8 +693,10 @@ def summary_lines(result: PipelineResult) -> list[str]:
     ]
     hidden = result.extras.get("hidden_part")
     if hidden:
-        lines.append(f"{hidden['name']}: not seen; placed from its layout in the {hidden['sector_deg']:.0f} deg "
-                     "around the body hidden from the camera (a hypothesis, kept clear and presented)")
+        where = (f" in the {hidden['sector_deg']:.0f} deg around the body hidden from the camera"
+                 if hidden["sector_deg"] > 0 else "")
+        lines.append(f"{hidden['name']}: not seen; placed from its layout{where} (a hypothesis, kept clear"
+                     + (" and presented)" if hidden.get("presented", True) else "; not presented)"))
     lines += [
         f"grasp: on {getattr(result.selection, 'part', '?')}, candidate {getattr(result.selection, 'index', '?')} "
         f"of {len(result.candidates)} diverse ({result.n_generated} generated), width {g.width * 100:.1f} cm, "

@@ -131,6 +131,7 @@ def test_a_spray_trigger_is_placed_under_the_nozzle_and_not_presented():
     d, _ = cKDTree(hidden.region_cam).query(trigger_cam)
     assert np.mean(d < 0.01) > 0.9
     assert np.linalg.norm(hidden.region_cam.mean(axis=0) - trigger_cam.mean(axis=0)) < 0.02
+    assert 0.015 < hidden.radius_m < 0.08  # the bottle's body, not the nozzle's distance from its axis
     # without its anchor there is nothing to hang it from
     h, why = hypothesize_hidden_part("spraying bottle", "trigger", {"body": points["body"]}, None, f.depth_m,
                                      f.intrinsics, None)

@@ -112,9 +112,9 @@ class HiddenPart:
     region_cam: np.ndarray  # the union of the templates over the consistent azimuths
     direction_cam: np.ndarray  # unit radial direction of the most likely azimuth
     axis_cam: np.ndarray  # the body's axis (unit)
-    center_line_cam: np.ndarray  # a point on the body's axis, at its bottom
-    radius_m: float
-    height_m: float
+    center_line_cam: np.ndarray  # a point on the body's axis: its bottom (under an anchor: the anchor's level)
+    radius_m: float  # the body's fitted radius
+    height_m: float  # the body's height (0 when not measured)
     sector_deg: float  # width of the consistent run of azimuths (0: not carved)
     n_consistent: int
     reason: str
@@ -312,7 +312,7 @@ def _under_anchor(object_name: str, part: str, layout: UnderAnchor, part_points_
     if float((A.mean(axis=0) - B.mean(axis=0)) @ a) < 0:
         a = -a  # toward the anchor (the top)
     e1, e2 = plane_basis(a)
-    c2, _ = fit_circle(np.column_stack([B @ e1, B @ e2]))
+    c2, radius = fit_circle(np.column_stack([B @ e1, B @ e2]))
     base = c2[0] * e1 + c2[1] * e2
     n = A.mean(axis=0)
     t_n = float((n - base) @ a)
@@ -330,4 +330,5 @@ def _under_anchor(object_name: str, part: str, layout: UnderAnchor, part_points_
     reason = (f"the {part} was not segmented: a {object_name}'s {part} hangs under its {layout.anchor}, toward the "
               f"bottom, so the region {-layout.axial_m[1] * 1000:.0f}-{-layout.axial_m[0] * 1000:.0f} mm below the "
               f"{layout.anchor}'s centre is kept clear (not turned to the person: its place is a guess)")
-    return HiddenPart(part, pts, pts, u, a, base + t_n * a, rho, 0.0, 0.0, 0, reason, present=layout.present), reason
+    return HiddenPart(part, pts, pts, u, a, base + t_n * a, float(radius), 0.0, 0.0, 0, reason,
+                      present=layout.present), reason
