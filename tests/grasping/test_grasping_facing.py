@@ -53,7 +53,8 @@ def test_no_grasp_presses_a_face_that_looks_away(bottle):
     sc = bottle
     kw = dict(seed=0, n_samples=96)
     new = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, **kw)
-    old = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, min_facing=-1.0, **kw)
+    old = grasping.generate_grasps(sc.points_cam, sc.normals_cam, sc.table_cam, min_facing=-1.0,
+                                  max_hidden_share=1.0, **kw)  # the hidden-back test also catches some
 
     def one_sided(gs):
         out = []

@@ -14,7 +14,9 @@ Algorithm (GPD-style, vectorised over every candidate):
    view, ``viewpoint`` given) a side whose contacts face *away* from its pad (the mean of their
    normals' component toward the pad below ``min_facing``: the one visible face of the object spans
    both sides, the real contact is on the unseen back; not applied to walls thinner than two contact
-   bands, whose two sides are the same points), and (optional, off by default: a single view sees one side only obliquely) two contact
+   bands, whose two sides are the same points), (one view) a side whose probes just beyond its contacts
+   lie hidden behind the observed surface while its contacts do not face its pad (the unseen back runs
+   on past them: checked for the candidates sent to step 6), and (optional, off by default: a single view sees one side only obliquely) two contact
    sides whose mean normals are less than ``min_opposition_deg`` apart.
 5. Quality in [0, 1]: antipodality (mean normal component toward its pad, clipped at 0, of the contact
    points on each side; |n . y| on a thin wall or a complete surface), friction-cone fraction (that component >=
@@ -70,6 +72,16 @@ class AntipodalConfig:
     # shoulder and a spray bottle's side at -0.57; -0.3 also removed a spray bottle at -0.32 but cost
     # 3 of 180 end-to-end cases of `eval grasps`, docs/grasping.md)
     min_facing: float = -0.5
+    # one view: a side whose contacts are the near surface running on into space hidden behind it (the
+    # object's unseen back continues past the observed contacts: the true width is larger and the pad
+    # lands inside the object) -- at least ``max_hidden_share`` of its probe points just beyond the
+    # contacts hidden behind the observed surface while its contacts face their pad by less than
+    # ``hidden_facing_max``; a side whose observed surface turns toward its pad (the far edge of a lying
+    # handle) is a seen edge. 1.0: off. Issue 7: spray bottles pinched 13-21 mm on a 56-64 mm body.
+    max_hidden_share: float = 0.6
+    hidden_facing_max: float = 0.3
+    hidden_probe_m: tuple[float, ...] = (0.004, 0.008)  # probe offsets beyond the contacts along y
+    hidden_tolerance_m: float = 0.004  # a probe is hidden when the observed surface is this much nearer
     contact_band_m: float = 0.004
     min_contact_points: int = 3
     min_width_m: float = 0.003
@@ -422,6 +434,13 @@ def sample_antipodal(
         if len(Sp):
             Qs, _ = _downsample_to(Sp, cfg.collision_voxel_m, cfg.max_collision_cloud)
             Q = np.concatenate([Q, Qs])
+    seen_ok = np.ones(len(order), bool)
+    if single_view and cfg.max_hidden_share < 1.0:
+        hid = hidden_beyond(P, np.asarray(cfg.viewpoint, float), centers, Rc, widths, cfg, hand)  # (M, 2)
+        fac = np.stack([face_l[si, oi, di], face_r[si, oi, di]], 1)
+        runs_on = (hid >= cfg.max_hidden_share) & (fac < cfg.hidden_facing_max)
+        seen_ok = ~(runs_on.any(1) & distinct[si, oi, di])
+        st.rejected["hidden_back"] = int((~seen_ok).sum())
     ok = np.zeros(len(order), bool)
     checked = np.zeros(len(order), bool)
     st.rejected["collision"] = 0
@@ -430,7 +449,8 @@ def sample_antipodal(
     for b in range(0, len(order), cfg.check_batch):
         sl = slice(b, b + cfg.check_batch)
         ok_col = _collision_free(Q, centers[sl], Rc[sl], pre_w[sl], cfg, hand, contact_widths=widths[sl])
-        st.rejected["collision"] += int((~ok_col).sum())
+        ok_col &= seen_ok[sl]
+        st.rejected["collision"] += int((~ok_col & seen_ok[sl]).sum())
         okb = ok_col
         if table is not None:
             ok_tab = _table_free(table, centers[sl], Rc[sl], pre_w[sl], cfg, hand)
@@ -526,6 +546,39 @@ def _collision_free(Q, centers, Rc, widths, cfg: AntipodalConfig, hand: PandaHan
         n_hit = (pad | root | palm | pad_c | root_c).sum(1)
         out[s : s + chunk] = n_hit <= cfg.max_collision_points
     return out
+
+
+def hidden_beyond(P: np.ndarray, viewpoint: np.ndarray, centers: np.ndarray, Rc: np.ndarray, widths: np.ndarray,
+                  cfg: AntipodalConfig, hand: PandaHand = PANDA) -> np.ndarray:
+    """(M, 2): per candidate, the share of probe points just beyond its -y and +y contacts that lie hidden
+    behind the observed surface ``P`` as seen from ``viewpoint`` (an observed point along the same ray,
+    within one voxel, is nearer by more than ``hidden_tolerance_m``). Probes: ``hidden_probe_m`` past the
+    contact half-width, at three heights along the pad."""
+    M = len(centers)
+    if M == 0:
+        return np.zeros((0, 2))
+    zs = np.array([-0.5, 0.0, 0.5]) * hand.pad_half_z
+    ds = np.asarray(cfg.hidden_probe_m, float)
+    dd, zz = np.meshgrid(ds, zs, indexing="ij")
+    dd, zz = dd.ravel(), zz.ravel()
+    K = len(dd)
+    loc = np.zeros((M, 2, K, 3))
+    h = 0.5 * np.asarray(widths, float)[:, None, None]
+    loc[:, 0, :, 1] = -(h[:, 0] + dd)
+    loc[:, 1, :, 1] = h[:, 0] + dd
+    loc[..., 2] = zz
+    X = np.einsum("mij,mskj->mski", Rc, loc) + centers[:, None, None, :]
+    rel_p = P - viewpoint
+    r_p = np.linalg.norm(rel_p, axis=1)
+    tree = cKDTree(rel_p / np.maximum(r_p, 1e-9)[:, None])
+    rel_x = (X - viewpoint).reshape(-1, 3)
+    r_x = np.linalg.norm(rel_x, axis=1)
+    ang = np.maximum(cfg.voxel_m / np.maximum(r_x, 1e-3), 1e-4)
+    dist, nb = tree.query(rel_x / np.maximum(r_x, 1e-9)[:, None], k=8, distance_upper_bound=float(ang.max()))
+    near = (nb < len(P)) & (dist <= ang[:, None])
+    r_nb = np.where(near, r_p[np.minimum(nb, len(P) - 1)], np.inf)
+    hidden = r_nb.min(1) < r_x - cfg.hidden_tolerance_m
+    return hidden.reshape(M, 2, K).mean(-1)
 
 
 def _table_free(table: TablePlane, centers, Rc, widths, cfg: AntipodalConfig, hand: PandaHand) -> np.ndarray:
