@@ -70,3 +70,26 @@ def test_standing_objects_keep_the_top_part_height_cue():
     assert not layout.lying_elongated
     low, high = dict(CAP, height_max=0.02), dict(CAP, height_max=0.066)
     assert layout.cost("cap", low) > layout.cost("cap", high) + 0.2
+
+
+# a spray bottle standing on the table (z up, 26 cm): two small clusters at its head -- the nozzle and the
+# top of the shroud -- and, in another view, one hanging under the head (the trigger seen)
+SPRAY = {"center": [0.0, 0.0, 0.12], "bounds_min": [-0.04, -0.03, 0.0], "bounds_max": [0.05, 0.03, 0.26],
+         "axis": [0.0, 0.0, 1.0], "length": 0.26, "width": 0.07, "height_min": 0.0, "height_max": 0.26}
+STANDING = {"normal": [0.0, 0.0, 1.0], "offset": 0.0, "frame": "world", "object_axis_to_up_cos": 0.99,
+            "object_pose": "upright"}
+HEAD_TOP = {"name": "c2", "center": [0.03, 0.0, 0.245], "fraction_of_object": 0.05, "axial_min": 0.93,
+            "axial_max": 1.0, "axial_center": 0.965, "length": 0.02, "width": 0.02, "thickness": 0.015,
+            "height_center": 0.245, "height_max": 0.258}
+UNDER_HEAD = dict(HEAD_TOP, name="c3", center=[0.035, 0.0, 0.2], axial_min=0.7, axial_max=0.86, axial_center=0.78,
+                  height_center=0.2, height_max=0.222)
+
+
+def test_a_trigger_is_not_the_top_of_a_standing_spray_bottle():
+    layout = Layout(SPRAY, STANDING, ["nozzle", "trigger", "body"], [])
+    assert layout.cost("trigger", HEAD_TOP) > layout.cost("trigger", UNDER_HEAD) + 0.2
+    # a cluster at the very top is left without the trigger's name rather than given it
+    assert layout.cost("trigger", HEAD_TOP) > 0.55  # NONE_COST
+    # lying on its side, height says nothing about the trigger
+    lying = Layout(SPRAY, dict(STANDING, object_axis_to_up_cos=0.1, object_pose="lying"), ["nozzle", "trigger", "body"], [])
+    assert lying.cost("trigger", HEAD_TOP) == pytest.approx(lying.cost("trigger", UNDER_HEAD))

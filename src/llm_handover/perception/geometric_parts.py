@@ -655,6 +655,11 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
     score = 0.0
     if role == "band":
         return -2.0
+    last = name.lower().split()[-1] if name.split() else ""
+    if upright and last in PROTRUSION_WORDS and last not in TOP_PROTRUSION_WORDS:
+        # a trigger or an ear sticks out of an upright object's side: never a slice of its axis profile
+        # (the top slice of a spray bottle's head is not its trigger)
+        return -1.0
     if role == "middle":
         return 2.0 if (seg.kind == "chain" and not is_end and seg.n_chain > 2) else (0.3 if seg.n_chain == 2 else -1.0)
     ends = [s for s in chain if s.order in (0, s.n_chain - 1)]

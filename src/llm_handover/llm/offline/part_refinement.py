@@ -18,6 +18,8 @@ object instance or per benchmark case:
 * a *region* part lies on another part's surface and may overlap it (a rim is a region of a body,
   bristles of a brush head); two distinct rigid parts never overlap (a handle never overlaps a cooking
   surface or a blade);
+* an *actuator hung under a head* (a trigger) is below the top of a standing object: the highest point
+  set of a standing spray bottle is its head, not its trigger;
 * small parts (tip, pivot, trigger, cap, nozzle, rim) hold a small share of the object, bulk parts a
   large one; a two-armed tool's handles are about half of it; a blade is flat: far thinner than wide.
 
@@ -42,6 +44,7 @@ WORKING_END = frozenset({"tip", "head", "blade", "blades", "jaws", "bowl", "brus
 BULK = frozenset({"body", "base"})
 TOP = frozenset({"rim", "cap", "nozzle", "lid", "upper arm"})
 BOTTOM = frozenset({"base"})
+UNDER_TOP = frozenset({"trigger"})  # hangs under the object's head: never its top when it stands
 SMALL = frozenset({"tip", "pivot", "trigger", "cap", "nozzle", "rim", "bit"})
 FLAT = frozenset({"blade", "blades"})  # much thinner than wide
 LONG_WORKING = frozenset({"blade", "blades", "jaws"})  # working parts that make up much of the length
@@ -208,6 +211,11 @@ class Layout:
             r = self._height_rank(d, "height_max")
             if r is not None:
                 total += 0.7 * (1.0 - r)
+                weight += 0.7
+        if ws & UNDER_TOP and not ws & TOP and not self.lying_elongated:
+            r = self._height_rank(d, "height_max")
+            if r is not None:  # reaching the very top (the last tenth of the height) does not fit
+                total += 0.7 * float(np.clip((r - 0.9) / 0.1, 0.0, 1.0))
                 weight += 0.7
         if ws & BOTTOM:
             r = self._height_rank(d, "height_center")
