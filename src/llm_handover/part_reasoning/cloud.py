@@ -214,8 +214,14 @@ class ObjectCloud:
         d = g.to_dict(decimals=4)
         d.pop("frame", None)
         d["n_points"] = len(idx)
-        d["width"] = round(float(g.obb_extent[1]), 4)
-        d["thickness"] = round(float(g.obb_extent[2]), 4)
+        # cross-section: the 5-95 % spread along the box's second and third axes, so a few mixed-depth
+        # silhouette pixels do not make a flat part look thick (a knife blade's full extent across its
+        # plane was 12.6 mm on a 23 mm wide blade, as thick as its handle)
+        pts = self.points[idx[:: max(1, int(np.ceil(len(idx) / 2000)))]]
+        loc = (pts - np.asarray(g.obb_center, float)) @ np.asarray(g.obb_rotation, float)
+        spread = np.percentile(loc, 95, axis=0) - np.percentile(loc, 5, axis=0) if len(pts) >= 3 else g.obb_extent
+        d["width"] = round(float(spread[1]), 4)
+        d["thickness"] = round(float(spread[2]), 4)
         d["fraction_of_object"] = round(len(idx) / self.n, 3)
         d["axial_min"] = round(float((ax.min() - self.axial_min) / span), 3)
         d["axial_max"] = round(float((ax.max() - self.axial_min) / span), 3)
