@@ -32,6 +32,15 @@ def test_a_compact_whole_object_does_not_claim_its_hidden_handle(lying_mug):
     assert r.mask_of("body+rim").mask.iou(lying_mug.object_mask) > 0.95
 
 
+def test_a_tall_mug_lying_on_its_side_is_still_compact():
+    """A mug 11 cm tall and 7 cm across (elongation ~1.6, a generated mug of the seed-11 set lying with its
+    handle underneath) is still a compact object whose unseen handle is hidden, not merged into the body."""
+    tall = render((("body", -0.055, 0.055, 0.035, "cyl", 0.0),))
+    whole = PartMask("handle", tall.object_mask, score=0.5, source="geometric:chain")
+    r = refine_parts(tall.frame, tall.object_mask, [whole], "mug", MUG_PARTS)
+    assert [p.name for p in r.parts] == ["body+rim"] and r.unidentified == ["handle"]
+
+
 def test_an_elongated_whole_object_keeps_the_merged_label():
     """A tool-like piece (16 cm long, 3 cm across) whose parts cannot be told apart stays one merged label:
     only a compact object's grip would stick out as its own piece."""

@@ -12,7 +12,9 @@ from llm_handover.llm.reasoner import OfflineContext, register_offline_solver
 SPLIT_MARGIN = 0.05  # minimum cost advantage of one piece labelling over its reverse to cut a mask
 SPLIT_GAIN = -0.1  # minimum advantage of the pieces' fit over the whole mask's fit to its own label
 WHOLE_OBJECT_SHARE = 0.9  # a cluster holding this share of the object is the whole visible object
-COMPACT_ELONGATION = 1.5  # length / width below which an object is compact (a mug), not a tool
+#: length / width below which an object is compact (a mug), not a tool: a mug is at most about twice as
+#: tall as wide (1.5 took a generated 11.3 x 7.2 cm mug lying on its handle for a tool: its handle merged)
+COMPACT_ELONGATION = 2.0
 
 
 def _merge_descriptions(ds: list[dict]) -> dict:
