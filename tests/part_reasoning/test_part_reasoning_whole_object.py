@@ -102,3 +102,25 @@ def test_a_trigger_is_not_the_top_of_a_standing_spray_bottle():
     # lying on its side, height says nothing about the trigger
     lying = Layout(SPRAY, dict(STANDING, object_axis_to_up_cos=0.1, object_pose="lying"), ["nozzle", "trigger", "body"], [])
     assert lying.cost("trigger", HEAD_TOP) == pytest.approx(lying.cost("trigger", UNDER_HEAD))
+
+
+# a screwdriver lying on the table, seen as two pieces of about equal size: which end is the handle?
+SCREWDRIVER_OBJ = {"center": [0.0, 0.0, 0.012], "bounds_min": [-0.105, -0.014, 0.0], "bounds_max": [0.105, 0.014, 0.03],
+                   "axis": [1.0, 0.0, 0.0], "length": 0.21, "width": 0.027, "height_min": 0.0, "height_max": 0.03}
+LYING = {"normal": [0.0, 0.0, 1.0], "offset": 0.0, "frame": "world", "object_axis_to_up_cos": 0.1, "object_pose": "lying"}
+THICK_END = {"name": "c0", "center": [-0.06, 0.0, 0.015], "fraction_of_object": 0.54, "axial_min": 0.0, "axial_max": 0.4,
+             "axial_center": 0.2, "length": 0.08, "width": 0.021, "thickness": 0.009, "height_center": 0.015,
+             "height_max": 0.03}
+THIN_END = {"name": "c1", "center": [0.045, 0.0, 0.005], "fraction_of_object": 0.45, "axial_min": 0.4, "axial_max": 1.0,
+            "axial_center": 0.72, "length": 0.13, "width": 0.007, "thickness": 0.003, "height_center": 0.005,
+            "height_max": 0.01}
+
+
+def test_a_shaft_is_the_thin_piece_even_when_the_segmenter_called_it_the_handle():
+    """Session 7, seed-21 screwdriver_00_p1: both orientations of the axis fit handle/shaft equally, and the
+    geometric stage's wrong tentative "handle" on the thin piece decided it. A connector is thin."""
+    layout = Layout(SCREWDRIVER_OBJ, LYING, ["handle", "shaft", "tip"], [])
+    assert layout.cost("shaft", THICK_END) > layout.cost("shaft", THIN_END) + 0.15
+    labels = assign(layout, [dict(THICK_END, segmenter_label="tip"), dict(THIN_END, segmenter_label="handle")],
+                    ["handle", "shaft", "tip"])
+    assert labels == ["handle", "shaft"]

@@ -5,7 +5,8 @@ The knowledge is stated in general terms about how hand tools and containers are
 object instance or per benchmark case:
 
 * a *grip* part (handle, handles, grip) is at one end of a tool's dominant axis;
-* a *connector* (shaft, neck, pivot, stem, shank) joins the grip end to the working end;
+* a *connector* (shaft, neck, pivot, stem, shank) joins the grip end to the working end, and is thin:
+  narrower than the object's widest section (a screwdriver's shaft beside its handle, a bottle's neck);
 * a *working end* (tip, head, blade(s), jaws, bowl, brush head, cap, nozzle, bit) is at the far end of
   the dominant axis from the grip; a *tip* is the very end, the far end of a shaft from the handle; a
   head, bowl, brush head, cap or nozzle is a compact end piece, blades and jaws run along much of the
@@ -203,6 +204,12 @@ class Layout:
         elif ws and ws <= CONNECTOR:  # a connector joins two parts: never the bulk of the object
             total += 0.5 * min(1.0, max(0.0, frac - 0.25) / 0.25)
             weight += 0.5
+            obj_w = float(self.obj.get("width", 0.0) or 0.0)
+            wide = float(np.clip((float(d["width"]) / obj_w - 0.5) / 0.3, 0.0, 1.0)) if d.get("width") and obj_w > 0 else 0.0
+            if wide > 0:  # ... and thin: a set about as wide as the object is not one (a penalty only, so
+                # a thin set's other cues keep their weight)
+                total += 0.5 * wide
+                weight += 0.5
         if ws & FLAT and d.get("width") and d.get("thickness") is not None:
             flatness = float(d["thickness"]) / max(float(d["width"]), 1e-6)
             total += 0.6 * min(1.0, flatness / 0.5)
