@@ -237,6 +237,15 @@ def cylinder_axis_with_end_faces(normals: np.ndarray, face_deg: float = 15.0,
     return axis, float(np.mean(np.abs(rest @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12)), float(end.mean())
 
 
+def kasa_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Kasa's algebraic least-squares circle through (N >= 3, 2) points: (centre (2,), radius)."""
+    P = np.asarray(xy, float).reshape(-1, 2)
+    A = np.column_stack([2.0 * P, np.ones(len(P))])
+    sol, *_ = np.linalg.lstsq(A, (P ** 2).sum(axis=1), rcond=None)
+    c = sol[:2]
+    return c, float(np.sqrt(max(sol[2] + c @ c, 0.0)))
+
+
 def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Distance of (..., 3) points to the axis-aligned box [lo, hi] (0 inside)."""
     p = np.asarray(points, float)

@@ -421,9 +421,10 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     # the handover stage's inputs as the pipeline has them (perceived world-frame part centres; a human
     # part that was not segmented falls back to the object centre, as in the pipeline), plus reachability
     centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
-    hypothesized = r.extras.get("hidden_part") is not None  # placed from its layout, not segmented
-    human_missing = hypothesized or not any(h in centers for h in human.split("+"))
-    if not any(h in centers for h in human.split("+")):
+    seen = any(h in centers for h in human.split("+"))
+    # a part placed from its layout (a hypothesis) still counts as not segmented
+    human_missing = not seen or r.extras.get("hidden_part") is not None
+    if not seen:
         obj_g = r.geometries.get("object")
         centers[human] = np.asarray(obj_g.center) if obj_g is not None else \
             r.grasp.transformed(cam2world, "world").center

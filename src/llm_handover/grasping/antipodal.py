@@ -448,8 +448,12 @@ def sample_antipodal(
     found: set[tuple[int, int]] = set()
     for b in range(0, len(order), cfg.check_batch):
         sl = slice(b, b + cfg.check_batch)
-        ok_col = _collision_free(Q, centers[sl], Rc[sl], pre_w[sl], cfg, hand, contact_widths=widths[sl])
-        ok_col &= seen_ok[sl]
+        # the collision check only for the candidates the hidden-back test kept (each is checked alone)
+        ok_col = np.zeros(len(seen_ok[sl]), bool)
+        todo = b + np.flatnonzero(seen_ok[sl])
+        if len(todo):
+            ok_col[todo - b] = _collision_free(Q, centers[todo], Rc[todo], pre_w[todo], cfg, hand,
+                                               contact_widths=widths[todo])
         st.rejected["collision"] += int((~ok_col & seen_ok[sl]).sum())
         okb = ok_col
         if table is not None:

@@ -37,6 +37,18 @@ class WorkingPart:
         return tuple(n for n in self.name.split("+") if n)
 
 
+#: point sets are described (PCA box, spreads) from at most this many evenly spaced points
+DESCRIBE_MAX_POINTS = 2000
+
+
+def _even_subsample(idx: np.ndarray, max_points: int | None) -> np.ndarray:
+    """``idx``, or every k-th of it so that at most ``max_points`` remain (None: all)."""
+    idx = np.asarray(idx)
+    if max_points is not None and len(idx) > max_points:
+        return idx[:: int(np.ceil(len(idx) / max_points))]
+    return idx
+
+
 class ObjectCloud:
     """Points of the object mask (valid depth only) in the reasoning frame, indexable by image masks."""
 
@@ -124,10 +136,7 @@ class ObjectCloud:
 
     def part_geometry(self, idx: np.ndarray, name: str, max_points: int | None = None) -> PartGeometry:
         """Geometry of the points ``idx``; with ``max_points``, PCA on an even subsample (descriptors)."""
-        idx = np.asarray(idx)
-        if max_points is not None and len(idx) > max_points:
-            idx = idx[:: int(np.ceil(len(idx) / max_points))]
-        return geometry_from_points(self.points[idx], name, self.frame_name)
+        return geometry_from_points(self.points[_even_subsample(idx, max_points)], name, self.frame_name)
 
     # -------------------------------------------------------------------------------- remainder and clusters
     def remainder(self, parts: list[WorkingPart], open_px: int | None = None) -> np.ndarray:
@@ -208,7 +217,7 @@ class ObjectCloud:
 
     def describe(self, idx: np.ndarray, name: str) -> dict:
         """Geometry and layout of a point set, as the reasoner receives it (rounded, JSON-ready)."""
-        g = self.part_geometry(idx, name, max_points=2000)
+        g = self.part_geometry(idx, name, max_points=DESCRIBE_MAX_POINTS)
         span = max(self.axial_max - self.axial_min, 1e-9)
         ax = self.axial[idx]
         d = g.to_dict(decimals=4)
@@ -217,7 +226,7 @@ class ObjectCloud:
         # cross-section: the 5-95 % spread along the box's second and third axes, so a few mixed-depth
         # silhouette pixels do not make a flat part look thick (a knife blade's full extent across its
         # plane was 12.6 mm on a 23 mm wide blade, as thick as its handle)
-        pts = self.points[idx[:: max(1, int(np.ceil(len(idx) / 2000)))]]
+        pts = self.points[_even_subsample(idx, DESCRIBE_MAX_POINTS)]  # the points the box was fitted on
         loc = (pts - np.asarray(g.obb_center, float)) @ np.asarray(g.obb_rotation, float)
         spread = np.percentile(loc, 95, axis=0) - np.percentile(loc, 5, axis=0) if len(pts) >= 3 else g.obb_extent
         d["width"] = round(float(spread[1]), 4)

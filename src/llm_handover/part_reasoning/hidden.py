@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_handover.core.geometry import plane_basis
+from llm_handover.core.geometry import kasa_circle, plane_basis
 from llm_handover.core.types import CameraIntrinsics, TablePlane
 from llm_handover.errors import InputError
 
@@ -138,11 +138,7 @@ def fit_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
         raise InputError(f"a circle needs at least 3 points, got {len(P)}")
     keep = np.ones(len(P), bool)
     for _ in range(iterations):
-        Q = P[keep]
-        A = np.column_stack([2.0 * Q, np.ones(len(Q))])
-        sol, *_ = np.linalg.lstsq(A, (Q ** 2).sum(axis=1), rcond=None)
-        c = sol[:2]
-        rad = float(np.sqrt(max(sol[2] + c @ c, 0.0)))
+        c, rad = kasa_circle(P[keep])
         dev = np.abs(np.linalg.norm(P - c, axis=1) - rad)
         new = dev <= 3.0 * 1.4826 * float(np.median(dev[keep])) + 1e-4
         if new.sum() < 3 or np.array_equal(new, keep):

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from llm_handover.core.geometry import kasa_circle
 from llm_handover.core.types import Mask, PartMask, RGBDFrame
 from llm_handover.errors import ConfigError
 from llm_handover.perception.cloud import bbox_of, voxel_downsample
@@ -428,12 +429,8 @@ def _fill_ratio(a: np.ndarray, b: np.ndarray, cell: float) -> float:
 
 
 def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    A = np.column_stack([x, y, np.ones_like(x)])
-    b = x * x + y * y
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    cx, cy = sol[0] / 2, sol[1] / 2
-    r = np.sqrt(max(sol[2] + cx * cx + cy * cy, 0.0))
-    return float(cx), float(cy), float(r)
+    c, r = kasa_circle(np.column_stack([x, y]))
+    return float(c[0]), float(c[1]), r
 
 
 def _robust_circle(a: np.ndarray, b: np.ndarray, iters: int = 3):
@@ -632,19 +629,20 @@ def _section(seg: Segment) -> float:
 
 def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float:
     role = _role(name)
+    words = name.lower().split()
+    last = words[-1] if words else ""
     chain = [s for s in segs if s.kind == "chain"]
     is_end = seg.kind == "chain" and (seg.order == 0 or seg.order == seg.n_chain - 1)
     if seg.kind == "band":
         return 3.0 if role == "band" else -2.0
     if seg.kind == "layer":  # stacked parts: a base / bottom is the lower level, a top / upper part the higher
-        upper = any(w in TOP_WORDS for w in name.lower().split())
+        upper = any(w in TOP_WORDS for w in words)
         if role == "bottom":
             return 3.0 if seg.order == 0 else -1.0
         if upper:
             return 3.0 if seg.order == 1 else -1.0
         return 1.0 if seg.order == 1 else -0.5
     if seg.kind == "protrusion":
-        last = name.lower().split()[-1] if name.split() else ""
         if role in ("grip",) or last in PROTRUSION_WORDS:
             score = 2.5 + (0.5 if role == "grip" and seg.cross == max(s.cross for s in segs if s.kind == "protrusion") else 0.0)
             if upright:  # a spout or nozzle sticks out at the top; a handle or trigger lower down
@@ -655,7 +653,6 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
     score = 0.0
     if role == "band":
         return -2.0
-    last = name.lower().split()[-1] if name.split() else ""
     if upright and last in PROTRUSION_WORDS and last not in TOP_PROTRUSION_WORDS:
         # a trigger or an ear sticks out of an upright object's side: never a slice of its axis profile
         # (the top slice of a spray bottle's head is not its trigger)

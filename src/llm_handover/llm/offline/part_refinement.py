@@ -204,10 +204,11 @@ class Layout:
         elif ws and ws <= CONNECTOR:  # a connector joins two parts: never the bulk of the object
             total += 0.5 * min(1.0, max(0.0, frac - 0.25) / 0.25)
             weight += 0.5
+            # ... and thin: a set about as wide as the object is not one (a penalty only, so a thin set's
+            # other cues keep their weight)
             obj_w = float(self.obj.get("width", 0.0) or 0.0)
             wide = float(np.clip((float(d["width"]) / obj_w - 0.5) / 0.3, 0.0, 1.0)) if d.get("width") and obj_w > 0 else 0.0
-            if wide > 0:  # ... and thin: a set about as wide as the object is not one (a penalty only, so
-                # a thin set's other cues keep their weight)
+            if wide > 0:
                 total += 0.5 * wide
                 weight += 0.5
         if ws & FLAT and d.get("width") and d.get("thickness") is not None:
