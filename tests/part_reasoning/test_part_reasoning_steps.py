@@ -216,3 +216,44 @@ def test_bad_inputs_raise_typed_errors(screwdriver):
 
     with pytest.raises(ConfigError, match="spill_reject_fraction"):
         PartReasoningConfig(spill_reject_fraction=0.0)
+
+
+def _toothbrush_query(cluster_width: float, cluster_thickness: float) -> dict:
+    """A lying toothbrush (handle 0.31-1.0 of the axis, brush head 0-0.15) and one unlabelled cluster
+    between them (0.145-0.313) touching both; numbers as the camera measures them (metres)."""
+    obj = {"name": "object", "center": [0.012, -0.046, 0.01], "bounds_min": [-0.092, -0.061, 0.0],
+           "bounds_max": [0.085, -0.03, 0.019], "axis": [0.99, -0.12, -0.02], "length": 0.178, "width": 0.0157,
+           "height_min": 0.0, "height_max": 0.019}
+    table = {"normal": [0, 0, 1], "offset": 0.0, "frame": "world", "object_axis_to_up_cos": 0.02,
+             "object_pose": "lying"}
+    handle = {"name": "handle", "center": [0.029, -0.048, 0.01], "axis": [0.99, -0.12, -0.03], "length": 0.123,
+              "width": 0.0136, "thickness": 0.0034, "fraction_of_object": 0.82, "axial_min": 0.31,
+              "axial_max": 1.0, "axial_center": 0.685, "height_center": 0.0097, "height_max": 0.0125}
+    head = {"name": "brush head", "center": [-0.077, -0.036, 0.013], "axis": [0.99, -0.03, -0.17],
+            "length": 0.027, "width": 0.0129, "thickness": 0.0073, "fraction_of_object": 0.087, "axial_min": 0.0,
+            "axial_max": 0.15, "axial_center": 0.088, "height_center": 0.013, "height_max": 0.019}
+    cluster = {"name": "u0", "id": "u0", "center": [-0.052, -0.038, 0.01], "axis": [0.99, -0.12, 0.05],
+               "length": 0.030, "width": cluster_width, "thickness": cluster_thickness,
+               "fraction_of_object": 0.086, "axial_min": 0.145, "axial_max": 0.313, "axial_center": 0.229,
+               "height_center": 0.0097, "height_max": 0.0116,
+               "touches": [{"part": "handle", "distance": 0.001}, {"part": "brush head", "distance": 0.001}],
+               "touches_clusters": [], "segmenter_label": None}
+    return {"object_name": "toothbrush", "part_names": ["handle", "brush head"], "object": obj, "table": table,
+            "labelled_parts": [handle, head], "clusters": [cluster], "new_part_candidates": []}
+
+
+def test_a_thin_neck_before_a_compact_head_is_the_handles():
+    """With no connector among the parts, a grip runs up to the compact working end: the thin, flat neck
+    between a toothbrush's handle and its brush head joins the handle (the head is only where the bristles
+    are). A cluster as wide as the object there is not a grip's continuation and joins the head."""
+    from llm_handover.llm.offline.cluster_labelling import solve_dict
+    from llm_handover.llm.offline.part_refinement import Layout
+
+    neck = solve_dict(_toothbrush_query(0.0083, 0.0027))
+    assert neck["labels"][0]["part"] == "handle", neck["reasoning"]
+    wide = solve_dict(_toothbrush_query(0.02, 0.009))
+    assert wide["labels"][0]["part"] == "brush head", wide["reasoning"]
+    q = _toothbrush_query(0.0083, 0.0027)
+    assert Layout(q["object"], q["table"], q["part_names"], q["labelled_parts"]).long_grip
+    # a connector (a screwdriver's shaft) keeps the grip at its end of the axis
+    assert not Layout(q["object"], q["table"], ["handle", "shaft", "tip"], q["labelled_parts"]).long_grip

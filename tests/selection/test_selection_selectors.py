@@ -216,3 +216,23 @@ def test_when_every_candidate_touches_the_human_part_a_far_one_that_holds_is_tak
     hold[base] = 0.05  # that end is expected to drop the hammer
     s = select_grasp(on_handle, parts, pts, obj, "handle", hold_probabilities=hold, **kw)
     assert s.index == 3 - base and "0.90 chance to hold" in s.reason
+
+
+def test_when_no_candidate_keeps_the_2cm_one_likely_to_hold_is_preferred(hammer):
+    """No candidate keeps the measured 2 cm: the one with the most room is taken -- unless the hold
+    model expects it to drop the object and another candidate off the handle is likely to hold (a grasp
+    that falls fails for sure; a perceived clearance of 1 cm often is not one)."""
+    cands, parts, pts, obj = hammer
+    mirror = cands[5].pose.copy()
+    mirror[1, 3] = -0.035  # the far head's other half
+    cands = list(cands) + [Grasp(pose=mirror, width=cands[5].width, score=0.3)]
+    kw = dict(object_name="hammer", task="hammer a nail")
+    said = [0.0, 0.0, 0.0, 0.0, 0.002, 0.015, 0.010]  # 5 has the most room, none has 2 cm
+    s = select_grasp(cands, parts, pts, obj, "handle", hand_clearances=said, **kw)
+    assert s.index == 5 and "leaves the most room" in s.reason
+    hold = [0.9, 0.9, 0.9, 0.9, 0.9, 0.3, 0.8]
+    s = select_grasp(cands, parts, pts, obj, "handle", hand_clearances=said, hold_probabilities=hold, **kw)
+    assert s.index == 6 and "0.80 chance to hold" in s.reason
+    # when no candidate off the handle is likely to hold, the room decides again
+    hold = [0.9, 0.9, 0.9, 0.9, 0.9, 0.3, 0.2]
+    assert select_grasp(cands, parts, pts, obj, "handle", hand_clearances=said, hold_probabilities=hold, **kw).index == 5

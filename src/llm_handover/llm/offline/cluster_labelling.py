@@ -14,7 +14,9 @@ from llm_handover.llm.reasoner import OfflineContext, register_offline_solver
 
 
 def _continuation(cluster: dict, part: dict) -> float:
-    """How well the cluster continues ``part`` (0 = perfectly, 1 = not at all)."""
+    """How well the cluster continues ``part`` (0 = perfectly, 1 = not at all): its extent across the
+    part's axis and its thickness against the part's (both on a log scale), and how far off the part's
+    axis it sits."""
     axis = np.asarray(part["axis"], float)
     # the cluster's extent across the part's axis, from its own length/width and the angle between the axes
     cos = abs(float(np.dot(np.asarray(cluster.get("axis", axis), float), axis)))
@@ -22,6 +24,9 @@ def _continuation(cluster: dict, part: dict) -> float:
     across = float(np.hypot(float(cluster.get("length", 0.0)) * sin, float(cluster.get("width", 0.0)) * cos))
     ratio = max(across, 1e-6) / max(float(part.get("width", 0.0)), 1e-6)
     width_term = min(1.0, abs(np.log(ratio)) / np.log(2.0))  # 0 at equal widths, 1 at a factor of 2
+    tc, tp = float(cluster.get("thickness") or 0.0), float(part.get("thickness") or 0.0)
+    if tc > 0 and tp > 0:  # the cross-section has two sides: a thin neck continues a flat handle
+        width_term = 0.5 * (width_term + min(1.0, abs(np.log(tc / tp)) / np.log(2.0)))
     off = np.asarray(cluster["center"], float) - np.asarray(part["center"], float)
     dist = np.linalg.norm(off)
     if dist < 1e-9:
@@ -56,7 +61,7 @@ def options_for(cluster: dict, known: list[dict], candidates: list[str], layout:
         # extending P must not stretch it beyond where a part of its kind can reach along the object
         lo = min(float(p.get("axial_min", 0.0)), float(cluster.get("axial_min", 0.0)))
         hi = max(float(p.get("axial_max", 1.0)), float(cluster.get("axial_max", 1.0)))
-        over = min(1.0, 2.0 * layout.span_excess(name, lo, hi))
+        over = min(1.0, 2.0 * layout.span_excess(name, lo, hi, d=cluster))
         if set(words(name)) and set(words(name)) <= SMALL:  # a small part cannot grow to a large share
             grown = float(p.get("fraction_of_object", 0.0)) + float(cluster.get("fraction_of_object", 0.0))
             over = min(1.0, over + 2.0 * max(0.0, grown - 0.3))

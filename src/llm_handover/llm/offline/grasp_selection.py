@@ -14,7 +14,8 @@ It reasons only from the geometry in the query, the way the prompt asks an LLM t
   robot grasp part, a grasp near the object's centre (its weight twists a grasp held far from it), and,
   when the query gives it, a higher estimated chance that the grasp holds the object (the sim-trained
   hold model of ``llm_handover.grasping.hold``: pads that hang over an end, a weight far off the grasp);
-* when no candidate keeps it free, the most clearance among those off the human part (ties within
+* when no candidate keeps it free, the most clearance among those off the human part that are likely
+  to hold (estimated chance >= 0.5, when the query gives it and some candidate reaches it; ties within
   1 mm broken by the same trade-off), and when every
   candidate touches it as seen, one far from its centre (relative to the object's length) that holds.
 
@@ -47,6 +48,10 @@ SAFE_DISTANCE_M = 0.06
 #: hand clearance beyond which more does not count (a camera's part boundary is uncertain by 1-3 cm: a
 #: plier's perceived jaws reach 2-3 cm into its handles when its pivot is not seen)
 SAFE_CLEARANCE_M = 0.05
+#: when no candidate keeps the 2 cm: candidates whose estimated chance to hold is below this are left
+#: out while another reaches it (a grasp that falls fails for sure; a perceived clearance under 2 cm
+#: often is not: the perceived boundary is uncertain by a centimetre or more)
+HOLD_FLOOR = 0.5
 #: when no candidate keeps the 2 cm, hand clearances this close to the best one count as equal
 CLEARANCE_TIE_M = 0.001
 #: how the offline solver trades its cues off (see ``solve``)
@@ -172,6 +177,7 @@ def solve(query: Any, ctx: OfflineContext) -> GraspSelectionAnswer:
     elif away:
         # off the human part, but the fingers may come close to it: the most room first (it is what
         # fails), then among those within CLEARANCE_TIE_M of it the same trade-off as above
+        away = [j for j in away if _hold(cands[j]) >= HOLD_FLOOR] or away
         best = max(rows[j][2] for j in away)
         k = max((j for j in away if rows[j][2] >= best - CLEARANCE_TIE_M), key=util)
         n, d_h, cl, _ = rows[k]

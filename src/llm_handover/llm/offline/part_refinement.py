@@ -4,7 +4,10 @@ solvers share (``missing_parts`` and ``cluster_labelling`` import it from here).
 The knowledge is stated in general terms about how hand tools and containers are built, never per
 object instance or per benchmark case:
 
-* a *grip* part (handle, handles, grip) is at one end of a tool's dominant axis;
+* a *grip* part (handle, handles, grip) is at one end of a tool's dominant axis; with no connector
+  between it and a compact working end (a toothbrush's handle and brush head, a spoon's handle and
+  bowl, a hammer's handle and head) the grip runs up to that end: a thin neck is the grip's, not the
+  head's;
 * a *connector* (shaft, neck, pivot, stem, shank) joins the grip end to the working end, and is thin:
   narrower than the object's widest section (a screwdriver's shaft beside its handle, a bottle's neck);
 * a *working end* (tip, head, blade(s), jaws, bowl, brush head, cap, nozzle, bit) is at the far end of
@@ -75,6 +78,7 @@ def may_overlap(a: str, b: str) -> bool:
 _AXIAL = {
     "tip": ((0.93, 1.0), (0.85, 1.0)),
     "grip": ((0.05, 0.35), (0.0, 0.55)),
+    "long grip": ((0.05, 0.35), (0.0, 0.85)),  # a thin neck before a compact working end is the grip's
     "connector": ((0.25, 0.8), (0.2, 0.9)),  # inside, between the grip end and the working end  # inside the object, between the grip and the working end
     "working": ((0.8, 0.97), (0.7, 1.0)),  # a compact working end: head, bowl, brush head, cap, nozzle
     "blade": ((0.55, 0.85), (0.35, 1.0)),  # a long working part: blade(s), jaws
@@ -83,11 +87,11 @@ _AXIAL = {
 }
 
 
-def axial_role(word: str, has_grip: bool) -> str | None:
+def axial_role(word: str, has_grip: bool, long_grip: bool = False) -> str | None:
     if word in ("tip", "bit"):
         return "tip"
     if word in GRIP:
-        return "grip"
+        return "long grip" if long_grip else "grip"
     if word in CONNECTOR:
         return "connector"
     if word in LONG_WORKING:
@@ -99,10 +103,12 @@ def axial_role(word: str, has_grip: bool) -> str | None:
     return None  # e.g. a base spans the object's length under the other parts
 
 
-def expected_axial(label: str, has_grip: bool, whole: bool = True) -> tuple[float, float] | None:
+def expected_axial(label: str, has_grip: bool, whole: bool = True, long_grip: bool = False) -> tuple[float, float] | None:
     """Interval along the dominant axis (0 = grip end) where the label's center (``whole``) or any piece
-    of it lies; a merged label spans its members' intervals; None when the label has no place on the axis."""
-    ivs = [_AXIAL[r][0 if whole else 1] for r in (axial_role(w, has_grip) for w in words(label)) if r]
+    of it lies; a merged label spans its members' intervals; None when the label has no place on the axis.
+    ``long_grip``: a fragment of the grip may run up to a compact working end (no connector between them;
+    a whole grip's centre stays where a grip's is)."""
+    ivs = [_AXIAL[r][0 if whole else 1] for r in (axial_role(w, has_grip, long_grip and not whole) for w in words(label)) if r]
     if not ivs:
         return None
     return min(lo for lo, _ in ivs), max(hi for _, hi in ivs)
@@ -121,6 +127,9 @@ class Layout:
         self.table = table
         names = set(part_names) | {w for a in anchors for w in words(a.get("name", a.get("label", "")))}
         self.has_grip = bool(names & GRIP)
+        #: no connector between the grip and a compact working end: the grip runs up to that end
+        self.long_grip = bool(self.has_grip and names & WORKING_END
+                              and not names & (CONNECTOR | LONG_WORKING))
         width = max(float(object_geometry.get("width", 0.0)), 1e-6)
         self.elongation = float(object_geometry.get("length", 0.0)) / width
         # along-axis cues count fully on elongated objects (tools), little on compact ones (a mug)
@@ -169,11 +178,25 @@ class Layout:
         half = 0.5 * float(np.max(np.asarray(self.obj["bounds_max"]) - np.asarray(self.obj["bounds_min"])))
         return float(np.clip(np.linalg.norm(v) / max(half, 1e-6), 0.0, 1.0))
 
-    def span_excess(self, label: str, t_min: float, t_max: float, flip: bool | None = None) -> float:
+    def grip_reaches(self, d: dict | None) -> bool:
+        """Whether a grip may reach up to the working end for the point set ``d``: only with no connector
+        before a compact working end (``long_grip``), and only for a set as thin as a grip (a spoon's bowl
+        beside its handle is not the handle's): at most 1.25x the widest labelled grip, or half the
+        object's width when no grip is labelled."""
+        if not self.long_grip or d is None or not d.get("width"):
+            return False
+        grips = [float(a.get("width") or 0.0) for a in self.anchors
+                 if set(words(a.get("name", a.get("label", "")))) & GRIP and a.get("width")]
+        limit = 1.25 * max(grips) if grips else 0.5 * float(self.obj.get("width", 0.0) or 0.0)
+        return float(d["width"]) <= limit
+
+    def span_excess(self, label: str, t_min: float, t_max: float, flip: bool | None = None,
+                    d: dict | None = None) -> float:
         """How far an axial span [t_min, t_max] (object-axis fractions) reaches outside where any piece of
-        ``label`` may lie (0 when inside or when the label has no place on the axis)."""
+        ``label`` may lie (0 when inside or when the label has no place on the axis); ``d``: the point set
+        that would extend the label (see :meth:`grip_reaches`)."""
         flip = self.flip if flip is None else flip
-        iv = expected_axial(label, self.has_grip, whole=False)
+        iv = expected_axial(label, self.has_grip, whole=False, long_grip=self.grip_reaches(d))
         if iv is None:
             return 0.0
         lo, hi = (1.0 - t_max, 1.0 - t_min) if flip else (t_min, t_max)
@@ -185,7 +208,7 @@ class Layout:
         flip = self.flip if flip is None else flip
         ws = set(words(label))
         total, weight = 0.0, 0.0
-        e = expected_axial(label, self.has_grip, whole)
+        e = expected_axial(label, self.has_grip, whole, long_grip=self.grip_reaches(d))
         if e is not None:
             total += self.axial_weight * min(1.0, 2.0 * _interval_distance(self._s(d, flip), e))
             weight += self.axial_weight
