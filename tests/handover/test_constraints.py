@@ -276,3 +276,28 @@ def test_perceived_up_axis_per_class():
     container, up = perceived_up_axis("mug", {"body": body}, P, N, exclude_points_world=P[:10],
                                       table_normal_world=np.array([0.0, 0.0, 1.0]))
     assert container is not None and angle_between_deg(up, [0, -1, 0]) < 3.0
+
+
+def test_points_beyond_the_wall_do_not_sign_the_container_axis():
+    """The inner side of a lying mug's handle (outside the body, its normals facing the body's axis) is
+    not the inside seen through the opening: with the handle's points near the closed end, the axis
+    still points to the opening (the inside seen through it signs it), and with no inside in view the
+    handle's points alone do not sign it."""
+    from llm_handover.handover.constraints import container_axis_world
+
+    axis = np.array([0.0, 1.0, 0.0])
+    rng = np.random.default_rng(3)
+    # a handle's inner side: 200 points 8-12 mm outside a 40 mm radius, below the body, toward the bottom
+    t = rng.uniform(-0.045, -0.01, 200)
+    ang = rng.uniform(-0.3, 0.3, 200) - np.pi / 2
+    r = rng.uniform(0.048, 0.052, 200)
+    H = np.column_stack([r * np.cos(ang), t, r * np.sin(ang)])
+    Hn = -np.column_stack([np.cos(ang), np.zeros(200), np.sin(ang)])  # facing the axis
+    for seen_from, cue in (((0.3, 0.15, 0.3), "inner wall"), ((0.3, 0.0, 0.3), None)):
+        P, N = _cylinder_view(axis, 1, seen_from)
+        res = container_axis_world(np.vstack([P, H]), np.vstack([N, Hn]))
+        assert res is not None
+        if cue:
+            assert res.sign_cue == cue and angle_between_deg(res.up_world, axis) < 3.0, res
+        else:  # seen square-on: no inside, no bottom in view; the handle must not decide
+            assert res.sign_cue != "inner wall", res

@@ -395,6 +395,42 @@ class ContainerAxis:
                 "sign_cue": self.sign_cue}
 
 
+def _within_outer_wall(X: np.ndarray, N: np.ndarray, a: np.ndarray, t: np.ndarray, slice_m: float = 0.01,
+                       margin_m: float = 0.002, min_points: int = 10) -> np.ndarray:
+    """Per point (``X`` relative to a point near the axis ``a``; ``t`` along it): whether it lies within
+    the outer wall's radius in its ``slice_m`` slice along the axis (the whole wall's where a slice has
+    too few wall points). The axis line is a circle fit (Kasa, two outlier-trimmed refits) to the points
+    across the axis whose normals are perpendicular to it -- a one-sided view's centroid is not on the
+    axis; the outer wall is those points facing away from the fitted axis, its radius their median
+    distance from it."""
+    from llm_handover.core.geometry import kasa_circle, plane_basis
+
+    e1, e2 = plane_basis(a)
+    xy = np.column_stack([X @ e1, X @ e2])
+    side = np.abs(N @ a) < 0.2
+    if side.sum() < 3 * min_points:
+        return np.ones(len(X), bool)
+    cen, R = kasa_circle(xy[side])
+    for tol in (0.005, 0.003):  # trimmed refits: a handle's points beside the body pull the first fit
+        near = side & (np.abs(np.linalg.norm(xy - cen, axis=1) - R) < tol)
+        if near.sum() < 3 * min_points:
+            break
+        cen, R = kasa_circle(xy[near])
+    d = xy - cen
+    r = np.linalg.norm(d, axis=1)
+    n2 = np.column_stack([N @ e1, N @ e2])
+    outer = side & ((n2 * d).sum(axis=1) > 0.5 * r)
+    if outer.sum() < min_points:
+        return np.ones(len(X), bool)
+    k = np.floor((t - t.min()) / slice_m).astype(int)
+    wall_r = np.full(int(k.max()) + 1, float(np.median(r[outer])))
+    for b in np.unique(k[outer]):
+        m = outer & (k == b)
+        if m.sum() >= min_points:
+            wall_r[b] = float(np.median(r[m]))
+    return r <= wall_r[k] + margin_m
+
+
 def container_axis_world(
     points_world: np.ndarray,
     normals_world: np.ndarray,
@@ -412,8 +448,8 @@ def container_axis_world(
     :func:`upright_axis_world` it does not need the rim segmented, which fails for most lying mugs. The
     sign (toward the opening), from the first cue present:
 
-    1. **inner wall**: points whose normal (oriented toward the camera) points toward the axis are the
-       inside seen through the opening, so they lie toward the open end;
+    1. **inner wall**: points within the wall's radius whose normal (oriented toward the camera) points
+       toward the axis are the inside seen through the opening, so they lie toward the open end;
     2. **outside bottom**: with no inside in view, the flat faces across the axis are the closed bottom,
        whose outward normal points away from the opening;
     3. **rim**: the perceived rim's centre lies toward the opening from the body's;
@@ -444,7 +480,13 @@ def container_axis_world(
     na = N @ a
     radial = (P - c) - np.outer(t, a)
     rn = np.linalg.norm(radial, axis=1)
+    # the inside is seen within the outer wall's radius at the same place along the axis; points beyond
+    # it whose normals face the axis are not inside but something next to the body (the inner side of a
+    # handle that the part mask missed: a lying mug's handle under its body had signed the axis toward
+    # the bottom, presenting the mug upside down). A flared rim's inside stays within its own slice's wall.
     inner = ((N * radial).sum(axis=1) < -0.5 * rn) & (np.abs(na) < 0.5) & (rn > 0.01)
+    if inner.sum() >= 30:
+        inner &= _within_outer_wall(P - c, N, a, t)
     inner_sign = float(np.sign(np.median(t[inner]))) if inner.sum() >= 30 else 0.0
     if hinted:
         return ContainerAxis(a * inner_sign, wall, "inner wall (hinted axis)") if inner_sign else None
