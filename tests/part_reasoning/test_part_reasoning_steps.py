@@ -257,3 +257,21 @@ def test_a_thin_neck_before_a_compact_head_is_the_handles():
     assert Layout(q["object"], q["table"], q["part_names"], q["labelled_parts"]).long_grip
     # a connector (a screwdriver's shaft) keeps the grip at its end of the axis
     assert not Layout(q["object"], q["table"], ["handle", "shaft", "tip"], q["labelled_parts"]).long_grip
+
+
+def test_the_whole_object_seen_as_one_piece_is_cut_where_its_cross_section_changes():
+    """Nothing labelled and the whole object one cluster (DBSCAN radius wide enough to join a knife's
+    handle and blade): the piece is cut where its cross-section changes (a round handle, a flat blade)
+    and the reasoner names the two sides from their layout, instead of one merged 'handle+blade'."""
+    from part_reasoning_scenes import render
+
+    from llm_handover.part_reasoning import PartReasoningConfig
+
+    knife = render((("handle", -0.09, 0.0, 0.011, "cyl", 0.0), ("blade", 0.0, 0.12, 0.012, "flat", 0.0)))
+    r = refine_parts(knife.frame, knife.object_mask, [], "knife", ["handle", "blade"], None,
+                     config=PartReasoningConfig(dbscan_eps_m=0.02))
+    assert sorted(r.part_names) == ["blade", "handle"] and r.unidentified == []
+    for name in ("handle", "blade"):
+        assert _iou(r.mask_of(name).mask.data, knife.union(name)) > 0.9
+    cut = r.steps("missing")[0]
+    assert cut.change.startswith("cut the one unlabelled piece in two") and "factor" in cut.why

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from llm_handover.llm.offline.part_refinement import GRIP, expected_axial
 from llm_handover.part_reasoning.cloud import ObjectCloud, WorkingPart
 from llm_handover.part_reasoning.consult import Consultant
 from llm_handover.part_reasoning.refine import missing_names, reclaim_bands
@@ -41,6 +42,10 @@ def describe_cluster(cloud: ObjectCloud, idx: np.ndarray, cid: str, parts: list[
     return d
 
 
+#: cut a single unlabelled piece where its cross-section changes before asking about it
+SPLIT_ONE_PIECE = True
+
+
 def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: list[str], object_name: str,
                    consult: Consultant, report: list[ReasoningStep]) -> tuple[list[WorkingPart], list[str]]:
     """Returns the parts (with new masks for found parts) and the names that stay unidentified."""
@@ -68,7 +73,20 @@ def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: lis
         subs = [s for s in cloud.clusters(c, eps_m=cloud.cfg.dbscan_eps_m * cloud.cfg.split_eps_factor)
                 if len(s) >= sig]
         whole = len(missing) == len(part_names) and len(c) >= WHOLE_OBJECT_SHARE * cloud.n
-        if whole and len(subs) < len(missing):
+        # only for parts that follow each other along the dominant axis (a stapler's base runs under its
+        # arm along the whole length: cutting it across would give each piece some of both)
+        along = all(expected_axial(n, bool(set(part_names) & GRIP)) is not None for n in part_names)
+        cut = profile_split(cloud, c) if whole and along and len(subs) < 2 and SPLIT_ONE_PIECE else None
+        if cut is not None and min(len(cut[0]), len(cut[1])) >= sig:
+            # the whole object is one piece that does not separate by distance, but its cross-section changes
+            # sharply (a knife's handle and blade, a screwdriver's handle and shaft seen as one): its two sides
+            # are asked about as two clusters; either may still be judged to hold no missing part (then those
+            # stay unidentified)
+            clusters, hidden_note = [cut[0], cut[1]], whole
+            report.append(ReasoningStep(
+                "missing", "+".join(missing), "cut the one unlabelled piece in two where its cross-section changes",
+                f"{len(cut[0])} and {len(cut[1])} points, a factor {cut[2]:.1f} between their cross-sections"))
+        elif whole and len(subs) < len(missing):
             # nothing is labelled and the one cluster is the whole object: merging every part into one label
             # ("body+handle+rim") would also claim a part the camera cannot see (a mug's handle behind its
             # body). The reasoner says which part(s) the visible piece holds from its layout; the others stay
