@@ -119,8 +119,10 @@ def within_case_auc(p: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
     return c / n if n else float("nan")
 
 
-def load_trials(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(features, held labels, scene groups) of the trials whose motion existed."""
+def load_trials(paths: list[Path], by_class: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, held labels, scene groups) of the trials whose motion existed; ``by_class``: one
+    indicator column per object class appended (:func:`model_features` names them)."""
+    from llm_handover.core.catalog import CLASSES
     from llm_handover.grasping.hold import FEATURES
 
     X, y, groups = [], [], []
@@ -131,20 +133,29 @@ def load_trials(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         for r in d["rows"]:
             if r["cause"] == "motion_failure":
                 continue
-            X.append(r["features"])
+            X.append(list(r["features"]) + ([1.0 if r["object"] == c else 0.0 for c in CLASSES] if by_class else []))
             y.append(r["cause"] != "grasp_slip_drop")
             groups.append(f"{p}:{r['scene_id']}")
     return np.asarray(X, float), np.asarray(y, bool), np.asarray(groups)
 
 
+def model_features(by_class: bool) -> list[str]:
+    """The fitted model's feature names: :data:`FEATURES`, plus ``class:<name>`` per class."""
+    from llm_handover.core.catalog import CLASSES
+    from llm_handover.grasping.hold import CLASS_FEATURE_PREFIX, FEATURES
+
+    return list(FEATURES) + ([CLASS_FEATURE_PREFIX + c for c in CLASSES] if by_class else [])
+
+
 def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
-        objective: str = "pointwise") -> dict:
+        objective: str = "pointwise", by_class: bool = False) -> dict:
     from sklearn.metrics import log_loss, roc_auc_score
     from sklearn.model_selection import GroupKFold
 
     from llm_handover.grasping.hold import FEATURES, HoldModel
 
-    X, y, groups = load_trials(trials)
+    names = model_features(by_class)
+    X, y, groups = load_trials(trials, by_class)
     print(f"training trials: {len(y)} ({int((~y).sum())} dropped) from {len(set(groups))} cases")
     mean, scale = X.mean(0), X.std(0)
     scale[scale < 1e-9] = 1.0
@@ -172,7 +183,7 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
     info = {"objective": objective, "C": C, "cv_auc": round(best[1], 4), "cv_log_loss": round(best[2], 4), "n_trials": int(len(y)),
             "n_dropped": int((~y).sum()), "trials": [Path(t).name for t in trials]}
     if validate:
-        Xv, yv, gv = load_trials(validate)
+        Xv, yv, gv = load_trials(validate, by_class)
         pv = 1.0 / (1.0 + np.exp(-(((Xv - mean) / scale) @ coef + icpt)))
         info.update(validation_auc=round(float(roc_auc_score(yv, pv)), 4),
                     validation_log_loss=round(float(log_loss(yv, pv)), 4),
@@ -184,9 +195,10 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
               f"log-loss {info['validation_log_loss']:.3f}, within-case {info['validation_within_case_auc']:.3f}; "
               f"generator score alone AUC {info['validation_score_auc']:.3f}, "
               f"within-case {info['validation_score_within_case_auc']:.3f}")
-    model = HoldModel(tuple(FEATURES), mean, scale, coef, icpt, info)
+    info["by_class"] = by_class
+    model = HoldModel(tuple(names), mean, scale, coef, icpt, info)
     print("coefficients (per standard deviation):")
-    for f, c in sorted(zip(FEATURES, coef), key=lambda t: -abs(t[1])):
+    for f, c in sorted(zip(names, coef), key=lambda t: -abs(t[1])):
         print(f"  {f:18s} {c:+.3f}")
     if out is not None:
         out.write_text(json.dumps(model.to_dict(), indent=1) + "\n")
@@ -207,12 +219,14 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--out", type=Path, default=None, help="model JSON to write")
     f.add_argument("--objective", choices=("pointwise", "pairwise"), default="pointwise",
                    help="pointwise: held vs dropped over all trials; pairwise: within each case, then calibrated")
+    f.add_argument("--by-class", action="store_true",
+                   help="add one indicator per object class (the pipeline knows the object's name from the task)")
     a = ap.parse_args(argv)
     if a.cmd == "collect":
         n = collect(a.data, a.per_task, a.trials)
         print(f"{n} trials -> {a.trials}")
     else:
-        fit(a.trials, a.validate, a.out, objective=a.objective)
+        fit(a.trials, a.validate, a.out, objective=a.objective, by_class=a.by_class)
     return 0
 
 

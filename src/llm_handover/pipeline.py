@@ -351,7 +351,7 @@ def run_pipeline(
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
             human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
         candidates, refined, clearances = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
-        holds = _hold_probabilities(candidates, objseg, config)
+        holds = _hold_probabilities(candidates, objseg, config, object_name=obj)
         sel = selection.select_grasp(
             candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
             selector=config.selector, reasoner=reasoner, seed=config.seed, object_name=obj,
@@ -551,7 +551,8 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
     return out, [moved[i] for i in sorted(moved)], clear
 
 
-def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: PipelineConfig) -> list[float] | None:
+def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: PipelineConfig,
+                        object_name: str | None = None) -> list[float] | None:
     """Each candidate's :func:`llm_handover.grasping.hold.hold_probabilities` on the perceived object
     (None when ``config.hold_model`` is off or there is no table to know gravity by)."""
     if not config.hold_model or objseg.table is None or not len(candidates):
@@ -559,7 +560,8 @@ def _hold_probabilities(candidates: Sequence[Grasp], objseg: Any, config: Pipeli
     from llm_handover.grasping.hold import HoldModel, hold_probabilities
 
     model = None if config.hold_model == "shipped" else HoldModel.load(config.hold_model)
-    p = hold_probabilities(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table, model)
+    p = hold_probabilities(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table, model,
+                           object_name=object_name)
     return [float(v) for v in p]
 
 

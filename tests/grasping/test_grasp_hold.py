@@ -111,3 +111,22 @@ def test_shipped_model_loads_and_prefers_the_full_middle_grasp(bar):
     assert set(m.features) <= set(FEATURES) and m.info.get("n_trials", 0) > 500
     p = hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table)
     assert np.all((p > 0) & (p < 1)) and p[0] > p[1]
+
+
+def test_per_class_terms_apply_to_the_named_class_only(bar):
+    """A model with ``class:<name>`` indicator features (fitted with ``train_hold_model.py fit --by-class``)
+    shifts the estimate for that class only; an unknown or missing class gets none of the terms, and an
+    indicator for a class outside the catalog is a configuration error."""
+    P, N, table = bar
+    base = _model()
+    names = tuple(FEATURES) + ("class:bottle",)
+    n = len(names)
+    m = HoldModel(names, np.r_[base.mean, 0.0], np.r_[base.scale, 1.0], np.r_[base.coef, -2.0], 0.5, {})
+    F = hold_features([_top_down(0.0)], P, N, table)
+    assert m.predict(F, "bottle")[0] < m.predict(F, "hammer")[0]
+    assert m.predict(F, "hammer") == pytest.approx(m.predict(F))
+    assert m.predict(F) == pytest.approx(base.predict(F))
+    p = hold_probabilities([_top_down(0.0)], P, N, table, model=m, object_name="bottle")
+    assert p == pytest.approx(m.predict(F, "bottle"))
+    with pytest.raises(ConfigError):
+        HoldModel(tuple(FEATURES) + ("class:teapot",), np.zeros(n), np.ones(n), np.zeros(n), 0.0, {})

@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from llm_handover.core.catalog import CLASSES
 from llm_handover.core.geometry import pca_axes
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.errors import ConfigError, InputError
@@ -42,6 +43,15 @@ FEATURES: tuple[str, ...] = (
     "com_distance_m", "com_distance_rel", "torque_arm_y_m", "torque_arm_x_m", "torque_arm_z_m",
     "grasp_height_rel", "grasp_height_m", "object_length_m", "score",
 )
+
+#: per-class terms of a model are features named ``class:<object class>`` (one-hot)
+CLASS_FEATURE_PREFIX = "class:"
+
+
+def class_of_feature(name: str) -> str | None:
+    """The object class of a per-class feature name (``class:mug`` -> ``mug``), else None."""
+    return name[len(CLASS_FEATURE_PREFIX):] if name.startswith(CLASS_FEATURE_PREFIX) else None
+
 
 #: points this far beyond half the jaw opening still count as between the pads
 CONTACT_BAND_M = 0.003
@@ -122,17 +132,22 @@ class HoldModel:
             object.__setattr__(self, name, v)
         if np.any(self.scale <= 0):
             raise ConfigError("hold model scales must be positive")
-        unknown = [f for f in self.features if f not in FEATURES]
+        unknown = [f for f in self.features if f not in FEATURES and class_of_feature(f) not in CLASSES]
         if unknown:
-            raise ConfigError(f"hold model uses unknown feature(s) {unknown}; known: {list(FEATURES)}")
+            raise ConfigError(f"hold model uses unknown feature(s) {unknown}; known: {list(FEATURES)} and "
+                              f"{CLASS_FEATURE_PREFIX}<class> for a class in {list(CLASSES)}")
 
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        """(N,) probability that each grasp holds, from (N, len(FEATURES)) :func:`hold_features` rows."""
+    def predict(self, features: np.ndarray, object_name: str | None = None) -> np.ndarray:
+        """(N,) probability that each grasp holds, from (N, len(FEATURES)) :func:`hold_features` rows.
+        ``object_name``: the object's class, for a model with per-class terms (``class:<name>`` features,
+        1 for the named class, 0 otherwise; an unknown or missing class gets none of them)."""
         F = np.atleast_2d(np.asarray(features, float))
         if F.shape[1] != len(FEATURES):
             raise InputError(f"expected {len(FEATURES)} features per grasp, got {F.shape[1]}")
-        cols = [FEATURES.index(f) for f in self.features]
-        z = self.intercept + ((F[:, cols] - self.mean) / self.scale) @ self.coef
+        cols = np.column_stack([F[:, FEATURES.index(f)] if f in FEATURES
+                                else np.full(len(F), 1.0 if class_of_feature(f) == object_name else 0.0)
+                                for f in self.features])
+        z = self.intercept + ((cols - self.mean) / self.scale) @ self.coef
         return 1.0 / (1.0 + np.exp(-np.clip(z, -50, 50)))
 
     def to_dict(self) -> dict:
@@ -167,8 +182,10 @@ _SHIPPED: HoldModel | None = None
 
 
 def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.ndarray | None,
-                       table: TablePlane, model: HoldModel | None = None) -> np.ndarray:
-    """(N,) the shipped (or given) :class:`HoldModel`'s probability that each grasp holds."""
+                       table: TablePlane, model: HoldModel | None = None,
+                       object_name: str | None = None) -> np.ndarray:
+    """(N,) the shipped (or given) :class:`HoldModel`'s probability that each grasp holds
+    (``object_name``: the object's class, for a model with per-class terms)."""
     global _SHIPPED
     if model is None:
         if _SHIPPED is None:
@@ -176,7 +193,7 @@ def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.
         model = _SHIPPED
     if not len(grasps):
         return np.zeros(0)
-    return model.predict(hold_features(grasps, points, normals, table))
+    return model.predict(hold_features(grasps, points, normals, table), object_name)
 
 
-__all__ = ["FEATURES", "HoldModel", "hold_features", "hold_probabilities"]
+__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "HoldModel", "class_of_feature", "hold_features", "hold_probabilities"]
