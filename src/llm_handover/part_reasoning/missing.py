@@ -82,7 +82,7 @@ def detect_missing(cloud: ObjectCloud, parts: list[WorkingPart], part_names: lis
             # sharply (a knife's handle and blade, a screwdriver's handle and shaft seen as one): its two sides
             # are asked about as two clusters; either may still be judged to hold no missing part (then those
             # stay unidentified)
-            clusters, hidden_note = [cut[0], cut[1]], whole
+            clusters, hidden_note = [cut[0], cut[1]], True
             report.append(ReasoningStep(
                 "missing", "+".join(missing), "cut the one unlabelled piece in two where its cross-section changes",
                 f"{len(cut[0])} and {len(cut[1])} points, a factor {cut[2]:.1f} between their cross-sections"))
