@@ -434,13 +434,11 @@ def sample_antipodal(
         if len(Sp):
             Qs, _ = _downsample_to(Sp, cfg.collision_voxel_m, cfg.max_collision_cloud)
             Q = np.concatenate([Q, Qs])
-    seen_ok = np.ones(len(order), bool)
-    if single_view and cfg.max_hidden_share < 1.0:
-        hid = hidden_beyond(P, np.asarray(cfg.viewpoint, float), centers, Rc, widths, cfg, hand)  # (M, 2)
+    # one view: the hidden-back test (its view-ray index built once), for the candidates checked below
+    rays = ViewRays(P, cfg.viewpoint) if single_view and cfg.max_hidden_share < 1.0 else None
+    if rays is not None:
         fac = np.stack([face_l[si, oi, di], face_r[si, oi, di]], 1)
-        runs_on = (hid >= cfg.max_hidden_share) & (fac < cfg.hidden_facing_max)
-        seen_ok = ~(runs_on.any(1) & distinct[si, oi, di])
-        st.rejected["hidden_back"] = int((~seen_ok).sum())
+        st.rejected["hidden_back"] = 0
     ok = np.zeros(len(order), bool)
     checked = np.zeros(len(order), bool)
     st.rejected["collision"] = 0
@@ -448,13 +446,19 @@ def sample_antipodal(
     found: set[tuple[int, int]] = set()
     for b in range(0, len(order), cfg.check_batch):
         sl = slice(b, b + cfg.check_batch)
+        seen_ok = np.ones(len(order[sl]), bool)
+        if rays is not None:
+            hid = hidden_beyond(P, cfg.viewpoint, centers[sl], Rc[sl], widths[sl], cfg, hand, rays=rays)  # (B, 2)
+            runs_on = (hid >= cfg.max_hidden_share) & (fac[sl] < cfg.hidden_facing_max)
+            seen_ok = ~(runs_on.any(1) & distinct[si[sl], oi[sl], di[sl]])
+            st.rejected["hidden_back"] += int((~seen_ok).sum())
         # the collision check only for the candidates the hidden-back test kept (each is checked alone)
-        ok_col = np.zeros(len(seen_ok[sl]), bool)
-        todo = b + np.flatnonzero(seen_ok[sl])
+        ok_col = np.zeros(len(seen_ok), bool)
+        todo = b + np.flatnonzero(seen_ok)
         if len(todo):
             ok_col[todo - b] = _collision_free(Q, centers[todo], Rc[todo], pre_w[todo], cfg, hand,
                                                contact_widths=widths[todo])
-        st.rejected["collision"] += int((~ok_col & seen_ok[sl]).sum())
+        st.rejected["collision"] += int((~ok_col & seen_ok).sum())
         okb = ok_col
         if table is not None:
             ok_tab = _table_free(table, centers[sl], Rc[sl], pre_w[sl], cfg, hand)
@@ -552,15 +556,40 @@ def _collision_free(Q, centers, Rc, widths, cfg: AntipodalConfig, hand: PandaHan
     return out
 
 
+class ViewRays:
+    """The observed points ``P`` as directions and ranges from ``viewpoint``, with a KD-tree over the
+    directions: which observed point lies along the ray to a query point."""
+
+    def __init__(self, P: np.ndarray, viewpoint: np.ndarray):
+        self.viewpoint = np.asarray(viewpoint, float)
+        rel = np.asarray(P, float) - self.viewpoint
+        self.r = np.linalg.norm(rel, axis=1)
+        self.tree = cKDTree(rel / np.maximum(self.r, 1e-9)[:, None])
+
+    def hidden(self, X: np.ndarray, angle_m: float, tolerance_m: float) -> np.ndarray:
+        """(N,) whether each point of ``X`` (N, 3) lies behind the observed surface: an observed point
+        within ``angle_m`` (at the query's range) of its ray is nearer by more than ``tolerance_m``."""
+        rel = np.asarray(X, float) - self.viewpoint
+        r_x = np.linalg.norm(rel, axis=1)
+        ang = np.maximum(angle_m / np.maximum(r_x, 1e-3), 1e-4)
+        dist, nb = self.tree.query(rel / np.maximum(r_x, 1e-9)[:, None], k=8, distance_upper_bound=float(ang.max()))
+        n = len(self.r)
+        near = (nb < n) & (dist <= ang[:, None])
+        r_nb = np.where(near, self.r[np.minimum(nb, n - 1)], np.inf)
+        return r_nb.min(1) < r_x - tolerance_m
+
+
 def hidden_beyond(P: np.ndarray, viewpoint: np.ndarray, centers: np.ndarray, Rc: np.ndarray, widths: np.ndarray,
-                  cfg: AntipodalConfig, hand: PandaHand = PANDA) -> np.ndarray:
+                  cfg: AntipodalConfig, hand: PandaHand = PANDA, rays: ViewRays | None = None) -> np.ndarray:
     """(M, 2): per candidate, the share of probe points just beyond its -y and +y contacts that lie hidden
     behind the observed surface ``P`` as seen from ``viewpoint`` (an observed point along the same ray,
     within one voxel, is nearer by more than ``hidden_tolerance_m``). Probes: ``hidden_probe_m`` past the
-    contact half-width, at three heights along the pad."""
+    contact half-width, at three heights along the pad. ``rays``: ``ViewRays(P, viewpoint)``, when built
+    already."""
     M = len(centers)
     if M == 0:
         return np.zeros((0, 2))
+    rays = ViewRays(P, viewpoint) if rays is None else rays
     zs = np.array([-0.5, 0.0, 0.5]) * hand.pad_half_z
     ds = np.asarray(cfg.hidden_probe_m, float)
     dd, zz = np.meshgrid(ds, zs, indexing="ij")
@@ -572,16 +601,7 @@ def hidden_beyond(P: np.ndarray, viewpoint: np.ndarray, centers: np.ndarray, Rc:
     loc[:, 1, :, 1] = h[:, 0] + dd
     loc[..., 2] = zz
     X = np.einsum("mij,mskj->mski", Rc, loc) + centers[:, None, None, :]
-    rel_p = P - viewpoint
-    r_p = np.linalg.norm(rel_p, axis=1)
-    tree = cKDTree(rel_p / np.maximum(r_p, 1e-9)[:, None])
-    rel_x = (X - viewpoint).reshape(-1, 3)
-    r_x = np.linalg.norm(rel_x, axis=1)
-    ang = np.maximum(cfg.voxel_m / np.maximum(r_x, 1e-3), 1e-4)
-    dist, nb = tree.query(rel_x / np.maximum(r_x, 1e-9)[:, None], k=8, distance_upper_bound=float(ang.max()))
-    near = (nb < len(P)) & (dist <= ang[:, None])
-    r_nb = np.where(near, r_p[np.minimum(nb, len(P) - 1)], np.inf)
-    hidden = r_nb.min(1) < r_x - cfg.hidden_tolerance_m
+    hidden = rays.hidden(X.reshape(-1, 3), cfg.voxel_m, cfg.hidden_tolerance_m)
     return hidden.reshape(M, 2, K).mean(-1)
 
 
