@@ -246,6 +246,24 @@ def kasa_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(max(sol[2] + c @ c, 0.0)))
 
 
+def robust_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
+    """Least-squares circle through (N >= 3, 2) points: :func:`kasa_circle`, refitted without the points
+    more than 3 robust deviations (1.4826 x MAD) off the circle until the kept set settles (a handle's or
+    a trigger's points beside a round body). Returns (centre, radius)."""
+    P = np.asarray(xy, float).reshape(-1, 2)
+    if len(P) < 3:
+        raise InputError(f"a circle needs at least 3 points, got {len(P)}")
+    keep = np.ones(len(P), bool)
+    for _ in range(iterations):
+        c, rad = kasa_circle(P[keep])
+        dev = np.abs(np.linalg.norm(P - c, axis=1) - rad)
+        new = dev <= 3.0 * 1.4826 * float(np.median(dev[keep])) + 1e-4
+        if new.sum() < 3 or np.array_equal(new, keep):
+            break
+        keep = new
+    return c, rad
+
+
 def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Distance of (..., 3) points to the axis-aligned box [lo, hi] (0 inside)."""
     p = np.asarray(points, float)

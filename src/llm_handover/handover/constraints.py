@@ -399,23 +399,18 @@ def _within_outer_wall(X: np.ndarray, N: np.ndarray, a: np.ndarray, t: np.ndarra
                        margin_m: float = 0.002, min_points: int = 10) -> np.ndarray:
     """Per point (``X`` relative to a point near the axis ``a``; ``t`` along it): whether it lies within
     the outer wall's radius in its ``slice_m`` slice along the axis (the whole wall's where a slice has
-    too few wall points). The axis line is a circle fit (Kasa, two outlier-trimmed refits) to the points
+    too few wall points). The axis line is a robust circle fit (:func:`~llm_handover.core.geometry.robust_circle`) to the points
     across the axis whose normals are perpendicular to it -- a one-sided view's centroid is not on the
     axis; the outer wall is those points facing away from the fitted axis, its radius their median
     distance from it."""
-    from llm_handover.core.geometry import kasa_circle, plane_basis
+    from llm_handover.core.geometry import plane_basis, robust_circle
 
     e1, e2 = plane_basis(a)
     xy = np.column_stack([X @ e1, X @ e2])
     side = np.abs(N @ a) < 0.2
     if side.sum() < 3 * min_points:
         return np.ones(len(X), bool)
-    cen, R = kasa_circle(xy[side])
-    for tol in (0.005, 0.003):  # trimmed refits: a handle's points beside the body pull the first fit
-        near = side & (np.abs(np.linalg.norm(xy - cen, axis=1) - R) < tol)
-        if near.sum() < 3 * min_points:
-            break
-        cen, R = kasa_circle(xy[near])
+    cen, _ = robust_circle(xy[side])  # a handle's points beside the body are trimmed
     d = xy - cen
     r = np.linalg.norm(d, axis=1)
     n2 = np.column_stack([N @ e1, N @ e2])

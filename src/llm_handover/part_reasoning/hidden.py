@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_handover.core.geometry import kasa_circle, plane_basis
+from llm_handover.core.geometry import plane_basis, robust_circle
 from llm_handover.core.types import CameraIntrinsics, TablePlane
 from llm_handover.errors import InputError
 
@@ -130,21 +130,8 @@ class HiddenPart:
                 "n_region_points": len(self.region_cam), "presented": self.present, "reason": self.reason}
 
 
-def fit_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
-    """Least-squares circle through (N, 2) points: Kasa's algebraic fit, refitted without the points more
-    than 3 robust deviations off the circle until the kept set settles. Returns (centre, radius)."""
-    P = np.asarray(xy, float).reshape(-1, 2)
-    if len(P) < 3:
-        raise InputError(f"a circle needs at least 3 points, got {len(P)}")
-    keep = np.ones(len(P), bool)
-    for _ in range(iterations):
-        c, rad = kasa_circle(P[keep])
-        dev = np.abs(np.linalg.norm(P - c, axis=1) - rad)
-        new = dev <= 3.0 * 1.4826 * float(np.median(dev[keep])) + 1e-4
-        if new.sum() < 3 or np.array_equal(new, keep):
-            break
-        keep = new
-    return c, rad
+#: the robust circle fit across a body's axis (kept under its old name here)
+fit_circle = robust_circle
 
 
 def free_space_contradicted(points_cam: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
