@@ -66,6 +66,9 @@ def collect(data: Path, out: Path, per_task: int = 5, seed: int = 0) -> int:
             "seed": result.extras["config"].seed, "chosen": int(sel0.index), "outcomes": outcomes,
             "hold_features": hold_features(result.candidates, ob.points_cam, getattr(ob, "normals_cam", None), ob.table),
         }
+        done = result.extras.get("completion_cloud_cam")
+        if done is not None:  # the same features on the cloud the grasps were generated on
+            current["trial"]["hold_features_completed"] = hold_features(result.candidates, done[0], done[1], ob.table)
         # the evaluation's own choice, on the outcomes just recorded (nothing runs twice)
         return real(result, lambda rr: cache[int(rr.selection.index)], motion_failure, max_reselections, replan)
 

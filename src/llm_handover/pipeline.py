@@ -69,6 +69,12 @@ class PipelineConfig:
     # each candidate's estimated chance of holding the object (grasping.hold), shown to the selector:
     # "shipped" (the model fitted on simulated trials), a path to another hold-model JSON, or "" (off)
     hold_model: str = "shipped"
+    # the object's unseen back mirrored about the symmetry plane the depth image allows
+    # (perception.completion), for the antipodal generator's contacts and collisions: a bottle's body
+    # can then be grasped across; objects no plane fits (flat tools) keep the one-view generator.
+    # Off by default: on seeds 67/71/79/83 (300 handovers) the HSR is 231 either way and the best
+    # candidate's (benchmarks/replay_selection.py's oracle) 254 -> 255 (docs/simulation.md, session 9)
+    complete_back: bool = False
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -122,6 +128,8 @@ class PipelineResult:
                 "n_generated": self.n_generated,
                 "selector": getattr(self.selection, "selector", None),
                 "clearance_refinement": list(self.extras.get("clearance_refinement") or []),
+                # the mirrored back the generator used (perception.completion), or why there was none
+                "completion": self.extras.get("completion"),
                 # the hold model's estimate for every candidate (None: off), in candidate order
                 "hold_probabilities": (None if self.extras.get("hold_probabilities") is None
                                        else [round(float(v), 3) for v in self.extras["hold_probabilities"]]),
@@ -329,7 +337,24 @@ def run_pipeline(
     object_geometry_cam = geometry_in_frame(objseg.points_cam, "object", None)
 
     # --- stage 4 + 5 (with the paper's bounded regeneration inside selection.diverse_candidates)
+    completion = None
+    if config.complete_back and config.grasp_backend == "antipodal":
+        from llm_handover.perception.completion import mirror_completion
+
+        with timer("completion"):
+            completion = mirror_completion(objseg.points_cam, objseg.normals_cam, objseg.table, frame.depth_m,
+                                           frame.intrinsics, object_mask=objseg.mask)
+        log.info("completion: %s", completion.reason)
+
     def _generate(seed: int):
+        if completion is not None and completion.applied:
+            # the front and the hypothesised back: a surface whose normals face out everywhere (no
+            # one-view tests -- they would take the back's contacts for the unseen side)
+            return grasping.generate_grasps(
+                completion.points_cam, completion.normals_cam, objseg.table,
+                scene_points_cam=getattr(objseg, "scene_points_cam", None),
+                backend=config.grasp_backend, seed=seed, viewpoint=None,
+            )
         return grasping.generate_grasps(
             objseg.points_cam, objseg.normals_cam, objseg.table,
             scene_points_cam=getattr(objseg, "scene_points_cam", None),
@@ -350,7 +375,9 @@ def run_pipeline(
             # closing from the far side meets that hidden half first
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
             human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
-        candidates, refined, clearances = _refine_clearance(list(diverse.grasps), objseg, human_pts, config)
+        candidates, refined, clearances = _refine_clearance(
+            list(diverse.grasps), objseg, human_pts, config,
+            object_points_cam=completion.points_cam if completion is not None and completion.applied else None)
         holds = _hold_probabilities(candidates, objseg, config, object_name=obj)
         sel = selection.select_grasp(
             candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
@@ -378,6 +405,9 @@ def run_pipeline(
         geometries=geometries, part_report=report, candidates=tuple(candidates), n_generated=len(gset.grasps),
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
+                "completion": None if completion is None else completion.to_dict(),
+                "completion_cloud_cam": (completion.points_cam, completion.normals_cam)
+                if completion is not None and completion.applied else None,
                 "clearance_refinement": refined, "hand_clearances": clearances,
                 "hold_probabilities": holds,
                 "container_axis": None if container is None else container.to_dict(),
@@ -506,11 +536,13 @@ def execute_with_reselection(
 
 
 def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np.ndarray | None,
-                      config: PipelineConfig) -> tuple[list[Grasp], list[dict[str, Any]], list[float] | None]:
+                      config: PipelineConfig, object_points_cam: np.ndarray | None = None,
+                      ) -> tuple[list[Grasp], list[dict[str, Any]], list[float] | None]:
     """Slide every candidate whose hand comes within ``config.clearance_target_m`` of the perceived human
     part along its pad width / approach, keeping its contacts (:func:`llm_handover.grasping.refine.slide_clear`;
     a target of 0 keeps every candidate). Returns the candidates (same order), one record per moved
-    candidate, and each candidate's hand clearance from the human part (None without human points)."""
+    candidate, and each candidate's hand clearance from the human part (None without human points).
+    ``object_points_cam``: the cloud the grasps were generated on (the completed one), else the observed."""
     if human_points_cam is None or not len(human_points_cam):
         return candidates, [], None
     from llm_handover.grasping.refine import RefineConfig, hand_clearance, slide_clear
@@ -520,7 +552,8 @@ def _refine_clearance(candidates: list[Grasp], objseg: Any, human_points_cam: np
     from llm_handover.simulation.config import SimulationConfig
 
     def slide(g: Grasp, rc: RefineConfig) -> tuple[Any, float]:
-        r = slide_clear(g, objseg.points_cam, human_points_cam, rc, table=objseg.table,
+        r = slide_clear(g, objseg.points_cam if object_points_cam is None else object_points_cam,
+                        human_points_cam, rc, table=objseg.table,
                         scene_points=getattr(objseg, "scene_points_cam", None))
         # the refinement measured the unmoved grasp exactly; a moved one is measured again on all points
         return r, (hand_clearance(r.grasp.pose, r.grasp.width, human_points_cam) if r.moved else r.clearance_before_m)

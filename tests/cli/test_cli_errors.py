@@ -44,3 +44,16 @@ def test_run_corrupt_depth_subprocess(tmp_path):
     lines = p.stderr.strip().splitlines()
     assert lines[-1].startswith("error: ") and "depth.png" in lines[-1] and "not a readable image" in lines[-1]
     assert "Traceback" not in p.stderr
+
+
+def test_run_flags_reach_the_pipeline_config():
+    """``--complete-back`` switches on the mirrored back (off by default), ``--no-constraints`` the paper's rule."""
+    from llm_handover.cli.main import build_parser
+    from llm_handover.cli.run import config_from_args
+
+    p = build_parser()
+    default = config_from_args(p.parse_args(["run", "--scene", "x", "--task", "hand me the mug"]))
+    assert not default.complete_back and default.constraints
+    on = config_from_args(p.parse_args(["run", "--scene", "x", "--task", "hand me the mug", "--complete-back",
+                                        "--no-constraints"]))
+    assert on.complete_back and not on.constraints

@@ -130,3 +130,31 @@ def test_hidden_mug_handle_is_kept_clear_and_presented():
     D = res.handover.gripper2world[:3, :3] @ g_world.pose[:3, :3].T
     offset = D @ (handle_world.mean(axis=0) - g_world.center)
     assert angle_between_deg(offset, HandoverConfig().direction) <= 45.0
+
+
+def test_the_unseen_back_of_a_standing_bottle_is_completed_for_grasping():
+    """A standing bottle is mirrored about a vertical plane behind its seen front (perception.completion):
+    the generator gets its back, the run records it, and the hold estimate still reads the observed
+    points. A knife lying flat gets no plane (the camera sees the table around it)."""
+    from llm_handover.datasets import make_scene
+
+    gen = make_scene("bottle", instance=0, pose=0, seed=0)
+    on = PipelineConfig(write_artifacts=False, complete_back=True)
+    res = run_pipeline(gen.scene, "hand me the bottle, I want to pour", "bottle", on)
+    done = res.extras["completion"]
+    assert done["applied"] and done["n_added"] > 0.1 * done["n_observed"]
+    assert res.to_json()["grasp"]["completion"] == done
+    cloud, _ = res.extras["completion_cloud_cam"]
+    assert len(cloud) == done["n_observed"] + done["n_added"]
+    # the added points lie behind the seen surface as the camera looks (farther along their view rays)
+    from scipy.spatial import cKDTree
+
+    seen = res.extras["objseg"].points_cam
+    back = cloud[done["n_observed"]:]
+    assert np.median(np.linalg.norm(back, axis=1)) > np.median(np.linalg.norm(seen, axis=1))
+    assert np.median(cKDTree(seen).query(back)[0]) > 0.005
+    knife = make_scene("knife", instance=0, pose=0, seed=0)
+    r2 = run_pipeline(knife.scene, "hand me the knife, I want to cut", "knife", on)
+    assert not r2.extras["completion"]["applied"] and r2.extras["completion_cloud_cam"] is None
+    off = run_pipeline(gen.scene, "hand me the bottle, I want to pour", "bottle", PipelineConfig(write_artifacts=False))
+    assert off.extras["completion"] is None  # off by default

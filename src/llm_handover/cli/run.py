@@ -24,6 +24,8 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
+    p.add_argument("--complete-back", action="store_true",
+                   help="grasp on the object's unseen back mirrored from its front (perception.completion; off by default)")
 
 
 def register(sub) -> None:
@@ -45,6 +47,7 @@ def config_from_args(args: argparse.Namespace):
         reasoner=args.reasoner, segmenter=args.segmenter, parts_backend=args.parts_backend,
         part_reasoning=not args.no_part_reasoning, grasp_backend=args.grasp_backend, selector=args.selector,
         k_diverse=args.k, seed=args.seed, constraints=not args.no_constraints,
+        complete_back=bool(getattr(args, "complete_back", False)),
     )
 
 

@@ -176,6 +176,8 @@ def slide_clear(
            & (P[:, 2] >= -hand.pad_half_z - cfg.max_advance_m - 1e-6)
            & (P[:, 2] <= hand.pad_half_z + cfg.max_retreat_m + 1e-6)
            & (np.abs(P[:, 1]) <= 0.5 * hand.max_width)].astype(np.float32)
+    if not len(Pf):  # no point of this cloud can touch the pads at any shift (the grasp was made on another)
+        return same
     local = Pf[None, :, :] - shifts[:, None, :].astype(np.float32)  # (V, N, 3)
     x, y, z = local[..., 0], local[..., 1], local[..., 2]
     foot = (np.abs(x) <= hand.pad_half_x) & (np.abs(z) <= hand.pad_half_z) & (np.abs(y) <= 0.5 * hand.max_width)
