@@ -119,43 +119,71 @@ def within_case_auc(p: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
     return c / n if n else float("nan")
 
 
-def load_trials(paths: list[Path], by_class: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(features, held labels, scene groups) of the trials whose motion existed; ``by_class``: one
-    indicator column per object class appended (:func:`model_features` names them)."""
-    from llm_handover.core.catalog import CLASSES
+def _trial_rows(path: Path) -> list[dict]:
+    """One dict per trial (``features``, ``object``, ``cause``, ``group``) of a trial file: this script's
+    ``collect`` JSON, or a ``benchmarks/replay_selection.py collect`` pickle (its executed candidates;
+    those judged on the human part before execution are not trials)."""
     from llm_handover.grasping.hold import FEATURES
+
+    if Path(path).suffix == ".pkl":
+        import pickle
+
+        rows = []
+        for c in pickle.loads(Path(path).read_bytes())["cases"]:
+            if c.get("upstream"):
+                continue
+            for i, o in enumerate(c["outcomes"]):
+                if o["held_s"] is None:
+                    continue
+                rows.append({"features": list(c["hold_features"][i]), "object": c["object"], "cause": o["cause"],
+                             "group": f"{path}:{c['scene_id']}:{c['task']}"})
+        return rows
+    d = json.loads(Path(path).read_text())
+    if list(d["features"]) != list(FEATURES):
+        raise SystemExit(f"{path}: its features {d['features']} are not this version's {list(FEATURES)}; collect again")
+    return [dict(r, group=f"{path}:{r['scene_id']}") for r in d["rows"]]
+
+
+def load_trials(paths: list[Path], by_class: bool = False, slopes: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, held labels, scene groups) of the trials whose motion existed; ``by_class``: one
+    indicator column per object class appended; ``slopes``: also every feature times each class's
+    indicator (:func:`model_features` names them)."""
+    from llm_handover.core.catalog import CLASSES
 
     X, y, groups = [], [], []
     for p in paths:
-        d = json.loads(Path(p).read_text())
-        if list(d["features"]) != list(FEATURES):
-            raise SystemExit(f"{p}: its features {d['features']} are not this version's {list(FEATURES)}; collect again")
-        for r in d["rows"]:
+        for r in _trial_rows(p):
             if r["cause"] == "motion_failure":
                 continue
-            X.append(list(r["features"]) + ([1.0 if r["object"] == c else 0.0 for c in CLASSES] if by_class else []))
+            f = list(r["features"])
+            oh = [1.0 if r["object"] == c else 0.0 for c in CLASSES]
+            X.append(f + (oh if by_class or slopes else []) + ([v * o for o in oh for v in f] if slopes else []))
             y.append(r["cause"] != "grasp_slip_drop")
-            groups.append(f"{p}:{r['scene_id']}")
+            groups.append(r["group"])
     return np.asarray(X, float), np.asarray(y, bool), np.asarray(groups)
 
 
-def model_features(by_class: bool) -> list[str]:
-    """The fitted model's feature names: :data:`FEATURES`, plus ``class:<name>`` per class."""
+def model_features(by_class: bool, slopes: bool = False) -> list[str]:
+    """The fitted model's feature names: :data:`FEATURES`, plus ``class:<name>`` per class, plus
+    ``class:<name>*<feature>`` per class and feature."""
     from llm_handover.core.catalog import CLASSES
-    from llm_handover.grasping.hold import CLASS_FEATURE_PREFIX, FEATURES
+    from llm_handover.grasping.hold import CLASS_FEATURE_PREFIX, FEATURES, INTERACTION_SEPARATOR
 
-    return list(FEATURES) + ([CLASS_FEATURE_PREFIX + c for c in CLASSES] if by_class else [])
+    return (list(FEATURES) + ([CLASS_FEATURE_PREFIX + c for c in CLASSES] if by_class or slopes else [])
+            + ([f"{CLASS_FEATURE_PREFIX}{c}{INTERACTION_SEPARATOR}{f}" for c in CLASSES for f in FEATURES]
+               if slopes else []))
 
 
 def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
-        objective: str = "pointwise", by_class: bool = False) -> dict:
+        objective: str = "pointwise", by_class: bool = False, slopes: bool = False) -> dict:
     from sklearn.metrics import log_loss, roc_auc_score
     from sklearn.model_selection import GroupKFold
 
     from llm_handover.grasping.hold import FEATURES, HoldModel
 
-    names = model_features(by_class)
-    X, y, groups = load_trials(trials, by_class)
+    names = model_features(by_class, slopes)
+    X, y, groups = load_trials(trials, by_class, slopes)
     print(f"training trials: {len(y)} ({int((~y).sum())} dropped) from {len(set(groups))} cases")
     mean, scale = X.mean(0), X.std(0)
     scale[scale < 1e-9] = 1.0
@@ -183,7 +211,7 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
     info = {"objective": objective, "C": C, "cv_auc": round(best[1], 4), "cv_log_loss": round(best[2], 4), "n_trials": int(len(y)),
             "n_dropped": int((~y).sum()), "trials": [Path(t).name for t in trials]}
     if validate:
-        Xv, yv, gv = load_trials(validate, by_class)
+        Xv, yv, gv = load_trials(validate, by_class, slopes)
         pv = 1.0 / (1.0 + np.exp(-(((Xv - mean) / scale) @ coef + icpt)))
         info.update(validation_auc=round(float(roc_auc_score(yv, pv)), 4),
                     validation_log_loss=round(float(log_loss(yv, pv)), 4),
@@ -195,10 +223,11 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
               f"log-loss {info['validation_log_loss']:.3f}, within-case {info['validation_within_case_auc']:.3f}; "
               f"generator score alone AUC {info['validation_score_auc']:.3f}, "
               f"within-case {info['validation_score_within_case_auc']:.3f}")
-    info["by_class"] = by_class
+    info["by_class"] = by_class or slopes
+    info["class_slopes"] = slopes
     model = HoldModel(tuple(names), mean, scale, coef, icpt, info)
     print("coefficients (per standard deviation):")
-    for f, c in sorted(zip(names, coef), key=lambda t: -abs(t[1])):
+    for f, c in sorted(zip(names, coef), key=lambda t: -abs(t[1]))[:30]:
         print(f"  {f:18s} {c:+.3f}")
     if out is not None:
         out.write_text(json.dumps(model.to_dict(), indent=1) + "\n")
@@ -221,12 +250,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="pointwise: held vs dropped over all trials; pairwise: within each case, then calibrated")
     f.add_argument("--by-class", action="store_true",
                    help="add one indicator per object class (the pipeline knows the object's name from the task)")
+    f.add_argument("--class-slopes", action="store_true",
+                   help="also every feature per object class (class:<name>*<feature>; implies --by-class)")
+    f.add_argument("--c", type=float, action="append", default=None,
+                   help="regularisation strength(s) to try (default 0.01 ... 3; the strongest within 0.002 of the "
+                        "best cross-validated log-loss is kept)")
     a = ap.parse_args(argv)
     if a.cmd == "collect":
         n = collect(a.data, a.per_task, a.trials)
         print(f"{n} trials -> {a.trials}")
     else:
-        fit(a.trials, a.validate, a.out, objective=a.objective, by_class=a.by_class)
+        fit(a.trials, a.validate, a.out, cs=tuple(a.c) if a.c else (0.01, 0.03, 0.1, 0.3, 1.0, 3.0),
+            objective=a.objective, by_class=a.by_class, slopes=a.class_slopes)
     return 0
 
 

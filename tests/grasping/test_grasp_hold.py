@@ -108,9 +108,10 @@ def test_shipped_model_loads_and_prefers_the_full_middle_grasp(bar):
     full in the middle of a bar a better chance than the ones hanging over its end."""
     P, N, table = bar
     m = HoldModel.load()
-    assert set(m.features) <= set(FEATURES) and m.info.get("n_trials", 0) > 500
-    p = hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table)
-    assert np.all((p > 0) & (p < 1)) and p[0] > p[1]
+    assert set(FEATURES) <= set(m.features) and m.info.get("n_trials", 0) > 500
+    for cls in (None, "bottle", "hammer"):
+        p = hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table, object_name=cls)
+        assert np.all((p > 0) & (p < 1)) and p[0] > p[1]
 
 
 def test_per_class_terms_apply_to_the_named_class_only(bar):
@@ -130,3 +131,23 @@ def test_per_class_terms_apply_to_the_named_class_only(bar):
     assert p == pytest.approx(m.predict(F, "bottle"))
     with pytest.raises(ConfigError):
         HoldModel(tuple(FEATURES) + ("class:teapot",), np.zeros(n), np.ones(n), np.zeros(n), 0.0, {})
+
+
+def test_per_class_slopes_scale_a_feature_for_the_named_class_only(bar):
+    """``class:<name>*<feature>`` terms (``train_hold_model.py fit --class-slopes``): the feature's value
+    for that class, 0 for every other; a slope on an unknown feature is a configuration error."""
+    P, N, table = bar
+    base = _model()
+    names = tuple(FEATURES) + ("class:bottle*cover_x",)
+    n = len(names)
+    m = HoldModel(names, np.r_[base.mean, 0.0], np.r_[base.scale, 1.0], np.r_[base.coef, -3.0], 0.5, {})
+    full, over = hold_features([_top_down(0.0), _top_down(0.10)], P, N, table)
+    assert full[FEATURES.index("cover_x")] > over[FEATURES.index("cover_x")]
+    F = np.vstack([full, over])
+    # for a bottle the slope pulls the well-covered grasp down by more than the one over the end
+    drop = np.log(m.predict(F, "hammer") / (1 - m.predict(F, "hammer"))) - np.log(
+        m.predict(F, "bottle") / (1 - m.predict(F, "bottle")))
+    assert drop == pytest.approx(3.0 * F[:, FEATURES.index("cover_x")])
+    assert m.predict(F, "hammer") == pytest.approx(base.predict(F))
+    with pytest.raises(ConfigError):
+        HoldModel(tuple(FEATURES) + ("class:bottle*colour",), np.zeros(n), np.ones(n), np.zeros(n), 0.0, {})

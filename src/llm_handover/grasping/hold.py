@@ -44,13 +44,25 @@ FEATURES: tuple[str, ...] = (
     "grasp_height_rel", "grasp_height_m", "object_length_m", "score",
 )
 
-#: per-class terms of a model are features named ``class:<object class>`` (one-hot)
+#: per-class terms of a model are features named ``class:<object class>`` (one-hot), and per-class
+#: slopes ``class:<object class>*<feature>`` (the feature for that class, 0 for the others)
 CLASS_FEATURE_PREFIX = "class:"
+INTERACTION_SEPARATOR = "*"
+
+
+def split_class_feature(name: str) -> tuple[str | None, str | None]:
+    """(object class, base feature or None) of a per-class feature name: ``class:mug`` -> (mug, None),
+    ``class:mug*width`` -> (mug, width); (None, None) for a plain feature."""
+    if not name.startswith(CLASS_FEATURE_PREFIX):
+        return None, None
+    cls, _, base = name[len(CLASS_FEATURE_PREFIX):].partition(INTERACTION_SEPARATOR)
+    return cls, (base or None)
 
 
 def class_of_feature(name: str) -> str | None:
-    """The object class of a per-class feature name (``class:mug`` -> ``mug``), else None."""
-    return name[len(CLASS_FEATURE_PREFIX):] if name.startswith(CLASS_FEATURE_PREFIX) else None
+    """The object class of a per-class feature name (``class:mug`` or ``class:mug*width`` -> ``mug``),
+    else None."""
+    return split_class_feature(name)[0]
 
 
 #: points this far beyond half the jaw opening still count as between the pads
@@ -132,23 +144,36 @@ class HoldModel:
             object.__setattr__(self, name, v)
         if np.any(self.scale <= 0):
             raise ConfigError("hold model scales must be positive")
-        unknown = [f for f in self.features if f not in FEATURES and class_of_feature(f) not in CLASSES]
+        def known(f: str) -> bool:
+            cls, base = split_class_feature(f)
+            return f in FEATURES or (cls in CLASSES and (base is None or base in FEATURES))
+
+        unknown = [f for f in self.features if not known(f)]
         if unknown:
-            raise ConfigError(f"hold model uses unknown feature(s) {unknown}; known: {list(FEATURES)} and "
-                              f"{CLASS_FEATURE_PREFIX}<class> for a class in {list(CLASSES)}")
+            raise ConfigError(f"hold model uses unknown feature(s) {unknown}; known: {list(FEATURES)}, "
+                              f"{CLASS_FEATURE_PREFIX}<class> and {CLASS_FEATURE_PREFIX}<class>{INTERACTION_SEPARATOR}"
+                              f"<feature> for a class in {list(CLASSES)}")
 
     def predict(self, features: np.ndarray, object_name: str | None = None) -> np.ndarray:
         """(N,) probability that each grasp holds, from (N, len(FEATURES)) :func:`hold_features` rows.
         ``object_name``: the object's class, for a model with per-class terms (``class:<name>`` features,
-        1 for the named class, 0 otherwise; an unknown or missing class gets none of them)."""
+        1 for the named class, 0 otherwise; ``class:<name>*<feature>``, the feature for the named class,
+        0 otherwise; an unknown or missing class gets none of them)."""
         F = np.atleast_2d(np.asarray(features, float))
         if F.shape[1] != len(FEATURES):
             raise InputError(f"expected {len(FEATURES)} features per grasp, got {F.shape[1]}")
-        cols = np.column_stack([F[:, FEATURES.index(f)] if f in FEATURES
-                                else np.full(len(F), 1.0 if class_of_feature(f) == object_name else 0.0)
-                                for f in self.features])
+        cols = np.column_stack([self._column(F, f, object_name) for f in self.features])
         z = self.intercept + ((cols - self.mean) / self.scale) @ self.coef
         return 1.0 / (1.0 + np.exp(-np.clip(z, -50, 50)))
+
+    @staticmethod
+    def _column(F: np.ndarray, name: str, object_name: str | None) -> np.ndarray:
+        if name in FEATURES:
+            return F[:, FEATURES.index(name)]
+        cls, base = split_class_feature(name)
+        if cls != object_name:
+            return np.zeros(len(F))
+        return np.ones(len(F)) if base is None else F[:, FEATURES.index(base)]
 
     def to_dict(self) -> dict:
         return {"features": list(self.features), "mean": self.mean.tolist(), "scale": self.scale.tolist(),
@@ -196,4 +221,5 @@ def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.
     return model.predict(hold_features(grasps, points, normals, table), object_name)
 
 
-__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "HoldModel", "class_of_feature", "hold_features", "hold_probabilities"]
+__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "INTERACTION_SEPARATOR", "HoldModel", "class_of_feature", "hold_features",
+           "hold_probabilities", "split_class_feature"]

@@ -54,9 +54,12 @@ SAFE_CLEARANCE_M = 0.05
 HOLD_FLOOR = 0.5
 #: when no candidate keeps the 2 cm, hand clearances this close to the best one count as equal
 CLEARANCE_TIE_M = 0.001
-#: how the offline solver trades its cues off (see ``solve``)
+#: how the offline solver trades its cues off (see ``solve``). ``hold`` 3 since session 9 (was 1): with the
+#: per-class hold model, replayed on recorded trials (benchmarks/replay_selection.py) of sets its model
+#: was not fitted on, HSR +9 of 525 handovers (+3 / +6 on two folds) and +2 of 150 on two later sets
+#: (docs/simulation.md, session 9)
 WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.3, "score": 0.35, "side": 0.15, "robot_part": 0.1,
-           "torque": 0.4, "hold": 1.0}
+           "torque": 0.4, "hold": 3.0}
 
 
 def _hold(c) -> float:
