@@ -58,6 +58,14 @@ def test_slide_clear_moves_the_pads_over_the_head_end(brush):
     assert 0.004 < r.grasp.width <= 0.08
 
 
+def test_slide_clear_keeps_a_grasp_whose_pads_no_point_of_the_cloud_can_reach(brush):
+    """A grasp made on another cloud (the mirrored back of perception.completion) with none of this
+    cloud's points between its pads at any shift: kept as it is, not an empty-array error."""
+    handle, head, g, table = brush
+    r = slide_clear(g, handle + np.array([-0.3, 0.0, 0.0]), handle, RefineConfig(target_clear_m=0.5), table=table)
+    assert not r.moved and r.grasp is g
+
+
 def test_slide_clear_keeps_a_grasp_that_is_already_clear(brush):
     handle, head, g, table = brush
     r = slide_clear(g, np.vstack([handle, head]), handle, RefineConfig(target_clear_m=0.002), table=table)
