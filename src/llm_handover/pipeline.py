@@ -345,20 +345,18 @@ def run_pipeline(
             completion = mirror_completion(objseg.points_cam, objseg.normals_cam, objseg.table, frame.depth_m,
                                            frame.intrinsics, object_mask=objseg.mask)
         log.info("completion: %s", completion.reason)
+    completed = completion if completion is not None and completion.applied else None
+    # the cloud the grasps are made on: the front and the hypothesised back, a surface whose normals face
+    # out everywhere (no one-view tests -- they would take the back's contacts for the unseen side)
+    grasp_points, grasp_normals, grasp_kw = (
+        (completed.points_cam, completed.normals_cam, {"viewpoint": None}) if completed is not None
+        else (objseg.points_cam, objseg.normals_cam, {}))
 
     def _generate(seed: int):
-        if completion is not None and completion.applied:
-            # the front and the hypothesised back: a surface whose normals face out everywhere (no
-            # one-view tests -- they would take the back's contacts for the unseen side)
-            return grasping.generate_grasps(
-                completion.points_cam, completion.normals_cam, objseg.table,
-                scene_points_cam=getattr(objseg, "scene_points_cam", None),
-                backend=config.grasp_backend, seed=seed, viewpoint=None,
-            )
         return grasping.generate_grasps(
-            objseg.points_cam, objseg.normals_cam, objseg.table,
+            grasp_points, grasp_normals, objseg.table,
             scene_points_cam=getattr(objseg, "scene_points_cam", None),
-            backend=config.grasp_backend, seed=seed,
+            backend=config.grasp_backend, seed=seed, **grasp_kw,
         )
 
     with timer("grasp_generation"):
@@ -375,9 +373,8 @@ def run_pipeline(
             # closing from the far side meets that hidden half first
             width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
             human_pts = extrude_along_view(human_pts, min(width, 0.08), table=objseg.table)
-        candidates, refined, clearances = _refine_clearance(
-            list(diverse.grasps), objseg, human_pts, config,
-            object_points_cam=completion.points_cam if completion is not None and completion.applied else None)
+        candidates, refined, clearances = _refine_clearance(list(diverse.grasps), objseg, human_pts, config,
+                                                            object_points_cam=grasp_points)
         holds = _hold_probabilities(candidates, objseg, config, object_name=obj)
         sel = selection.select_grasp(
             candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
@@ -406,8 +403,7 @@ def run_pipeline(
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
                 "completion": None if completion is None else completion.to_dict(),
-                "completion_cloud_cam": (completion.points_cam, completion.normals_cam)
-                if completion is not None and completion.applied else None,
+                "completion_cloud_cam": None if completed is None else (completed.points_cam, completed.normals_cam),
                 "clearance_refinement": refined, "hand_clearances": clearances,
                 "hold_probabilities": holds,
                 "container_axis": None if container is None else container.to_dict(),

@@ -33,6 +33,36 @@ def backproject(
     return np.column_stack([x, y, z]), np.column_stack([rows, cols]).astype(np.int32)
 
 
+def pixels_of(points_cam: np.ndarray, intrinsics: CameraIntrinsics, shape: tuple[int, ...],
+              min_z_m: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, col, valid) of (N, 3) camera-frame points projected into an image of ``shape`` (H, W, ...):
+    the nearest pixel; ``valid`` where the point is more than ``min_z_m`` in front of the camera and its
+    pixel inside the image (row and col are 0 elsewhere)."""
+    P = np.asarray(points_cam, float).reshape(-1, 3)
+    row = np.zeros(len(P), int)
+    col = np.zeros(len(P), int)
+    valid = P[:, 2] > min_z_m
+    if valid.any():
+        uv = intrinsics.project(P[valid])
+        c, r = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        inside = (c >= 0) & (c < shape[1]) & (r >= 0) & (r < shape[0])
+        idx = np.flatnonzero(valid)
+        valid[idx[~inside]] = False
+        row[idx[inside]], col[idx[inside]] = r[inside], c[inside]
+    return row, col, valid
+
+
+def observed_depth_at(points_cam: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(depth, row, col): the depth image's value (m) at each camera-frame point's pixel -- 0 where the
+    point is behind the camera, outside the image or on a pixel without depth -- and that pixel."""
+    D = np.asarray(depth_m, float)
+    row, col, valid = pixels_of(points_cam, intrinsics, D.shape)
+    d = np.zeros(len(row))
+    d[valid] = D[row[valid], col[valid]]
+    return d, row, col
+
+
 def pca_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Principal axes (columns of a proper rotation, largest variance first) and variances."""
     pts = check_points(points)

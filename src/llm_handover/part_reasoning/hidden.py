@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_handover.core.geometry import plane_basis, robust_circle
+from llm_handover.core.geometry import observed_depth_at, plane_basis, robust_circle
 from llm_handover.core.types import CameraIntrinsics, TablePlane
 from llm_handover.errors import InputError
 
@@ -140,20 +140,8 @@ def free_space_contradicted(points_cam: np.ndarray, depth_m: np.ndarray, intrins
     ray (so the ray passed through the point's place). Points outside the image, behind the camera or on
     invalid depth are not contradicted."""
     P = np.asarray(points_cam, float).reshape(-1, 3)
-    out = np.zeros(len(P), bool)
-    front = P[:, 2] > 1e-6
-    if not front.any():
-        return out
-    uv = intrinsics.project(P[front])
-    col = np.round(uv[:, 0]).astype(int)
-    row = np.round(uv[:, 1]).astype(int)
-    D = np.asarray(depth_m, float)
-    inside = (col >= 0) & (col < D.shape[1]) & (row >= 0) & (row < D.shape[0])
-    seen = np.zeros(len(col))
-    seen[inside] = D[row[inside], col[inside]]
-    idx = np.flatnonzero(front)
-    out[idx] = inside & (seen > 0) & (seen > P[front, 2] + margin_m)
-    return out
+    seen, _, _ = observed_depth_at(P, depth_m, intrinsics)
+    return (seen > 0) & (seen > P[:, 2] + margin_m)
 
 
 def _largest_circular_run(ok: np.ndarray) -> tuple[int, int] | None:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.geometry import observed_depth_at
 from llm_handover.core.types import CameraIntrinsics, TablePlane
 from llm_handover.errors import ConfigError, InputError
 
@@ -90,25 +91,16 @@ class Completion:
 def _free_space(Q: np.ndarray, depth_m: np.ndarray, K: CameraIntrinsics, tol_m: float,
                 object_mask: np.ndarray | None = None) -> np.ndarray:
     """(N,) whether each camera-frame point lies where the depth image saw past it -- or, given the
-    object's pixel mask, on another surface it saw (the table) within ``tol_m``."""
+    object's pixel mask, on another surface it saw (the table) within ``tol_m``. A point behind (or at)
+    the camera is never a surface the view allows."""
     z = Q[:, 2]
-    out = z <= 1e-3  # behind (or at) the camera: never a surface the view allows
-    ok = ~out
-    u = np.round(K.fx * Q[ok, 0] / z[ok] + K.cx).astype(int)
-    v = np.round(K.fy * Q[ok, 1] / z[ok] + K.cy).astype(int)
-    H, W = depth_m.shape
-    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    d = np.zeros(len(u))
-    d[inside] = depth_m[v[inside], u[inside]]
-    bad = inside & (d > 0) & (d > z[ok] - tol_m)
+    d, row, col = observed_depth_at(Q, depth_m, K)
+    bad = (d > 0) & (d > z - tol_m)
     if object_mask is None:
-        bad &= d > z[ok] + tol_m
+        bad &= d > z + tol_m
     else:  # at the seen depth: only the object's own pixels may be there
-        on_object = np.zeros(len(u), bool)
-        on_object[inside] = object_mask[v[inside], u[inside]]
-        bad &= (d > z[ok] + tol_m) | ~on_object
-    out[np.flatnonzero(ok)] = bad
-    return out
+        bad &= (d > z + tol_m) | ~object_mask[row, col]
+    return bad | (z <= 1e-3)
 
 
 def _reflect(P: np.ndarray, n: np.ndarray, p0: np.ndarray) -> np.ndarray:
