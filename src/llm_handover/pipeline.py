@@ -728,6 +728,9 @@ def summary_lines(result: PipelineResult) -> list[str]:
                  if hidden["sector_deg"] > 0 else "")
         lines.append(f"{hidden['name']}: not seen; placed from its layout{where} (a hypothesis, kept clear"
                      + (" and presented)" if hidden.get("presented", True) else "; not presented)"))
+    done = result.extras.get("completion")
+    if done:  # --complete-back: the mirrored back the grasps were made on, or why there was none
+        lines.append(f"unseen back: {done['reason'] if done['applied'] else 'not completed: ' + done['reason']}")
     lines += [
         f"grasp: on {getattr(result.selection, 'part', '?')}, candidate {getattr(result.selection, 'index', '?')} "
         f"of {len(result.candidates)} diverse ({result.n_generated} generated), width {g.width * 100:.1f} cm, "

@@ -144,6 +144,9 @@ def test_the_unseen_back_of_a_standing_bottle_is_completed_for_grasping():
     done = res.extras["completion"]
     assert done["applied"] and done["n_added"] > 0.1 * done["n_observed"]
     assert res.to_json()["grasp"]["completion"] == done
+    from llm_handover.pipeline import summary_lines
+
+    assert any(line.startswith("unseen back: mirrored about the plane") for line in summary_lines(res))
     cloud, _ = res.extras["completion_cloud_cam"]
     assert len(cloud) == done["n_observed"] + done["n_added"]
     # the added points lie behind the seen surface as the camera looks (farther along their view rays)
@@ -158,3 +161,5 @@ def test_the_unseen_back_of_a_standing_bottle_is_completed_for_grasping():
     assert not r2.extras["completion"]["applied"] and r2.extras["completion_cloud_cam"] is None
     off = run_pipeline(gen.scene, "hand me the bottle, I want to pour", "bottle", PipelineConfig(write_artifacts=False))
     assert off.extras["completion"] is None  # off by default
+    assert not any(line.startswith("unseen back") for line in summary_lines(off))
+    assert any(line.startswith("unseen back: not completed") for line in summary_lines(r2))
