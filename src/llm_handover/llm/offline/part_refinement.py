@@ -79,7 +79,7 @@ _AXIAL = {
     "tip": ((0.93, 1.0), (0.85, 1.0)),
     "grip": ((0.05, 0.35), (0.0, 0.55)),
     "long grip": ((0.05, 0.35), (0.0, 0.85)),  # a thin neck before a compact working end is the grip's
-    "connector": ((0.25, 0.8), (0.2, 0.9)),  # inside, between the grip end and the working end  # inside the object, between the grip and the working end
+    "connector": ((0.25, 0.8), (0.2, 0.9)),  # inside the object, between the grip end and the working end
     "working": ((0.8, 0.97), (0.7, 1.0)),  # a compact working end: head, bowl, brush head, cap, nozzle
     "blade": ((0.55, 0.85), (0.35, 1.0)),  # a long working part: blade(s), jaws
     "body+grip": ((0.55, 0.85), (0.35, 1.0)),
@@ -208,7 +208,7 @@ class Layout:
         flip = self.flip if flip is None else flip
         ws = set(words(label))
         total, weight = 0.0, 0.0
-        e = expected_axial(label, self.has_grip, whole, long_grip=self.grip_reaches(d))
+        e = expected_axial(label, self.has_grip, whole, long_grip=not whole and self.grip_reaches(d))
         if e is not None:
             total += self.axial_weight * min(1.0, 2.0 * _interval_distance(self._s(d, flip), e))
             weight += self.axial_weight
