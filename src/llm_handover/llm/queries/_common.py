@@ -9,6 +9,12 @@ from pydantic import BaseModel, ConfigDict, Field
 Vec3 = tuple[float, float, float]
 
 
+def _r(x: Any, decimals: int) -> float:
+    """Round for a prompt: fixed decimals and never ``-0.0`` (a sign that differs across machines' BLAS
+    would change the prompt text, its hash and every recorded transcript keyed on it)."""
+    return round(float(x), decimals) + 0.0
+
+
 class GeometryInfo(BaseModel):
     """3D geometry of a part or of the whole object, as given to the LLM (metres, world/camera frame).
 
@@ -29,14 +35,14 @@ class GeometryInfo(BaseModel):
     @classmethod
     def from_part(cls, part: Any, name: str | None = None, decimals: int = 4) -> GeometryInfo:
         """From a :class:`llm_handover.core.types.PartGeometry` (or anything with its attributes)."""
-        r = lambda a: tuple(round(float(x), decimals) for x in a)
+        r = lambda a: tuple(_r(x, decimals) for x in a)
         return cls(
             name=name or part.name,
             center=r(part.center),
             bounds_min=r(part.bounds_min),
             bounds_max=r(part.bounds_max),
             axis=r(part.axis),
-            length=round(float(part.length), decimals),
+            length=_r(part.length, decimals),
             n_points=int(part.n_points),
         )
 
