@@ -32,6 +32,14 @@ class ConfigError(InputError):
     """A configuration value or backend name is unknown or inconsistent."""
 
 
+class UnknownNameError(ConfigError):
+    """A backend (or other registered) name is not registered; ``known`` lists the names that are."""
+
+    def __init__(self, kind: str, name: Any, known: Any):
+        self.kind, self.name, self.known = kind, name, tuple(known)
+        super().__init__(f"unknown {kind} {name!r}; known: {', '.join(self.known)}")
+
+
 class BackendUnavailableError(HandoverError):
     """An optional backend cannot run here: an extra is not installed or weights are missing."""
 

@@ -62,8 +62,7 @@ def evaluate_parts(
     from llm_handover.perception.parts import PART_SEGMENTERS, make_part_segmenter, resolve_part_names
 
     for b in backends:
-        if b not in PART_SEGMENTERS:
-            raise ConfigError(f"unknown part backend {b!r}; available: {', '.join(PART_SEGMENTERS)}")
+        PART_SEGMENTERS.get(b)  # UnknownNameError listing the known names
     segs = {b: make_part_segmenter(b, **dict((backend_cfg or {}).get(b, {}))) for b in backends}
     post_steps = dict(post_steps or {})
     dirs = dataset_scene_dirs(data)

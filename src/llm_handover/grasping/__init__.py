@@ -15,7 +15,8 @@ import numpy as np
 
 from llm_handover.core.transforms import check_points
 from llm_handover.core.types import TablePlane
-from llm_handover.errors import ConfigError, InputError
+from llm_handover.core.registry import Registry
+from llm_handover.errors import InputError
 from llm_handover.grasping.antipodal import AntipodalConfig, check_cloud, sample_antipodal
 from llm_handover.grasping.gripper import GRASP_IN_HAND_Z, PANDA, PandaHand, hand_collides, hand_min_height
 from llm_handover.grasping.types import GraspSet
@@ -23,19 +24,21 @@ from llm_handover.grasping.types import GraspSet
 log = logging.getLogger(__name__)
 
 
+#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats)
+BACKENDS: Registry[Callable[..., Any]] = Registry("grasp backend")
+
+
+@BACKENDS.register("antipodal")
 def _antipodal(points, normals, table, scene_points, seed, frame, **cfg):
     return sample_antipodal(points, normals, table, scene_points, seed=seed, frame=frame,
                             config=AntipodalConfig.from_kwargs(**cfg))
 
 
+@BACKENDS.register("edgegrasp")
 def _edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
     from llm_handover.grasping.edgegrasp import sample_edgegrasp
 
     return sample_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
-
-
-#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats)
-BACKENDS: dict[str, Callable[..., Any]] = {"antipodal": _antipodal, "edgegrasp": _edgegrasp}
 
 
 def generate_grasps(
@@ -58,8 +61,7 @@ def generate_grasps(
     Returns a :class:`GraspSet` sorted by score; raises :class:`NoFeasibleGraspError` (with ``reason``)
     when no grasp survives, :class:`BackendUnavailableError` when an optional backend cannot run.
     """
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown grasp backend {backend!r}; available: {', '.join(BACKENDS)}")
+    generate = BACKENDS.get(backend)
     if table is not None and not isinstance(table, TablePlane):
         raise InputError(f"table must be a TablePlane or None, got {type(table).__name__}")
     if table is not None and table.frame != frame:
@@ -67,7 +69,7 @@ def generate_grasps(
     P, Nn = check_cloud(points_cam, normals_cam)
     S = None if scene_points_cam is None else check_points(scene_points_cam, "scene_points_cam")
     t0 = time.perf_counter()
-    grasps, stats = BACKENDS[backend](P, Nn, table, S, seed, frame, n_samples=n_samples, **cfg)
+    grasps, stats = generate(P, Nn, table, S, seed, frame, n_samples=n_samples, **cfg)
     stats = dict(stats, backend=backend, seed=seed, total_ms=round((time.perf_counter() - t0) * 1e3, 2))
     log.info("grasping[%s]: %d grasps in %.1f ms", backend, len(grasps), stats["total_ms"])
     return GraspSet(grasps=tuple(grasps), stats=stats, backend=backend)

@@ -34,6 +34,7 @@ from llm_handover.core.transforms import (
     matrix_from_axis_angle,
     rotation_between,
 )
+from llm_handover.core.registry import Registry
 from llm_handover.core.types import Grasp, HandoverPlan
 from llm_handover.errors import ConfigError, InputError
 
@@ -179,7 +180,10 @@ class HumanPartFacing:
 Constraint = Upright | SharpAway | HumanPartFacing
 
 #: Name -> constraint class, for configuration by name (``make_constraints("upright,sharp_away")``).
-CONSTRAINTS: dict[str, type] = {"upright": Upright, "sharp_away": SharpAway, "human_part_facing": HumanPartFacing}
+CONSTRAINTS: Registry[type] = Registry("handover constraint")
+CONSTRAINTS.register("upright", Upright)
+CONSTRAINTS.register("sharp_away", SharpAway)
+CONSTRAINTS.register("human_part_facing", HumanPartFacing)
 DEFAULT_CONSTRAINTS: tuple[Any, ...] = (Upright(), SharpAway(), HumanPartFacing())
 
 
@@ -194,10 +198,9 @@ def make_constraints(spec: str | Sequence[str] | None = "default", **params: Map
         names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     out = []
     for n in names:
-        if n not in CONSTRAINTS:
-            raise ConfigError(f"unknown handover constraint {n!r}; known: {', '.join(CONSTRAINTS)}")
+        cls = CONSTRAINTS.get(n)
         try:
-            out.append(CONSTRAINTS[n](**dict(params.get(n, {}))))
+            out.append(cls(**dict(params.get(n, {}))))
         except TypeError as e:
             raise ConfigError(f"bad settings for constraint {n!r}: {e}") from None
     return tuple(out)

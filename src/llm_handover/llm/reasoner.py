@@ -26,7 +26,8 @@ from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
 from pydantic import BaseModel
 
-from llm_handover.errors import BackendUnavailableError, ConfigError, LLMAnswerError
+from llm_handover.core.registry import Registry
+from llm_handover.errors import BackendUnavailableError, ConfigError, LLMAnswerError, UnknownNameError
 from llm_handover.llm.chat import (
     ChatMessage,
     ChatModel,
@@ -358,22 +359,38 @@ DEFAULT_REASONER = "offline"
 _LLM_OPTS = ("max_reprompts", "retries", "backoff_s", "timeout_s", "max_tokens", "temperature", "cache", "cache_dir", "structured", "seed")
 
 
-def make_reasoner(name: str | None = None, run_dir: str | os.PathLike | None = None, **opts: Any) -> Reasoner:
-    """Build a reasoner by name (``None`` → the embedded offline default). Unknown → :class:`ConfigError`."""
-    name = (name or DEFAULT_REASONER).strip()
-    llm_opts = {k: v for k, v in opts.items() if k in _LLM_OPTS}
-    chat_opts = {k: v for k, v in opts.items() if k in ("n_ctx", "n_threads", "strict")}
+#: reasoner family (the name before ":" / "+") -> factory(name, run_dir, opts) -> Reasoner
+REASONERS: Registry[Callable[..., Reasoner]] = Registry("reasoner")
+
+
+@REASONERS.register("offline")
+def _offline(name: str, run_dir: Any, opts: dict[str, Any]) -> Reasoner:
     if name == "offline":
         return OfflineReasoner(run_dir=run_dir, **{k: v for k, v in opts.items() if k not in _LLM_OPTS})
-    if name.startswith("offline+"):
-        helper = name[len("offline+") :]
-        if not helper.startswith(("openai:", "llamacpp", "smollm2")):
-            raise ConfigError(f"unknown reasoner {name!r}; known names: {', '.join(REASONER_NAMES)}")
-        return OfflineReasoner(run_dir=run_dir, chat_model=make_chat_model(helper, **chat_opts), **opts)
-    head = name.split(":", 1)[0]
-    if head in ("openai", "llamacpp", "smollm2", "replay"):
-        if head == "replay":
-            llm_opts.setdefault("cache", False)
-            llm_opts.setdefault("retries", 0)
-        return LLMReasoner(make_chat_model(name, **chat_opts), run_dir=run_dir, **llm_opts)
-    raise ConfigError(f"unknown reasoner {name!r}; known names: {', '.join(REASONER_NAMES)}")
+    if not name.startswith("offline+") or not name[len("offline+"):].startswith(("openai:", "llamacpp", "smollm2")):
+        raise UnknownNameError("reasoner", name, REASONER_NAMES)
+    chat_opts = {k: v for k, v in opts.items() if k in ("n_ctx", "n_threads", "strict")}
+    return OfflineReasoner(run_dir=run_dir, chat_model=make_chat_model(name[len("offline+"):], **chat_opts), **opts)
+
+
+def _chat_reasoner(name: str, run_dir: Any, opts: dict[str, Any]) -> Reasoner:
+    llm_opts = {k: v for k, v in opts.items() if k in _LLM_OPTS}
+    chat_opts = {k: v for k, v in opts.items() if k in ("n_ctx", "n_threads", "strict")}
+    if name.split(":", 1)[0] == "replay":
+        llm_opts.setdefault("cache", False)
+        llm_opts.setdefault("retries", 0)
+    return LLMReasoner(make_chat_model(name, **chat_opts), run_dir=run_dir, **llm_opts)
+
+
+for _family in ("openai", "llamacpp", "smollm2", "replay"):
+    REASONERS.register(_family, _chat_reasoner)
+
+
+def make_reasoner(name: str | None = None, run_dir: str | os.PathLike | None = None, **opts: Any) -> Reasoner:
+    """Build a reasoner by name (``None`` → the embedded offline default); an unknown name raises
+    :class:`UnknownNameError` listing :data:`REASONER_NAMES`."""
+    name = (name or DEFAULT_REASONER).strip()
+    family = name.split(":", 1)[0].split("+", 1)[0]
+    if family not in REASONERS:
+        raise UnknownNameError("reasoner", name, REASONER_NAMES)
+    return REASONERS.get(family)(name, run_dir, opts)

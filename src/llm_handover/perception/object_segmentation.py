@@ -21,6 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from llm_handover.core.geometry import backproject
+from llm_handover.core.registry import Registry
 from llm_handover.core.types import Mask, RGBDFrame, TablePlane
 from llm_handover.errors import ConfigError, EmptyMaskError, InputError, NoTableError, ObjectNotFoundError
 from llm_handover.perception.cloud import bbox_of, estimate_normals, voxel_downsample
@@ -540,26 +541,16 @@ def object_from_mask(frame: RGBDFrame, mask: Mask | np.ndarray, backend: str = "
 
 
 # ------------------------------------------------------------------------------------------------ factory
-def _langsam(**cfg: Any):
-    from llm_handover.perception.langsam import LangSamSegmenter
-
-    return LangSamSegmenter(**cfg)
-
-
-OBJECT_SEGMENTERS: dict[str, Callable[..., Any]] = {
-    "depth": DepthSegmenter,
-    "gt": GtObjectSegmenter,
-    "langsam": _langsam,
-}
+#: object segmenter name -> class / factory(**cfg); optional ones are imported when chosen
+OBJECT_SEGMENTERS: Registry[Callable[..., Any]] = Registry("object segmenter")
+OBJECT_SEGMENTERS.register("depth", DepthSegmenter)
+OBJECT_SEGMENTERS.register("gt", GtObjectSegmenter)
+OBJECT_SEGMENTERS.register("langsam", "llm_handover.perception.langsam:LangSamSegmenter")
 
 
 def make_object_segmenter(name: str = "depth", **cfg: Any) -> ObjectSegmenter:
     """Build an object segmenter by name; :class:`ConfigError` lists the names on a miss."""
-    try:
-        factory = OBJECT_SEGMENTERS[name]
-    except KeyError:
-        raise ConfigError(f"unknown object segmenter {name!r}; available: {', '.join(OBJECT_SEGMENTERS)}") from None
-    return factory(**cfg)
+    return OBJECT_SEGMENTERS.get(name)(**cfg)
 
 
 def segment_object(

@@ -27,6 +27,7 @@ from scipy import ndimage
 
 from llm_handover.core.catalog import CLASS_PARTS
 from llm_handover.core.geometry import geometry_in_frame
+from llm_handover.core.registry import Registry
 from llm_handover.core.types import Mask, PartGeometry, PartMask, RGBDFrame
 from llm_handover.errors import ConfigError, EmptyMaskError, InputError
 from llm_handover.perception.object_segmentation import ObjectSegmentation
@@ -165,33 +166,17 @@ class GtDegradedPartSegmenter:
 
 
 # ------------------------------------------------------------------------------------------------ factory
-def _geometric(**cfg: Any):
-    from llm_handover.perception.geometric_parts import GeometricPartSegmenter
-
-    return GeometricPartSegmenter(**cfg)
-
-
-def _vlpart(**cfg: Any):
-    from llm_handover.perception.vlpart import VLPartSegmenter
-
-    return VLPartSegmenter(**cfg)
-
-
-PART_SEGMENTERS: dict[str, Callable[..., Any]] = {
-    "geometric": _geometric,
-    "gt": GtPartSegmenter,
-    "gt-degraded": GtDegradedPartSegmenter,
-    "vlpart": _vlpart,
-}
+#: part segmenter name -> class / factory(**cfg); optional ones are imported when chosen
+PART_SEGMENTERS: Registry[Callable[..., Any]] = Registry("part segmenter")
+PART_SEGMENTERS.register("geometric", "llm_handover.perception.geometric_parts:GeometricPartSegmenter")
+PART_SEGMENTERS.register("gt", GtPartSegmenter)
+PART_SEGMENTERS.register("gt-degraded", GtDegradedPartSegmenter)
+PART_SEGMENTERS.register("vlpart", "llm_handover.perception.vlpart:VLPartSegmenter")
 
 
 def make_part_segmenter(name: str = "geometric", **cfg: Any) -> PartSegmenter:
     """Build a stage-(a) part segmenter by name; :class:`ConfigError` lists the names on a miss."""
-    try:
-        factory = PART_SEGMENTERS[name]
-    except KeyError:
-        raise ConfigError(f"unknown part segmenter {name!r}; available: {', '.join(PART_SEGMENTERS)}") from None
-    return factory(**cfg)
+    return PART_SEGMENTERS.get(name)(**cfg)
 
 
 def resolve_part_names(object_name: str | None, part_names: Sequence[str] | None) -> list[str]:

@@ -16,17 +16,100 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from llm_handover.core.registry import Registry
 from llm_handover.core.types import Grasp, PartGeometry
-from llm_handover.errors import ConfigError, InputError, NoFeasibleGraspError
+from llm_handover.errors import InputError, NoFeasibleGraspError
 from llm_handover.selection.features import CandidateFeatures, candidate_features
 
 log = logging.getLogger(__name__)
 
-SELECTORS = ("llm", "llm-nG", "llm-nH", "heuristic", "planner", "random")
+@dataclass(frozen=True)
+class SelectorInputs:
+    """What a selector sees: the candidates, their features, the perceived parts and the task."""
+
+    candidates: Sequence[Grasp]
+    features: Sequence[CandidateFeatures]
+    parts: Mapping[str, PartGeometry]
+    part_points: Mapping[str, np.ndarray] | None
+    object_geometry: PartGeometry
+    human_part: str | None  # as named by task reasoning
+    known_human: str | None  # the human part when it has geometry, else None
+    reasoner: Any
+    seed: int
+    object_name: str
+    task: str
+    robot_part: str | None
+    hand_clearances: Sequence[float] | None
+    hold_probabilities: Sequence[float] | None
+
+
+#: selector(inputs) -> (index, reason, llm calls, details); registered by name
+SelectorFn = Callable[[SelectorInputs], "tuple[int, str, int, dict[str, Any]]"]
+SELECTORS: Registry[SelectorFn] = Registry("grasp selector")
+
+
+@SELECTORS.register("planner")
+def _planner(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+    i = int(np.argmax([g.score for g in x.candidates]))
+    return i, f"highest generator score {x.candidates[i].score:.3f}", 0, {}
+
+
+@SELECTORS.register("random")
+def _random(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+    i = int(np.random.default_rng(x.seed).integers(len(x.candidates)))
+    return i, f"uniform random choice (seed {x.seed})", 0, {}
+
+
+@SELECTORS.register("heuristic")
+def _heuristic(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+    cands, known_human = x.candidates, x.known_human
+    if known_human is None:
+        return int(np.argmax([g.score for g in cands])), "no human part known: highest generator score", 0, {}
+    hc = (x.parts[known_human].center if known_human in x.parts
+          else np.asarray(x.part_points[known_human], float).mean(0))
+    d = np.array([np.linalg.norm(g.center - hc) for g in cands])
+    s = np.array([g.score for g in cands])
+    i = int(np.lexsort((-s, -np.round(d, 3)))[0])
+    return i, f"farthest from the {known_human} centre ({d[i]:.3f} m)", 0, {}
+
+
+def _llm_selector(variant: str) -> SelectorFn:
+    """The paper's selector (``llm``) and its ablations (``llm-nG``: centres only, ``llm-nH``: no human part)."""
+
+    def select(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+        reasoner = x.reasoner
+        if reasoner is None:
+            from llm_handover.llm import make_reasoner
+
+            reasoner = make_reasoner(None)
+        cands = x.candidates
+        detail = "centers" if variant == "llm-nG" else "full"
+        # a human part named but not perceived is still named: the reasoner knows the person's part is
+        # unseen (small, hidden or merged into a neighbour) rather than unknown
+        hp = None if variant == "llm-nH" else (x.known_human or x.human_part)
+        if x.hand_clearances is not None and len(x.hand_clearances) != len(cands):
+            raise InputError(f"hand_clearances has {len(x.hand_clearances)} values for {len(cands)} candidates")
+        if x.hold_probabilities is not None and len(x.hold_probabilities) != len(cands):
+            raise InputError(f"hold_probabilities has {len(x.hold_probabilities)} values for {len(cands)} candidates")
+        q = build_query(x.features, x.parts, x.object_geometry, hp, x.object_name, x.task,
+                        robot_part=None if variant == "llm-nH" else x.robot_part, detail=detail,
+                        hand_clearances=x.hand_clearances if x.known_human else None,
+                        hold_probabilities=x.hold_probabilities)
+        before = int(getattr(reasoner, "n_calls", 0))
+        ans = reasoner.ask(q)
+        calls = int(getattr(reasoner, "n_calls", 0)) - before
+        details = {"backend": getattr(ans, "backend", ""), "prompt_hash": getattr(ans, "prompt_hash", "")}
+        return int(ans.value.index), ans.value.reasoning, calls, details
+
+    return select
+
+
+for _variant in ("llm", "llm-nG", "llm-nH"):
+    SELECTORS.register(_variant, _llm_selector(_variant))
 
 
 @dataclass(frozen=True)
@@ -120,8 +203,7 @@ def select_grasp(
     hold (:func:`llm_handover.grasping.hold.hold_probabilities`), shown to the ``llm`` selector.
     ``reasoner``: for the ``llm*`` selectors (default: the embedded offline reasoner).
     """
-    if selector not in SELECTORS:
-        raise ConfigError(f"unknown grasp selector {selector!r}; available: {', '.join(SELECTORS)}")
+    select = SELECTORS.get(selector)
     cands = list(candidates)
     if not cands:
         raise NoFeasibleGraspError("no grasp candidates to select from", reason="no_candidates")
@@ -132,47 +214,9 @@ def select_grasp(
     known_human = human_part if human_part and (human_part in (part_points or {}) or human_part in parts) else None
     if human_part and not known_human:
         log.warning("human part %r has no geometry among %s; selecting without it", human_part, sorted(parts))
-    calls = 0
-    details: dict[str, Any] = {}
-    if selector == "planner":
-        i = int(np.argmax([g.score for g in cands]))
-        reason = f"highest generator score {cands[i].score:.3f}"
-    elif selector == "random":
-        i = int(np.random.default_rng(seed).integers(len(cands)))
-        reason = f"uniform random choice (seed {seed})"
-    elif selector == "heuristic":
-        if known_human is None:
-            i = int(np.argmax([g.score for g in cands]))
-            reason = "no human part known: highest generator score"
-        else:
-            hc = (parts[known_human].center if known_human in parts
-                  else np.asarray(part_points[known_human], float).mean(0))
-            d = np.array([np.linalg.norm(g.center - hc) for g in cands])
-            s = np.array([g.score for g in cands])
-            i = int(np.lexsort((-s, -np.round(d, 3)))[0])
-            reason = f"farthest from the {known_human} centre ({d[i]:.3f} m)"
-    else:
-        if reasoner is None:
-            from llm_handover.llm import make_reasoner
-
-            reasoner = make_reasoner(None)
-        detail = "centers" if selector == "llm-nG" else "full"
-        # a human part named but not perceived is still named: the reasoner knows the person's part is
-        # unseen (small, hidden or merged into a neighbour) rather than unknown
-        hp = None if selector == "llm-nH" else (known_human or human_part)
-        if hand_clearances is not None and len(hand_clearances) != len(cands):
-            raise InputError(f"hand_clearances has {len(hand_clearances)} values for {len(cands)} candidates")
-        if hold_probabilities is not None and len(hold_probabilities) != len(cands):
-            raise InputError(f"hold_probabilities has {len(hold_probabilities)} values for {len(cands)} candidates")
-        q = build_query(feats, parts, object_geometry, hp, object_name, task,
-                        robot_part=None if selector == "llm-nH" else robot_part, detail=detail,
-                        hand_clearances=hand_clearances if known_human else None, hold_probabilities=hold_probabilities)
-        before = int(getattr(reasoner, "n_calls", 0))
-        ans = reasoner.ask(q)
-        calls = int(getattr(reasoner, "n_calls", 0)) - before
-        i = int(ans.value.index)
-        reason = ans.value.reasoning
-        details = {"backend": getattr(ans, "backend", ""), "prompt_hash": getattr(ans, "prompt_hash", "")}
+    i, reason, calls, details = select(SelectorInputs(
+        cands, feats, parts, part_points, object_geometry, human_part, known_human, reasoner, seed, object_name,
+        task, robot_part, hand_clearances, hold_probabilities))
     f = feats[i]
     details.setdefault("distances", {k: round(v, 4) for k, v in f.distances.items()})
     return Selection(grasp=cands[i], index=i, part=f.nearest_part, selector=selector, reason=reason,
