@@ -68,7 +68,7 @@ def main() -> int:
             for on in (False, True):
                 r = run_pipeline(scene, task_text(pairs[cls]), cls,
                                  PipelineConfig(two_armed_fork=on, write_artifacts=False))
-                out.append(handles_scores(r.extras["part_points_cam"], gt["points_world"], names, c2w))
+                out.append(handles_scores(r.part_points_cam, gt["points_world"], names, c2w))
             rows[cls].append((f"{data.name}/{d.name}", out[0], out[1]))
             print(f"{data.name}/{d.name}: recall {out[0][0]:.3f} -> {out[1][0]:.3f}, "
                   f"others as handles {out[0][1]:.1%} -> {out[1][1]:.1%}", flush=True)

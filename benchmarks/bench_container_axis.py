@@ -4,7 +4,7 @@ axis the pipeline plans the handover with and the true one, over every mug scene
     python3 benchmarks/bench_container_axis.py --data DATASET [--data DATASET2 ...] [--limit-deg 45]
 
 Runs the whole pipeline (offline default, task "drink") on each ``mug_*`` scene folder and compares its
-``extras["up_axis_world"]`` with the true up axis (``meta.json``'s ``object2world`` applied to the class's
+``PipelineResult.up_axis_world`` with the true up axis (``meta.json``'s ``object2world`` applied to the class's
 up axis). Prints one line per view (error, sign cue) and the summary: median error, and the views more
 than ``--limit-deg`` off (an upside-down mug is ~180 deg off).
 """
@@ -39,14 +39,14 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{data.name:14s} {d.name:10s} pipeline failed: {type(e).__name__}: {e}")
                 missing += 1
                 continue
-            up = r.extras.get("up_axis_world")
+            up = r.up_axis_world
             if up is None:
                 print(f"{data.name:14s} {d.name:10s} no up axis")
                 missing += 1
                 continue
             o2w = np.asarray(json.loads((d / "meta.json").read_text())["object2world"], float)
             err = angle_between_deg(np.asarray(up, float), o2w[:3, :3] @ up_axis_object("mug"))
-            cue = (r.extras.get("container_axis") or {}).get("sign_cue", "")
+            cue = r.container_axis.sign_cue if r.container_axis is not None else ""
             errors.append(err)
             print(f"{data.name:14s} {d.name:10s} {err:6.1f} deg  {cue}", flush=True)
     if errors:

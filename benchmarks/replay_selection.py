@@ -56,17 +56,17 @@ def collect(data: Path, out: Path, per_task: int = 5, seed: int = 0) -> int:
                              "cause": upstream if res is None else res.failure_cause,
                              "reselect": motion_failure(o), "held_s": None if res is None else float(res.held_s),
                              "detail": (detail if res is None else res.message)[:200]})
-        ob = result.extras["objseg"]
+        ob = result.object_segmentation
         current["trial"] = {
-            "candidates": list(result.candidates), "part_points_cam": result.extras.get("part_points_cam") or {},
-            "points_cam": np.asarray(ob.points_cam), "human_part": result.extras.get("human_part"),
+            "candidates": list(result.candidates), "part_points_cam": dict(result.part_points_cam),
+            "points_cam": np.asarray(ob.points_cam), "human_part": result.human_part,
             "robot_part": result.reasoning.robot_grasp_part, "task_text": result.task,
-            "object": result.object_name, "clearances": result.extras.get("hand_clearances"),
-            "holds": result.extras.get("hold_probabilities"), "selector": result.selection.selector,
-            "seed": result.extras["config"].seed, "chosen": int(sel0.index), "outcomes": outcomes,
+            "object": result.object_name, "clearances": result.hand_clearances,
+            "holds": result.hold_probabilities, "selector": result.selection.selector,
+            "seed": result.config.seed, "chosen": int(sel0.index), "outcomes": outcomes,
             "hold_features": hold_features(result.candidates, ob.points_cam, getattr(ob, "normals_cam", None), ob.table),
         }
-        done = result.extras.get("completion_cloud_cam")
+        done = result.completion_cloud_cam
         if done is not None:  # the same features on the cloud the grasps were generated on
             current["trial"]["hold_features_completed"] = hold_features(result.candidates, done[0], done[1], ob.table)
         # the evaluation's own choice, on the outcomes just recorded (nothing runs twice)

@@ -52,17 +52,17 @@ def collect(data: Path, per_task: int, out: Path, seed: int = 0) -> int:
             except HandoverError as e:
                 print(f"{case.scene_id}: {type(e).__name__}: {e}", file=sys.stderr)
                 continue
-            ob = r.extras["objseg"]
+            ob = r.object_segmentation
             F = hold_features(r.candidates, ob.points_cam, getattr(ob, "normals_cam", None), ob.table)
             sim_obj = as_sim_object(data / case.scene_id)
             gt_humans, gt_robots = H.gt_parts(pair)
             judged, extra = H._region_kwargs(sim_obj, pair.object, gt_humans[0])
             cam2world = np.asarray(scene.frame.cam2world)
             centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
-            human = r.extras.get("human_part", r.reasoning.human_grasp_part)
+            human = r.human_part or r.reasoning.human_grasp_part
             if not any(h in centers for h in human.split("+")):
                 centers[human] = np.asarray(r.geometries["object"].center)
-            up = r.extras.get("up_axis_world")
+            up = r.up_axis_world
             for i, g in enumerate(r.candidates):
                 gw = g.transformed(cam2world, "world")
                 ch = H._plan_for(gw, None, centers, human, r.reasoning.robot_grasp_part, pair.object, True, cfg, kin,

@@ -117,9 +117,7 @@ def test_the_pipeline_allows_a_shorter_patch_only_when_nothing_reaches_the_rule(
     """A head barely longer than a pad: with the default 4 mm contact patch the pads stay well under 2 cm
     from the handle; the pipeline's second pass with a 3 mm patch slides them further. A longer head,
     whose candidate reaches the rule, is left to the default refinement."""
-    from types import SimpleNamespace
-
-    from llm_handover.pipeline import PipelineConfig, _refine_clearance
+    from llm_handover.grasping.refine import RefineConfig, refine_for_clearance
     from llm_handover.simulation.config import SimulationConfig
 
     HANDOVER_CLEARANCE_M = SimulationConfig.clearance_min_m  # the success rule's 2 cm
@@ -133,8 +131,9 @@ def test_the_pipeline_allows_a_shorter_patch_only_when_nothing_reaches_the_rule(
 
     def run(head_end: float, relaxed: float):
         head = _bar(0.0005, head_end, 0.006, 0.0, 0.012)
-        objseg = SimpleNamespace(points_cam=np.vstack([handle, head]), table=table)
-        return _refine_clearance([g], objseg, handle, PipelineConfig(relaxed_overlap_m=relaxed))
+        r = refine_for_clearance([g], np.vstack([handle, head]), handle, RefineConfig(), relaxed_overlap_m=relaxed,
+                                 success_clearance_m=HANDOVER_CLEARANCE_M, table=table)
+        return r.candidates, [m.to_dict() for m in r.moves], r.clearances_m
 
     _, moved, strict = run(0.0225, 0.0)
     assert strict[0] < HANDOVER_CLEARANCE_M - 0.003 and "relaxed_overlap_m" not in moved[0]

@@ -51,7 +51,7 @@ def test_run_on_generated_scene(hammer_scene_dir, tmp_path):
     assert set(doc["timings_ms"]) >= {"object_segmentation", "task_reasoning", "grasp_generation", "total"}
     # clearance refinement: every listed move gained clearance, and the selector saw each candidate's
     # measured hand clearance (the chosen one keeps the 2 cm rule when any candidate does)
-    clear = res.extras["hand_clearances"]
+    clear = res.hand_clearances
     assert clear is not None and len(clear) == len(res.candidates)
     for m in doc["grasp"]["clearance_refinement"]:
         assert m["clearance_m"] > m["clearance_before_m"] and 0 <= m["index"] < len(res.candidates)
@@ -94,7 +94,7 @@ def test_real_standing_mugs_are_planned_upright(real_rgbd, capture):
 
     scene = load_scene(real_rgbd / capture)
     res = run_pipeline(scene, "hand me the mug, I want to drink", None, PipelineConfig())
-    up = res.extras["up_axis_world"]
+    up = res.up_axis_world
     assert up is not None and angle_between_deg(np.asarray(up), [0.0, 0.0, 1.0]) < 10.0
     assert res.to_json()["container_axis"]["sign_cue"].startswith("inner wall")
 
@@ -110,10 +110,10 @@ def test_hidden_mug_handle_is_kept_clear_and_presented():
     gen = make_scene("mug", instance=0, pose=0, seed=0)
     assert gen.meta["part_visibility"]["handle"] == 0
     res = run_pipeline(gen.scene, "hand me the mug, I want to drink", "mug", PipelineConfig(write_artifacts=False))
-    hidden = res.extras["hidden_part"]
-    assert hidden is not None and hidden["name"] == "handle"
+    hidden = res.hidden_part
+    assert hidden is not None and hidden.name == "handle"
     assert any(s.step == "hidden" and s.part == "handle" for s in res.part_report)
-    assert res.to_json()["hidden_part"] == hidden
+    assert res.to_json()["hidden_part"] == hidden.to_dict()
     assert not any(p.name == "handle" for p in res.parts)  # a hypothesis, not a segmented mask
     from llm_handover.pipeline import summary_lines
 
@@ -141,25 +141,25 @@ def test_the_unseen_back_of_a_standing_bottle_is_completed_for_grasping():
     gen = make_scene("bottle", instance=0, pose=0, seed=0)
     on = PipelineConfig(write_artifacts=False, complete_back=True)
     res = run_pipeline(gen.scene, "hand me the bottle, I want to pour", "bottle", on)
-    done = res.extras["completion"]
+    done = res.completion.to_dict()
     assert done["applied"] and done["n_added"] > 0.1 * done["n_observed"]
     assert res.to_json()["grasp"]["completion"] == done
     from llm_handover.pipeline import summary_lines
 
     assert any(line.startswith("unseen back: mirrored about the plane") for line in summary_lines(res))
-    cloud, _ = res.extras["completion_cloud_cam"]
+    cloud, _ = res.completion_cloud_cam
     assert len(cloud) == done["n_observed"] + done["n_added"]
     # the added points lie behind the seen surface as the camera looks (farther along their view rays)
     from scipy.spatial import cKDTree
 
-    seen = res.extras["objseg"].points_cam
+    seen = res.object_segmentation.points_cam
     back = cloud[done["n_observed"]:]
     assert np.median(np.linalg.norm(back, axis=1)) > np.median(np.linalg.norm(seen, axis=1))
     assert np.median(cKDTree(seen).query(back)[0]) > 0.005
     knife = make_scene("knife", instance=0, pose=0, seed=0)
     r2 = run_pipeline(knife.scene, "hand me the knife, I want to cut", "knife", on)
-    assert not r2.extras["completion"]["applied"] and r2.extras["completion_cloud_cam"] is None
+    assert not r2.completion.applied and r2.completion_cloud_cam is None
     off = run_pipeline(gen.scene, "hand me the bottle, I want to pour", "bottle", PipelineConfig(write_artifacts=False))
-    assert off.extras["completion"] is None  # off by default
+    assert off.completion is None  # off by default
     assert not any(line.startswith("unseen back") for line in summary_lines(off))
     assert any(line.startswith("unseen back: not completed") for line in summary_lines(r2))

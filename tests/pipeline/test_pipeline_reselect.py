@@ -43,7 +43,7 @@ def test_next_selection_is_the_selectors_ranking_without_the_tried(hammer_run):
     assert 2 <= len(tried) < len(res.candidates)
     from llm_handover.selection.features import candidate_features
 
-    feats = candidate_features(list(res.candidates), {}, res.extras["part_points_cam"])
+    feats = candidate_features(list(res.candidates), {}, res.part_points_cam)
     left = [i for i in range(len(res.candidates)) if i not in tried]
     assert any(feats[i].nearest_part == "handle" for i in left)
 
@@ -53,7 +53,7 @@ def test_with_selection_replans_the_handover_for_the_new_grasp(hammer_run):
     nxt = next_selection(res, [res.selection.index])
     out = with_selection(res, nxt)
     assert out.grasp is res.candidates[nxt.index] and out.selection.index == nxt.index
-    cam2world = np.asarray(res.extras["cam2world"])
+    cam2world = np.asarray(res.cam2world)
     grasp_world = out.grasp.transformed(cam2world, "world")
     assert np.allclose(np.asarray(out.handover.grasp.pose), np.asarray(grasp_world.pose))
     # the object rides rigidly in the hand: the handover pose moves the new grasp, not the old one
@@ -63,33 +63,33 @@ def test_with_selection_replans_the_handover_for_the_new_grasp(hammer_run):
 
 
 def test_simulate_result_reselects_after_a_motion_failure(hammer_run, monkeypatch):
-    import llm_handover.simulation as sim
+    import llm_handover.pipeline.execute as X
+    from llm_handover.simulation import SimulationResult
 
     gen, res, run_dir = hammer_run
     first = res.selection.index
     executed = []
+    collides = "the approach to the grasp collides: panda_hand penetrates the table"
 
-    def fake_run_and_record(result, scene, out_dir):
+    def fake_simulate_once(result, scene, out_dir, config=None):
         executed.append(result.selection.index)
         if result.selection.index == first:
-            return {"simulation": {"success": False, "failure_cause": "motion_failure",
-                                   "message": "the approach to the grasp collides: panda_hand penetrates the table"}}
-        return {"simulation": {"success": True, "failure_cause": None, "message": ""}}
+            return SimulationResult(False, "motion_failure", 0.0, float("nan"), float("nan"), message=collides), {}
+        return SimulationResult(True, None, 2.0, 0.05, 10.0), {}
 
-    monkeypatch.setattr(sim, "run_and_record", fake_run_and_record)
+    monkeypatch.setattr(X, "simulate_once", fake_simulate_once)
     out = simulate_result(res, gen.scene, run_dir)
     assert executed[0] == first and len(executed) == 2 and executed[1] != first
-    assert out.selection.index == executed[1] and out.simulation["success"]
-    assert out.simulation["reselections"] == [
-        {"index": first, "motion_failure": "the approach to the grasp collides: panda_hand penetrates the table"}]
+    assert out.selection.index == executed[1] and out.simulation.result.success
+    assert out.to_json()["simulation"]["reselections"] == [{"index": first, "motion_failure": collides}]
     doc = json.loads((run_dir / "result.json").read_text())
     assert doc["grasp"]["index"] == executed[1] and doc["simulation"]["reselections"][0]["index"] == first
 
     # a budget of none: the failure stands
     executed.clear()
     out0 = simulate_result(res, gen.scene, None, max_reselections=0)
-    assert executed == [first] and out0.simulation["failure_cause"] == "motion_failure"
-    assert out0.simulation["reselections"] == []
+    assert executed == [first] and out0.simulation.result.failure_cause == "motion_failure"
+    assert out0.simulation.reselections == ()
 
 
 def test_execute_with_reselection_without_replanning_keeps_the_plan(hammer_run):

@@ -14,14 +14,18 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
+    p.add_argument("--config", type=Path, default=None,
+                   help="TOML / YAML / JSON file of config overrides, or a run folder's config.json (reruns it); "
+                        "the flags below override it (docs/architecture.md)")
     p.add_argument("--reasoner", help="reasoner backend (default: the embedded offline reasoner)")
-    p.add_argument("--segmenter", default="depth", help="object segmentation backend: depth | gt | langsam")
-    p.add_argument("--parts-backend", default="geometric", help="part segmentation: geometric | gt | gt-degraded | vlpart")
+    p.add_argument("--segmenter", default=None, help="object segmentation backend: depth (default) | gt | langsam")
+    p.add_argument("--parts-backend", default=None,
+                   help="part segmentation: geometric (default) | gt | gt-degraded | vlpart")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
-    p.add_argument("--grasp-backend", default="antipodal", help="antipodal | edgegrasp")
-    p.add_argument("--selector", default="llm", help="llm | llm-nG | llm-nH | heuristic | planner | random")
-    p.add_argument("--k", type=int, default=10, help="diverse candidates given to the selector")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--grasp-backend", default=None, help="antipodal (default) | edgegrasp")
+    p.add_argument("--selector", default=None, help="llm (default) | llm-nG | llm-nH | heuristic | planner | random")
+    p.add_argument("--k", type=int, default=None, help="diverse candidates given to the selector (default 10)")
+    p.add_argument("--seed", type=int, default=None, help="default 0")
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
     p.add_argument("--complete-back", action="store_true",
@@ -41,14 +45,21 @@ def register(sub) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
-    from llm_handover.pipeline import PipelineConfig
+    """The run's config: ``--config`` (else the defaults) with the flags given on the command line over it."""
+    from llm_handover.pipeline import PipelineConfig, load_config
 
-    return PipelineConfig(
-        reasoner=args.reasoner, segmenter=args.segmenter, parts_backend=args.parts_backend,
-        part_reasoning=not args.no_part_reasoning, grasp_backend=args.grasp_backend, selector=args.selector,
-        k_diverse=args.k, seed=args.seed, constraints=not args.no_constraints,
-        complete_back=bool(getattr(args, "complete_back", False)),
-    )
+    path = getattr(args, "config", None)
+    base = load_config(path) if path is not None else PipelineConfig()
+    flags = {"reasoner": args.reasoner, "segmenter": args.segmenter, "parts_backend": args.parts_backend,
+             "grasp_backend": args.grasp_backend, "selector": args.selector, "k_diverse": args.k, "seed": args.seed}
+    over: dict = {k: v for k, v in flags.items() if v is not None}
+    if args.no_part_reasoning:
+        over["part_reasoning"] = False
+    if args.no_constraints:
+        over["constraints"] = False
+    if getattr(args, "complete_back", False):
+        over["complete_back"] = True
+    return base.with_overrides(over) if over else base
 
 
 def default_run_dir() -> Path:

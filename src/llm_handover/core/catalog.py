@@ -59,3 +59,13 @@ def parts_of(object_name: str) -> tuple[str, ...]:
         return CLASS_PARTS[object_name]
     except KeyError:
         raise KeyError(f"unknown class {object_name!r}; known classes: {', '.join(CLASSES)}") from None
+
+
+def resolve_part(name: str, available) -> str:
+    """Map a reasoned part name onto the labels present (a merged label "shaft+tip" contains "tip")."""
+    if name in available:
+        return name
+    for label in available:
+        if name in label.split("+"):
+            return label
+    return name

@@ -90,6 +90,24 @@ class GeneratedScene:
     def cam2world(self) -> np.ndarray:
         return np.asarray(self.scene.frame.cam2world)
 
+    def sim_object(self):
+        """The object as the simulation builds it (:class:`llm_handover.simulation.SimObject`): its part
+        meshes, pose, centre of mass and upright axis (a generated scene's canonical pose is upright)."""
+        from llm_handover.simulation import SimObject
+
+        meta, frame = self.meta, self.scene.frame
+        try:
+            com = np.asarray(self.model.center_of_mass(), float)
+        except Exception:  # pragma: no cover - fall back to the hulls' centroid
+            com = None
+        return SimObject(
+            part_meshes=dict(self.part_meshes), object2world=np.asarray(self.object2world, float),
+            object_class=meta.get("object"),
+            cam2world=None if frame.cam2world is None else np.asarray(frame.cam2world),
+            intrinsics=frame.intrinsics, scene_id=str(meta.get("id") or self.scene.name), com_object=com,
+            up_object=np.array([0.0, 0.0, 1.0]),
+        )
+
 
 # ------------------------------------------------------------------------------------------------ seeds
 def _key(text: str) -> int:

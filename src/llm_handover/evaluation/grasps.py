@@ -276,11 +276,10 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
             why = f"no_feasible_grasp: {e.reason}"
         return [Outcome(**base, method=m, success=False, reason=f"pipeline failed: {why}") for m in methods]
     t_total = (time.perf_counter() - t0) * 1e3
-    pp = dict(res.extras.get("part_points_cam", {}))
-    pred_h = str(res.extras.get("human_part", ""))
+    pp = dict(res.part_points_cam)
+    pred_h = res.human_part
     parts = {n: geometry_from_points(p, n) for n, p in pp.items() if len(p) >= 3}
-    objseg = res.extras.get("objseg")
-    obj_geom = geometry_from_points(objseg.points_cam, "object") if objseg is not None else None
+    obj_geom = geometry_from_points(res.object_segmentation.points_cam, "object")
     gt_points = split_human_region(pair.object, human_part, case.gt_points_cam, case.cam2object())
     out = []
     for m in methods:
@@ -291,7 +290,7 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
                                          reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
         ok, why = grasp_success(sel.grasp, gt_points, human_part)
         out.append(Outcome(**base, method=m, success=ok, reason=why, predicted_human_part=pred_h,
-                           grasp_part=sel.part, regenerations=int(res.extras.get("regenerations", 0)),
+                           grasp_part=sel.part, regenerations=res.regenerations,
                            timings_ms={"pipeline_total": round(t_total, 1),
                                        **{kk: round(float(v), 2) for kk, v in res.timings_ms.items()}}))
     return out

@@ -399,7 +399,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
         rec.detail = f"{type(e).__name__}: {e}"
         return rec
-    human = r.extras.get("human_part", r.reasoning.human_grasp_part)
+    human = r.human_part or r.reasoning.human_grasp_part
     rec.human_part, rec.robot_part = r.reasoning.human_grasp_part, r.reasoning.robot_grasp_part
     said = r.reasoning.human_grasp_part.split("+")
     matched = [h for h in gt_humans if h in said]
@@ -423,7 +423,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
     seen = any(h in centers for h in human.split("+"))
     # a part placed from its layout (a hypothesis) still counts as not segmented
-    human_missing = not seen or r.extras.get("hidden_part") is not None
+    human_missing = not seen or r.hidden_part is not None
     if not seen:
         obj_g = r.geometries.get("object")
         centers[human] = np.asarray(obj_g.center) if obj_g is not None else \
@@ -441,12 +441,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         if on_human:
             # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
             # segmentation put another part where the human part is
-            cause = on_true_human_part_cause(grasp_cam.center, r.extras.get("part_points_cam") or {}, human)
+            cause = on_true_human_part_cause(grasp_cam.center, r.part_points_cam, human)
             seen_as_human = cause == "human_part_blocked"
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
                                  + f" (perceived parts: {sorted(r.geometries)})")
-        up = r.extras.get("up_axis_world")  # the pipeline's perceived up axis (containers)
+        up = r.up_axis_world  # the pipeline's perceived up axis (containers)
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
                        constraints_on, cfg, kin, up_world=None if up is None else np.asarray(up, float))
         res = simulate_handover(

@@ -19,6 +19,9 @@ from llm_handover.core.registry import Registry
 from llm_handover.errors import InputError
 from llm_handover.grasping.antipodal import AntipodalConfig, check_cloud, sample_antipodal
 from llm_handover.grasping.gripper import GRASP_IN_HAND_Z, PANDA, PandaHand, hand_collides, hand_min_height
+from llm_handover.grasping.config import GraspingConfig
+from llm_handover.grasping.hold import hold_estimates
+from llm_handover.grasping.refine import ClearanceMove, ClearanceRefinement, RefineConfig, refine_for_clearance
 from llm_handover.grasping.types import GraspSet
 
 log = logging.getLogger(__name__)
@@ -100,8 +103,14 @@ def estimate_normals(points: np.ndarray, k: int = 16, viewpoint=(0.0, 0.0, 0.0))
 __all__ = [
     "AntipodalConfig",
     "BACKENDS",
+    "ClearanceMove",
+    "ClearanceRefinement",
     "GRASP_IN_HAND_Z",
     "GraspSet",
+    "GraspingConfig",
+    "RefineConfig",
+    "hold_estimates",
+    "refine_for_clearance",
     "PANDA",
     "PandaHand",
     "estimate_normals",

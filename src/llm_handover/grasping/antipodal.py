@@ -179,6 +179,22 @@ def _normalize(v: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------------ sampler
+class _Laps:
+    """Wall time per phase of one sampling run (``stats["stage_ms"]``)."""
+
+    def __init__(self) -> None:
+        self.t0 = self.t_last = time.perf_counter()
+        self.ms: dict[str, float] = {}
+
+    def __call__(self, name: str) -> None:
+        t = time.perf_counter()
+        self.ms[name] = round((t - self.t_last) * 1e3, 2)
+        self.t_last = t
+
+    def total_ms(self) -> float:
+        return (time.perf_counter() - self.t0) * 1e3
+
+
 def sample_antipodal(
     points: np.ndarray,
     normals: np.ndarray,
@@ -191,19 +207,16 @@ def sample_antipodal(
 ) -> tuple[list[Grasp], dict[str, Any]]:
     """Antipodal grasps on ``points`` (N, 3) with ``normals`` (N, 3), both in ``frame``.
 
+    Seeds by farthest-point sampling; per seed a set of hand orientations and depths (:func:`_seed_frames`);
+    per candidate the contacts inside the pads and a quality score (:func:`_contact_quality`); the best
+    candidates, stratified by seed, through the hidden-back, collision and table checks
+    (:func:`_feasible`); one grasp per seed and orientation (:func:`_one_per_frame`).
     Returns ``(grasps sorted by score, stats)``; raises :class:`NoFeasibleGraspError` when none survive.
     """
     cfg = config or AntipodalConfig()
-    t0 = time.perf_counter()
     st = _Stats()
     rng = np.random.default_rng(seed)
-    laps: dict[str, float] = {}
-    t_last = [t0]
-
-    def _lap(name: str) -> None:
-        t = time.perf_counter()
-        laps[name] = round((t - t_last[0]) * 1e3, 2)
-        t_last[0] = t
+    lap = _Laps()
 
     P, Nrm = _downsample_to(points, cfg.voxel_m, cfg.max_points, normals)
     if cfg.viewpoint is not None:
@@ -216,9 +229,47 @@ def sample_antipodal(
             reason="too_few_points",
         )
     tree = cKDTree(P)
-    _lap("prep")
+    lap("prep")
+    ps, R = _seed_frames(P, Nrm, tree, rng, seed, table, cfg, st)
+    lap("frames")
+    q = _contact_quality(P, Nrm, tree, ps, R, table, cfg, hand, st, lap)
+    lap("quality")
+    order = _check_order(q.score, cfg, st, lap.t0)
+    si, oi, di = np.unravel_index(order, q.score.shape)
+    Rc = R[si, oi]  # (M, 3, 3)
+    yshift = 0.5 * (q.ymin + q.ymax)[si, oi, di]
+    centers = ps[si] + np.matmul(Rc, np.stack([np.zeros_like(yshift), yshift, q.dep[si, oi, di]], 1)[..., None])[..., 0]
+    widths = q.width[si, oi, di]
+    lap("order")
+    ok = _feasible(P, points, scene_points, table, q, si, oi, di, Rc, centers, widths, cfg, hand, st)
+    lap("collision")
+    keep = np.flatnonzero(ok)
+    keep = keep[np.argsort(-q.score.ravel()[order[keep]], kind="stable")]
+    if len(keep) == 0:
+        st.time_ms = lap.total_ms()
+        reason = "table" if st.rejected.get("table", 0) > st.rejected["collision"] else "collision"
+        raise NoFeasibleGraspError(
+            f"every one of the {st.n_collision_checked} best contact pairs collides (hand vs object/scene: "
+            f"{st.rejected['collision']}, hand vs table: {st.rejected.get('table', 0)})",
+            reason=reason,
+        )
+    grasps: list[Grasp] = []
+    for j in _one_per_frame(keep, si, oi, q.score.ravel()[order], cfg.max_grasps):
+        T = np.eye(4)
+        T[:3, :3] = Rc[j]
+        T[:3, 3] = centers[j]
+        grasps.append(Grasp(pose=T, width=float(widths[j]), score=float(q.score.ravel()[order[j]]), frame=frame))
+    st.n_feasible = len(grasps)
+    st.time_ms = lap.total_ms()
+    st.stage_ms = lap.ms
+    log.debug("antipodal: %s", st.as_dict())
+    return grasps, st.as_dict()
 
-    # --- seeds: FPS from a random start (the seed varies the sample)
+
+def _seed_frames(P: np.ndarray, Nrm: np.ndarray, tree: cKDTree, rng: np.random.Generator, seed: int,
+                 table: TablePlane | None, cfg: AntipodalConfig, st: _Stats) -> tuple[np.ndarray, np.ndarray]:
+    """The seed points ``ps`` (S, 3) -- FPS from a random start (the seed varies the sample) -- and the hand
+    orientations to try at each, ``R`` (S, O, 3, 3) with columns x, y, z (approach)."""
     S = min(cfg.n_samples, len(P))
     seeds = farthest_point_indices(P, S, start=int(rng.integers(len(P))))
     st.n_seeds = S
@@ -247,9 +298,8 @@ def sample_antipodal(
     # a small random roll offset per seed so regeneration with a new seed explores new orientations
     roll0 = rng.uniform(-np.pi / 8, np.pi / 8, size=S) if seed else np.zeros(S)
 
-    # --- orientations (S, O, 3, 3): columns x, y, z. Approaches: -normal tilted about the local
-    # dominant direction; the camera's view ray (a single view sees both sides of the object across it);
-    # straight down onto the table.
+    # Approaches: -normal tilted about the local dominant direction; the camera's view ray (a single
+    # view sees both sides of the object across it); straight down onto the table.
     approaches = [_rodrigues(e, -n_seed, t) for t in np.radians(cfg.tilts_deg)]
     if cfg.axial_tilts_deg:  # leaning along the dominant direction: reaches the ends of long parts
         b = _normalize(np.cross(n_seed, e))
@@ -269,12 +319,26 @@ def sample_antipodal(
             y = _normalize(_rodrigues(a, y0, roll + roll0))
             x = np.cross(y, a)
             Rs.append(np.stack([x, y, a], axis=-1))
-    R = np.stack(Rs, axis=1)  # (S, O, 3, 3)
-    _lap("frames")
-    O = R.shape[1]
-    D = len(cfg.depths_m)
+    return ps, np.stack(Rs, axis=1)
 
-    # --- neighbourhoods for contacts
+
+@dataclass(frozen=True)
+class _Slab:
+    """Per (seed S, orientation O, depth D) candidate: the points inside the pads' slab (padded to Kx)."""
+
+    dep: np.ndarray  # (S, O, D) approach depth, table-limited
+    zl: np.ndarray  # (S, O, D, Kx) point z relative to the pads
+    yl: np.ndarray  # (S, O, D, Kx) point y (closing axis)
+    wide: np.ndarray  # (S, O, D, Kx) inside the grown pad footprint
+    slab: np.ndarray  # (S, O, D, Kx) inside the true pads
+    nloc: list[np.ndarray]  # normal . (x, y, z) per point (S, O, Kx), only with min_opposition_deg
+    nloc_y: np.ndarray  # (S, O, Kx) normal . closing axis
+
+
+def _slab(P: np.ndarray, Nrm: np.ndarray, tree: cKDTree, ps: np.ndarray, R: np.ndarray, table: TablePlane | None,
+          cfg: AntipodalConfig, hand: PandaHand) -> _Slab:
+    """The object points near each seed in each candidate's gripper frame, kept where the pads can reach."""
+    S, O, D = len(ps), R.shape[1], len(cfg.depths_m)
     K = min(cfg.neighbourhood, len(P))
     reach = 0.5 * hand.max_width + max(cfg.depths_m) + hand.pad_half_z + 0.01
     dist, nbk = tree.query(ps, k=K, distance_upper_bound=reach)
@@ -327,8 +391,31 @@ def sample_antipodal(
     # clear; contacts: the points inside the true pads, which must reach out to that width
     wide = (np.abs(zl) <= slab_z) & m_xy[:, :, None, :]
     slab = wide & (np.abs(zl) <= hand.pad_half_z) & (np.abs(x_c) <= hand.pad_half_x)[:, :, None, :]
+    return _Slab(dep, zl, yl, wide, slab, nloc, nloc_y)
+
+
+@dataclass(frozen=True)
+class _Quality:
+    """Per (seed, orientation, depth) candidate: its score (-1: invalid), opening and contact facts."""
+
+    score: np.ndarray
+    width: np.ndarray
+    ymin: np.ndarray
+    ymax: np.ndarray
+    dep: np.ndarray
+    face_l: np.ndarray  # mean signed normal component toward the -y pad
+    face_r: np.ndarray  # ... toward the +y pad
+    distinct: np.ndarray  # the two contact sides are different points (not one thin wall)
+
+
+def _contact_quality(P: np.ndarray, Nrm: np.ndarray, tree: cKDTree, ps: np.ndarray, R: np.ndarray,
+                     table: TablePlane | None, cfg: AntipodalConfig, hand: PandaHand, st: _Stats,
+                     lap: _Laps) -> _Quality:
+    """Contacts, width limits, facing and antipodal quality of every candidate (the rejections counted)."""
+    s = _slab(P, Nrm, tree, ps, R, table, cfg, hand)
+    slab, wide, yl, zl = s.slab, s.wide, s.yl, s.zl
     n_slab = slab.sum(-1)
-    _lap("slab")
+    lap("slab")
     big = 1e3
     ymin = np.where(wide, yl, big).min(-1)
     ymax = np.where(wide, yl, -big).max(-1)
@@ -337,7 +424,7 @@ def sample_antipodal(
     ymax_t = np.where(slab, yl, -big).max(-1)
     zmin = np.where(slab, zl, big).min(-1)
     zmax = np.where(slab, zl, -big).max(-1)
-    st.n_candidates = S * O * D
+    st.n_candidates = int(np.prod(s.dep.shape))
     reach = cfg.contact_band_m + cfg.collision_margin_m
     ok_pts = (n_slab >= cfg.min_contact_points) & (ymin_t <= ymin + reach) & (ymax_t >= ymax - reach)
     ok_w = width <= hand.max_width - cfg.width_margin_m
@@ -347,7 +434,7 @@ def sample_antipodal(
     st.rejected["too_thin"] = int((ok_pts & ok_w & ~ok_min).sum())
     valid = ok_pts & ok_w & ok_min
 
-    nys = np.broadcast_to(nloc_y[:, :, None, :], zl.shape)  # signed normal . closing axis
+    nys = np.broadcast_to(s.nloc_y[:, :, None, :], zl.shape)  # signed normal . closing axis
     left = slab & (yl <= ymin_t[..., None] + cfg.contact_band_m)
     right = slab & (yl >= ymax_t[..., None] - cfg.contact_band_m)
     cos_fc = np.cos(np.arctan(cfg.friction_mu))
@@ -386,8 +473,8 @@ def sample_antipodal(
     # ``min_opposition_deg`` (pinching the edge between two perpendicular faces slips). A single view
     # sees one side only obliquely, so this is a loose bound.
     if cfg.min_opposition_deg > 0:
-        nL = np.stack([_mean(left, nv[:, :, None, :]) for nv in nloc], -1)
-        nR = np.stack([_mean(right, nv[:, :, None, :]) for nv in nloc], -1)
+        nL = np.stack([_mean(left, nv[:, :, None, :]) for nv in s.nloc], -1)
+        nR = np.stack([_mean(right, nv[:, :, None, :]) for nv in s.nloc], -1)
         opp = np.sum(nL * nR, -1) / np.maximum(np.linalg.norm(nL, axis=-1) * np.linalg.norm(nR, axis=-1), 1e-9)
         ok_anti = opp <= np.cos(np.radians(cfg.min_opposition_deg)) + 1e-9
         st.rejected["not_antipodal"] = int((valid & ~ok_anti).sum())
@@ -395,10 +482,12 @@ def sample_antipodal(
     friction = 0.5 * (_mean(left, nl >= cos_fc) + _mean(right, nr >= cos_fc))
     depth_frac = np.clip((zmax - zmin) / hand.pad_length, 0.0, 1.0)
     score = 0.45 * antipodal + 0.35 * friction + 0.20 * depth_frac
-    score = np.where(valid, score, -1.0)
-    _lap("quality")
+    return _Quality(np.where(valid, score, -1.0), width, ymin, ymax, s.dep, face_l, face_r, distinct)
 
-    # --- best candidates to collision checks
+
+def _check_order(score: np.ndarray, cfg: AntipodalConfig, st: _Stats, t0: float) -> np.ndarray:
+    """Flat indices of the valid candidates to check, stratified by seed (every seed's best candidate
+    first, then every seed's second, ...) so the checked set covers the whole object; at most max_checked."""
     flat = np.flatnonzero(score.ravel() >= 0)
     if len(flat) == 0:
         st.time_ms = (time.perf_counter() - t0) * 1e3
@@ -407,8 +496,6 @@ def sample_antipodal(
             f"no antipodal contact pair fits the Panda: of {st.n_candidates} candidates {st.rejected}",
             reason=reason,
         )
-    # stratified by seed (every seed's best candidate first, then every seed's second, ...) so the
-    # checked set covers the whole object; checked in batches until enough grasps are feasible
     fs = score.ravel()[flat]
     fseed = np.unravel_index(flat, score.shape)[0]
     by_seed = np.lexsort((-fs, fseed))
@@ -416,15 +503,15 @@ def sample_antipodal(
     starts = np.r_[0, np.flatnonzero(np.diff(fseed[by_seed])) + 1]
     counts = np.diff(np.r_[starts, len(flat)])
     rank[by_seed] = np.arange(len(flat)) - np.repeat(starts, counts)
-    order = flat[np.lexsort((-fs, rank))][: cfg.max_checked]
-    si, oi, di = np.unravel_index(order, score.shape)
-    Rc = R[si, oi]  # (M, 3, 3)
-    yshift = 0.5 * (ymin + ymax)[si, oi, di]
-    centers = ps[si] + np.matmul(Rc, np.stack([np.zeros_like(yshift), yshift, dep[si, oi, di]], 1)[..., None])[..., 0]
-    widths = width[si, oi, di]
-    pre_w = np.minimum(widths + 2 * cfg.pregrasp_margin_m, hand.max_width)
-    _lap("order")
+    return flat[np.lexsort((-fs, rank))][: cfg.max_checked]
 
+
+def _feasible(P: np.ndarray, points: np.ndarray, scene_points: np.ndarray | None, table: TablePlane | None,
+              q: _Quality, si: np.ndarray, oi: np.ndarray, di: np.ndarray, Rc: np.ndarray, centers: np.ndarray,
+              widths: np.ndarray, cfg: AntipodalConfig, hand: PandaHand, st: _Stats) -> np.ndarray:
+    """(M,) which of the ordered candidates pass the hidden-back, collision and table checks, checked in
+    batches until enough (seed, orientation) pairs are feasible (the rest stay False)."""
+    pre_w = np.minimum(widths + 2 * cfg.pregrasp_margin_m, hand.max_width)
     # collision cloud: object (coarser voxels) + scene points
     Q, _ = _downsample_to(points, cfg.collision_voxel_m, cfg.max_collision_cloud)
     if scene_points is not None and len(scene_points):
@@ -435,22 +522,24 @@ def sample_antipodal(
             Qs, _ = _downsample_to(Sp, cfg.collision_voxel_m, cfg.max_collision_cloud)
             Q = np.concatenate([Q, Qs])
     # one view: the hidden-back test (its view-ray index built once), for the candidates checked below
+    single_view = cfg.viewpoint is not None
     rays = ViewRays(P, cfg.viewpoint) if single_view and cfg.max_hidden_share < 1.0 else None
     if rays is not None:
-        fac = np.stack([face_l[si, oi, di], face_r[si, oi, di]], 1)
+        fac = np.stack([q.face_l[si, oi, di], q.face_r[si, oi, di]], 1)
         st.rejected["hidden_back"] = 0
-    ok = np.zeros(len(order), bool)
-    checked = np.zeros(len(order), bool)
+    n = len(si)
+    ok = np.zeros(n, bool)
+    checked = np.zeros(n, bool)
     st.rejected["collision"] = 0
     st.rejected["table"] = 0
     found: set[tuple[int, int]] = set()
-    for b in range(0, len(order), cfg.check_batch):
+    for b in range(0, n, cfg.check_batch):
         sl = slice(b, b + cfg.check_batch)
-        seen_ok = np.ones(len(order[sl]), bool)
+        seen_ok = np.ones(len(si[sl]), bool)
         if rays is not None:
             hid = hidden_beyond(P, cfg.viewpoint, centers[sl], Rc[sl], widths[sl], cfg, hand, rays=rays)  # (B, 2)
             runs_on = (hid >= cfg.max_hidden_share) & (fac[sl] < cfg.hidden_facing_max)
-            seen_ok = ~(runs_on.any(1) & distinct[si[sl], oi[sl], di[sl]])
+            seen_ok = ~(runs_on.any(1) & q.distinct[si[sl], oi[sl], di[sl]])
             st.rejected["hidden_back"] += int((~seen_ok).sum())
         # the collision check only for the candidates the hidden-back test kept (each is checked alone)
         ok_col = np.zeros(len(seen_ok), bool)
@@ -470,20 +559,13 @@ def sample_antipodal(
         if len(found) >= cfg.max_grasps:
             break
     st.n_collision_checked = int(checked.sum())
-    _lap("collision")
-    keep = np.flatnonzero(ok)
-    keep = keep[np.argsort(-score.ravel()[order[keep]], kind="stable")]
-    if len(keep) == 0:
-        st.time_ms = (time.perf_counter() - t0) * 1e3
-        reason = "table" if st.rejected.get("table", 0) > st.rejected["collision"] else "collision"
-        raise NoFeasibleGraspError(
-            f"every one of the {st.n_collision_checked} best contact pairs collides (hand vs object/scene: "
-            f"{st.rejected['collision']}, hand vs table: {st.rejected.get('table', 0)})",
-            reason=reason,
-        )
-    # one grasp per (seed, orientation): its best-scoring collision-free depth; then the output keeps
-    # every seed's best grasp first, its second best next, ... (coverage of small parts), up to
-    # max_grasps, returned best score first
+    return ok
+
+
+def _one_per_frame(keep: np.ndarray, si: np.ndarray, oi: np.ndarray, scores: np.ndarray, max_grasps: int) -> list[int]:
+    """One grasp per (seed, orientation): its best-scoring feasible depth (``keep`` is by score); then every
+    seed's best grasp first, its second best next, ... (coverage of small parts), up to ``max_grasps``,
+    returned best score first."""
     seen: set[tuple[int, int]] = set()
     uniq = []
     for j in keep:
@@ -497,19 +579,9 @@ def sample_antipodal(
         r = per_seed.get(int(si[j]), 0)
         per_seed[int(si[j])] = r + 1
         tiers.append(r)
-    chosen = [uniq[t] for t in np.argsort(np.asarray(tiers), kind="stable")[: cfg.max_grasps]]
-    chosen.sort(key=lambda j: -score.ravel()[order[j]])
-    grasps: list[Grasp] = []
-    for j in chosen:
-        T = np.eye(4)
-        T[:3, :3] = Rc[j]
-        T[:3, 3] = centers[j]
-        grasps.append(Grasp(pose=T, width=float(widths[j]), score=float(score.ravel()[order[j]]), frame=frame))
-    st.n_feasible = len(grasps)
-    st.time_ms = (time.perf_counter() - t0) * 1e3
-    st.stage_ms = laps
-    log.debug("antipodal: %s", st.as_dict())
-    return grasps, st.as_dict()
+    chosen = [uniq[t] for t in np.argsort(np.asarray(tiers), kind="stable")[:max_grasps]]
+    chosen.sort(key=lambda j: -scores[j])
+    return chosen
 
 
 def _collision_free(Q, centers, Rc, widths, cfg: AntipodalConfig, hand: PandaHand, chunk: int = 256,

@@ -221,5 +221,15 @@ def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.
     return model.predict(hold_features(grasps, points, normals, table), object_name)
 
 
-__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "INTERACTION_SEPARATOR", "HoldModel", "class_of_feature", "hold_features",
-           "hold_probabilities", "split_class_feature"]
+def hold_estimates(grasps: Sequence[Grasp], points: np.ndarray, normals: np.ndarray | None, table: TablePlane | None,
+                   hold_model: str = "shipped", object_name: str | None = None) -> tuple[float, ...] | None:
+    """:func:`hold_probabilities` per candidate as the pipeline uses them: ``hold_model`` "shipped", a path
+    to a hold-model JSON, or "" (off); None when off, without a table (no gravity) or without candidates."""
+    if not hold_model or table is None or not len(grasps):
+        return None
+    model = None if hold_model == "shipped" else HoldModel.load(hold_model)
+    return tuple(float(v) for v in hold_probabilities(grasps, points, normals, table, model, object_name=object_name))
+
+
+__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "INTERACTION_SEPARATOR", "HoldModel", "class_of_feature", "hold_estimates",
+           "hold_features", "hold_probabilities", "split_class_feature"]

@@ -18,7 +18,7 @@ Callers decide the target (the success rule's 2 cm plus their uncertainty).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -249,3 +249,86 @@ def slide_clear(
 
 
 __all__ = ["RefineConfig", "Refinement", "hand_clearance", "hand_clearance_local", "slide_clear"]
+
+
+# ------------------------------------------------------------------------------------------------ per run
+@dataclass(frozen=True)
+class ClearanceMove:
+    """One candidate :func:`refine_for_clearance` moved (``index`` into the candidates), in metres."""
+
+    index: int
+    shift_x_m: float
+    shift_z_m: float
+    clearance_before_m: float
+    clearance_m: float
+    contacts: int
+    relaxed_overlap_m: float | None = None  # set when only the shorter contact patch kept the person clear
+
+    def to_dict(self) -> dict[str, float | int]:
+        out: dict[str, float | int] = {
+            "index": self.index, "shift_x_m": self.shift_x_m, "shift_z_m": self.shift_z_m,
+            "clearance_before_m": self.clearance_before_m, "clearance_m": self.clearance_m,
+            "contacts": self.contacts}
+        if self.relaxed_overlap_m is not None:
+            out["relaxed_overlap_m"] = self.relaxed_overlap_m
+        return out
+
+
+@dataclass(frozen=True)
+class ClearanceRefinement:
+    """The candidates after :func:`refine_for_clearance` (same order), the moves, and every candidate's hand
+    clearance from the avoided points (None without them)."""
+
+    candidates: tuple[Grasp, ...]
+    moves: tuple[ClearanceMove, ...]
+    clearances_m: tuple[float, ...] | None
+
+
+def refine_for_clearance(
+    candidates: list[Grasp] | tuple[Grasp, ...],
+    object_points: np.ndarray,
+    avoid_points: np.ndarray | None,
+    config: RefineConfig,
+    relaxed_overlap_m: float = 0.0,
+    success_clearance_m: float = 0.02,
+    table: TablePlane | None = None,
+    scene_points: np.ndarray | None = None,
+) -> ClearanceRefinement:
+    """Slide every candidate whose hand comes within ``config.target_clear_m`` of ``avoid_points`` (the
+    perceived human part) along its pad width / approach, keeping its contacts (:func:`slide_clear`; a
+    target of 0 keeps every candidate). When no candidate then keeps ``success_clearance_m``, the slide is
+    tried again with contact patches down to ``relaxed_overlap_m`` (0: not). ``object_points``: the cloud
+    the grasps were made on."""
+    cands = tuple(candidates)
+    if avoid_points is None or not len(avoid_points):
+        return ClearanceRefinement(cands, (), None)
+    if config.target_clear_m <= 0:
+        return ClearanceRefinement(cands, (), tuple(hand_clearance(g.pose, g.width, avoid_points) for g in cands))
+
+    def slide(g: Grasp, rc: RefineConfig) -> tuple[Refinement, float]:
+        r = slide_clear(g, object_points, avoid_points, rc, table=table, scene_points=scene_points)
+        # the refinement measured the unmoved grasp exactly; a moved one is measured again on all points
+        return r, (hand_clearance(r.grasp.pose, r.grasp.width, avoid_points) if r.moved else r.clearance_before_m)
+
+    def move(i: int, r: Refinement, clearance_m: float, relaxed: float | None = None) -> ClearanceMove:
+        return ClearanceMove(i, round(r.shift_m[0], 4), round(r.shift_m[1], 4), round(r.clearance_before_m, 4),
+                             round(clearance_m, 4), r.n_contacts, relaxed)
+
+    out, clear, moved = [], [], {}
+    for i, g in enumerate(cands):
+        r, c = slide(g, config)
+        out.append(r.grasp)
+        clear.append(c)
+        if r.moved:
+            moved[i] = move(i, r, r.clearance_m)
+    if relaxed_overlap_m and max(clear) < success_clearance_m:
+        # no candidate keeps the person's part clear by the success rule's 2 cm (a toothbrush head barely
+        # longer than a pad): a shorter contact patch is a risk to the hold, too little clearance a failed
+        # handover
+        rr = replace(config, min_overlap_m=relaxed_overlap_m)
+        for i, g in enumerate(cands):
+            r, c = slide(g, rr)
+            if r.moved and c > clear[i] + 1e-4:
+                out[i], clear[i] = r.grasp, c
+                moved[i] = move(i, r, c, relaxed_overlap_m)
+    return ClearanceRefinement(tuple(out), tuple(moved[i] for i in sorted(moved)), tuple(clear))

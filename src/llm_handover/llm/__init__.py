@@ -15,19 +15,28 @@ from llm_handover.llm.chat import (
     allow_model_requests,
     model_requests_allowed,
 )
-from llm_handover.llm.query import ModelRetry, Query, get_query_class
+from llm_handover.llm.query import ModelRetry, Query, get_query_class, prompt_hash, query_kinds
 from llm_handover.llm.reasoner import (
     Answer,
     LLMReasoner,
     OfflineContext,
     OfflineReasoner,
+    REASONER_NAMES,
+    REASONERS,
     Reasoner,
     make_reasoner,
     register_offline_solver,
 )
 
 __all__ = [
+    "GRIP",
     "Answer",
+    "GeometryInfo",
+    "GraspCandidate",
+    "GraspSelectionQuery",
+    "TaskReasoningQuery",
+    "expected_axial",
+    "infer_parts",
     "ChatMessage",
     "ChatModel",
     "ChatRequest",
@@ -35,9 +44,13 @@ __all__ = [
     "FunctionModel",
     "LLMReasoner",
     "ModelRetry",
+    "prompt_hash",
+    "query_kinds",
     "OfflineContext",
     "OfflineReasoner",
     "Query",
+    "REASONERS",
+    "REASONER_NAMES",
     "Reasoner",
     "ScriptedModel",
     "allow_model_requests",
@@ -46,3 +59,26 @@ __all__ = [
     "model_requests_allowed",
     "register_offline_solver",
 ]
+
+# query types and offline knowledge the stages use, imported on first use (the offline solvers register
+# themselves when their modules load)
+_LAZY = {
+    "GeometryInfo": "llm_handover.llm.queries._common",
+    "GraspCandidate": "llm_handover.llm.queries._common",
+    "GraspSelectionQuery": "llm_handover.llm.queries.grasp_selection",
+    "TaskReasoningQuery": "llm_handover.llm.queries.task_reasoning",
+    "infer_parts": "llm_handover.llm.offline.affordance",
+    "GRIP": "llm_handover.llm.offline.part_refinement",
+    "expected_axial": "llm_handover.llm.offline.part_refinement",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'llm_handover.llm' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

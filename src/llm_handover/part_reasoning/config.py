@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from llm_handover.errors import ConfigError
+from llm_handover.part_reasoning.hidden import HiddenPartConfig
 
 
 @dataclass(frozen=True)
@@ -78,3 +79,18 @@ class PartReasoningConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class PartReasoningStageConfig:
+    """Stage 3(b) as the pipeline runs it: the refinement (``refine``), the two-armed fork and the hidden part."""
+
+    enabled: bool = True
+    refine: PartReasoningConfig = field(default_factory=PartReasoningConfig)
+    # a two-armed tool's handles extend to where it forks (part_reasoning.arms)
+    two_armed_fork: bool = True
+    # a human part the camera did not see is placed from its class layout where the view is occluded
+    # (part_reasoning.hidden: a mug's handle behind its body); the grasp keeps clear of it and the
+    # handover presents it
+    hidden_parts: bool = True
+    hidden: HiddenPartConfig = field(default_factory=HiddenPartConfig)

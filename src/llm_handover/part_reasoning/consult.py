@@ -61,8 +61,7 @@ class Consultant:
         return answer, call_id
 
     def _ask(self, kind: str, payload: dict[str, Any], offline: bool = False) -> tuple[dict[str, Any], str]:
-        from llm_handover.llm.query import get_query_class
-        from llm_handover.llm.reasoner import OfflineReasoner
+        from llm_handover.llm import OfflineReasoner, get_query_class
 
         if self.reasoner is None:
             self.reasoner = OfflineReasoner()

@@ -22,7 +22,7 @@ A part that is in view but merged into a neighbour has a second kind of layout, 
 only kept clear of, not presented (``HiddenPart.present``).
 
 This is a geometric prior, not perception: the result is reported as a hypothesis
-(``PipelineResult.extras["hidden_part"]``) and the evaluation still counts the part as not segmented.
+(``PipelineResult.hidden_part``) and the evaluation still counts the part as not segmented.
 """
 
 from __future__ import annotations
@@ -194,6 +194,11 @@ def hypothesize_hidden_part(
     if isinstance(layout, UnderAnchor):
         return _under_anchor(object_name, part, layout, part_points_cam, cfg)
     return _radial_appendage(object_name, part, layout, part_points_cam, axis_cam, depth_m, intrinsics, table, cfg)
+
+
+def needs_body_axis(object_name: str, part: str) -> bool:
+    """Whether the hidden ``part``'s layout is placed around the body's axis (pass ``axis_cam`` then)."""
+    return isinstance(HIDDEN_PART_LAYOUTS.get((object_name, part)), RadialAppendage)
 
 
 def _radial_appendage(object_name: str, part: str, layout: RadialAppendage, part_points_cam: Mapping[str, np.ndarray],

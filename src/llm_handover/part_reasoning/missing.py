@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from llm_handover.llm.offline.part_refinement import GRIP, expected_axial
+from llm_handover.llm import GRIP, expected_axial
 from llm_handover.part_reasoning.cloud import ObjectCloud, WorkingPart
 from llm_handover.part_reasoning.consult import Consultant
 from llm_handover.part_reasoning.refine import missing_names, reclaim_bands

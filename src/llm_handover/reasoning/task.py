@@ -9,10 +9,9 @@ import logging
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from llm_handover.core.catalog import CLASS_PARTS
+from llm_handover.core.catalog import CLASS_PARTS, CLASSES
 from llm_handover.errors import InputError
-from llm_handover.llm.queries.task_reasoning import TaskReasoningQuery
-from llm_handover.llm.reasoner import Reasoner, make_reasoner
+from llm_handover.llm import Reasoner, TaskReasoningQuery, make_reasoner
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +83,7 @@ def candidate_parts(object_name: str, parts: list[str] | tuple[str, ...] | None 
     key = object_name.strip().lower()
     if key in CLASS_PARTS:
         return tuple(CLASS_PARTS[key]), "catalog"
-    from llm_handover.llm.offline.affordance import infer_parts
+    from llm_handover.llm import infer_parts
 
     return tuple(infer_parts(object_name)), "inferred"
 
@@ -124,3 +123,37 @@ def reason_about_task(
         attempts=ans.attempts,
         cached=ans.cached,
     )
+
+
+_HAND_ME = re.compile(
+    r"\b(?:hand|pass|give|bring|get|fetch)\s+(?:me\s+)?(?:the|a|an|that|this|your)\s+([a-z][a-z \-]*?)"
+    r"(?=\s*(?:,|\.|;|!|\?|$|\bso\b|\bto\b|\bbecause\b|\bi\b|\bplease\b|\bfor\b|\band\b))",
+    re.IGNORECASE,
+)
+
+
+def object_from_task(task: str) -> str:
+    """The object a task text asks for: a known class name in it, else the noun after "hand me the".
+
+    Raises :class:`InputError` when neither is found (pass ``--object``).
+    """
+    low = task.lower()
+    aliases = {c: [c, c + "s", c + "es"] for c in CLASSES}
+    aliases["scissor"] += ["pair of scissors"]
+    aliases["plier"] += ["pair of pliers"]
+    aliases["spraying bottle"] += ["spray bottle", "sprayer"]
+    aliases["mug"] += ["cup"]
+    best = None
+    for cls in sorted(CLASSES, key=len, reverse=True):  # "spraying bottle" before "bottle"
+        for a in aliases[cls]:
+            m = re.search(rf"\b{re.escape(a)}\b", low)
+            if m and (best is None or m.start() < best[1]):
+                best = (cls, m.start())
+        if best and best[0] == cls:
+            break
+    if best:
+        return best[0]
+    m = _HAND_ME.search(task)
+    if m:
+        return m.group(1).strip().lower()
+    raise InputError(f"cannot tell which object the task {task!r} asks for; pass --object NAME")

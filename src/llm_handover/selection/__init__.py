@@ -12,6 +12,7 @@ from llm_handover.selection.diversity import (
 )
 from llm_handover.selection.regions import RegionDecision, human_region
 from llm_handover.selection.features import CandidateFeatures, candidate_features
+from llm_handover.selection.config import SelectionConfig
 from llm_handover.selection.selectors import SELECTORS, Selection, build_query, select_grasp
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "DiverseSubset",
     "RegionDecision",
     "Selection",
+    "SelectionConfig",
     "build_query",
     "candidate_features",
     "diverse_subset",

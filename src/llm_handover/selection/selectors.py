@@ -143,8 +143,7 @@ def build_query(
     hold_probabilities: Sequence[float] | None = None,
 ):
     """The ``grasp_selection`` query for these candidates (``detail``: "full" or "centers")."""
-    from llm_handover.llm.queries._common import GeometryInfo, GraspCandidate
-    from llm_handover.llm.queries.grasp_selection import GraspSelectionQuery
+    from llm_handover.llm import GeometryInfo, GraspCandidate, GraspSelectionQuery
 
     full = detail == "full"
     cands = []

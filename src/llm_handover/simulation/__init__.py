@@ -34,6 +34,8 @@ _LAZY = {
     "as_sim_object": "llm_handover.simulation.execute",
     "settled_object": "llm_handover.simulation.execute",
     "run_and_record": "llm_handover.simulation.record",
+    "recording_artifacts": "llm_handover.simulation.record",
+    "sim_object_from_points": "llm_handover.simulation.record",
     "PandaKinematics": "llm_handover.simulation.kinematics",
 }
 
@@ -55,6 +57,8 @@ __all__ = [
     "as_sim_object",
     "settled_object",
     "run_and_record",
+    "recording_artifacts",
+    "sim_object_from_points",
     "PandaKinematics",
 ]
 

@@ -15,7 +15,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -78,34 +78,21 @@ def _read_part_meshes(mesh_dir: Path) -> dict[str, Any]:
     return out
 
 
+@runtime_checkable
+class SimObjectSource(Protocol):
+    """Anything that knows its object as the simulation needs it (a generated scene does)."""
+
+    def sim_object(self) -> SimObject: ...
+
+
 def as_sim_object(scene_or_generated: Any) -> SimObject:
-    """Accept a :class:`SimObject`, a generated scene (``.part_meshes``, ``.object2world``), an
+    """Accept a :class:`SimObject`, a :class:`SimObjectSource` (a generated scene), an
     :class:`~llm_handover.io.scene.Scene` with a path, or a scene folder with ``meshes/<part>.ply|.obj``
     and ``meta.json["object2world"]``."""
     if isinstance(scene_or_generated, SimObject):
         return scene_or_generated
-    if hasattr(scene_or_generated, "part_meshes") and hasattr(scene_or_generated, "object2world"):
-        g = scene_or_generated
-        sc = getattr(g, "scene", None)
-        meta = dict(getattr(sc, "meta", {}) or {})
-        frame = getattr(sc, "frame", None)
-        com = None
-        model = getattr(g, "model", None)
-        if model is not None and hasattr(model, "center_of_mass"):
-            try:
-                com = np.asarray(model.center_of_mass(), float)
-            except Exception:  # pragma: no cover - fall back to the hulls' centroid
-                com = None
-        return SimObject(
-            part_meshes=dict(g.part_meshes),
-            object2world=np.asarray(g.object2world, float),
-            object_class=getattr(g, "object_class", None) or meta.get("object"),
-            cam2world=None if frame is None or frame.cam2world is None else np.asarray(frame.cam2world),
-            intrinsics=None if frame is None else frame.intrinsics,
-            scene_id=str(meta.get("id") or getattr(sc, "name", "scene")),
-            com_object=com,
-            up_object=np.array([0.0, 0.0, 1.0]),  # a generated scene: the canonical pose is upright
-        )
+    if isinstance(scene_or_generated, SimObjectSource):  # e.g. a generated scene (datasets.make_scene)
+        return scene_or_generated.sim_object()
     path = getattr(scene_or_generated, "path", None) if not isinstance(scene_or_generated, (str, Path)) else scene_or_generated
     if path is None:
         raise InputError(
@@ -586,7 +573,6 @@ def simulate_handover(
     :class:`MotionPlanningError` message in ``message``.
     """
     from llm_handover.simulation import world as W
-    from llm_handover.simulation.panda import Panda
 
     t_wall = time.perf_counter()
     cfg = config or SimulationConfig()
@@ -602,196 +588,249 @@ def simulate_handover(
     sharp = [s for s in sharp_parts if s not in human_part.split("+")]
     sharp_pts = {s: part_points_object(obj_in, s, part_points_world) for s in sharp
                  if s in obj_in.part_meshes or (part_points_world and s in part_points_world)}
-    human_center_obj = human_pts_obj.mean(axis=0)
-    receive = cfg.receive_point()
     recorder = None
     if record is not None:
         from llm_handover.simulation.record import FrameRecorder
 
         recorder = FrameRecorder(cfg, obj_in.cam2world, obj_in.intrinsics)
-
     colors = {}
     for name in obj_in.part_meshes:
         colors[name] = HUMAN_RGBA if name in human_part.split("+") else ROBOT_RGBA if name == robot_part else OTHER_RGBA
     world = W.build_world(cfg, with_human=recorder is not None)
-    sim_steps = 0
     try:
-        c = world.client
-        body = W.build_object_body(c, obj_in.part_meshes, obj_in.object2world, cfg, obj_in.object_class,
-                                   com_object=obj_in.com_object)
-        if recorder is not None:
-            recorder.attach(body, W.add_part_visuals(c, obj_in.part_meshes, colors))
-        panda = Panda(world)
-        hold_id = None
-        if cfg.hold_object_until_grasp:
-            # the object stays where the camera saw it until the fingers have closed: the simulated body
-            # (convex hulls) can rest differently from the real object (a lying knife or spoon rolls
-            # 14-33 deg on its hulls), and a real object does not move between perception and grasping
-            hold_id = _hold_where_seen(body, None, c)
-        else:
-            # move the arm out of the way while the object settles
-            sim_steps += W.settle(world, body, cfg)
-        obj_now = W.object_pose(c, body)
-        drift = obj_now @ invert_transform(obj_in.object2world)
-        settle_deg = rotation_angle_deg(drift)
-        if hold_id is None and 0 < cfg.hold_if_settle_deg < settle_deg:
-            # the hull body came to rest far from the seen pose (a lying spoon rolls on its hulls): a real
-            # object stays where the camera saw it, so it is put back there and held until the grasp
-            hold_id = _hold_where_seen(body, obj_in.object2world, c)
-            drift = np.eye(4)
-        grasp2world = drift @ grasp_world.pose
-        if recorder is not None:
-            recorder.capture(c, "scene", scene_camera=True)
-
-        def fail(cause: FailureCause, msg: str, held: float = 0.0, clear: float = float("nan"),
-                 facing: float = float("nan"), checks: tuple = (), retryable: bool = False) -> SimulationResult:
-            frames = recorder.save(Path(record)) if recorder is not None else None
-            return SimulationResult(
-                success=False, failure_cause=cause.value, held_s=held, clearance_m=clear, facing_angle_deg=facing,
-                constraints=checks, mass_kg=body.mass_kg, message=msg, frames_path=frames,
-                sim_time_s=sim_steps * cfg.time_step, wall_time_s=time.perf_counter() - t_wall,
-                scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg, retryable=retryable,
-            )
-
-        try:
-            motion = plan_motion(panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width,
-                                 {"table": world.table_id, "object": body.body_id})
-        except MotionPlanningError as e:
-            log.info("motion failure: %s", e)
-            return fail(FailureCause.MOTION_FAILURE, str(e))
-
-        dt = cfg.time_step
-        panda.set_arm(motion["approach"][0])
-        panda.set_fingers(motion["open_each"])
-        panda.command_arm(motion["approach"][0])
-        panda.command_fingers_position(motion["open_each"])
-
-        def run(n: int) -> None:
-            nonlocal sim_steps
-            world.step(n)
-            sim_steps += n
-
-        # approach along +z through the checked waypoints
-        wps = motion["approach"]
-        n_app = max(1, int(cfg.approach_s / dt))
-        for i in range(n_app):
-            k = (i + 1) / n_app * (len(wps) - 1)
-            j = min(int(k), len(wps) - 2)
-            q = wps[j] + (wps[j + 1] - wps[j]) * (k - j)
-            panda.command_arm(q)
-            run(1)
-        panda.command_arm(wps[-1])
-        run(int(0.1 / dt))
-        if recorder is not None:
-            recorder.capture(c, "grasp")
-        panda.command_grip(cfg.grasp_force_n(body.mass_kg))
-        run(max(1, int(cfg.close_s / dt)))
-        if hold_id is not None:  # released: from here on only the fingers hold it
-            W.pybullet().removeConstraint(hold_id, physicsClientId=c)
-            run(max(1, int(0.05 / dt)))
-        grip_obj2gripper = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
-        left, right = panda.finger_contacts(body.body_id)
-        if left == 0 or right == 0:
-            # retryable when the closing left the object where it rested (the next grasp, planned on the
-            # same perception, then meets the same scene)
-            after = W.object_pose(c, body)
-            shift_m = float(np.linalg.norm(after[:3, 3] - obj_now[:3, 3]))
-            turn_deg = rotation_angle_deg(after[:3, :3] @ obj_now[:3, :3].T)
-            still = shift_m <= cfg.retry_max_shift_m and turn_deg <= cfg.retry_max_turn_deg
-            return fail(FailureCause.GRASP_SLIP_DROP,
-                        f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object"
-                        + (f" (it did not move: {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg; another grasp can be tried)"
-                           if still else f" (it moved {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg)"),
-                        retryable=still)
-        # slip: how far the object point that was between the pads has moved away from them (a
-        # rotation about the grasp point -- the object pivoting in the grip -- is not slip)
-        grasp_point_obj = invert_transform(grip_obj2gripper)[:3, 3]
-
-        def slip() -> float:
-            rel = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
-            return float(np.linalg.norm(rel[:3, :3] @ grasp_point_obj + rel[:3, 3]))
-
-        phase_slip: dict[str, float] = {}
-        # lift then carry (joint space, minimum jerk)
-        # (the lift time-scaled to the Panda's joint velocity limits; the carry with carry_velocity_limited)
-        lift_path = motion["lift"]
-        for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
-            panda.command_arm(q)
-            run(1)
-        phase_slip["lift"] = slip()
-        if recorder is not None:
-            recorder.capture(c, "lift")
-        carry = [motion["q_lift"], motion["q_handover"]]
-        carry_time = timed_duration(carry, cfg.carry_s) if cfg.carry_velocity_limited else cfg.carry_s
-        n_carry = max(1, int(carry_time / dt))
-        for i, q in enumerate(_interp(motion["q_lift"], motion["q_handover"], n_carry)):
-            panda.command_arm(q)
-            run(1)
-            if recorder is not None and i == n_carry // 2:
-                recorder.capture(c, "carry")
-        phase_slip["carry"] = slip()
-        run(int(0.15 / dt))  # settle at the handover pose
-        phase_slip["handover"] = slip()
-        if recorder is not None:
-            recorder.capture(c, "handover")
-
-        held = 0.0
-        n_hold = max(1, int(cfg.hold_s / dt))
-        check_every = max(1, int(0.1 / dt))
-        lost = False
-        for i in range(0, n_hold, check_every):
-            run(min(check_every, n_hold - i))
-            l, r = panda.finger_contacts(body.body_id)
-            if (l == 0 and r == 0) or slip() > cfg.slip_max_m:
-                lost = True
-                break
-            held = min(cfg.hold_s, (i + check_every) * dt)
-        if slip() > cfg.slip_max_m and not lost:
-            lost = True
-        if not lost:  # the whole hold ran (the step count rounds hold_s / dt down)
-            held = cfg.hold_s
-        phase_slip["hold"] = slip()
-        if recorder is not None:
-            recorder.capture(c, "hold")
-        # measurements at the end of the hold
-        obj_T = W.object_pose(c, body)
-        ee = grasp_from_grasptarget(panda.ee_pose())
-        hand = panda.link_pose(8)
-        fingers = [panda.link_pose(9), panda.link_pose(10)]
-        human_world = transform_points(obj_T, human_pts_obj)
-        clearance = gripper_clearance(human_world, hand, fingers)
-        to_human = receive - ee[:3, 3]
-        human_center_world = obj_T[:3, :3] @ human_center_obj + obj_T[:3, 3]
-        facing = angle_between_deg(human_center_world - ee[:3, 3], to_human)
-        checks: list[ConstraintCheck] = []
-        if upright_axis_object is not None:
-            up = obj_T[:3, :3] @ np.asarray(upright_axis_object, float)
-            tilt = angle_between_deg(up, [0.0, 0.0, 1.0])
-            checks.append(ConstraintCheck("upright", tilt <= cfg.upright_max_deg, tilt, cfg.upright_max_deg))
-        for s, pts in sharp_pts.items():
-            s_center = obj_T[:3, :3] @ pts.mean(axis=0) + obj_T[:3, 3]
-            ang = angle_between_deg(s_center - human_center_world, receive - human_center_world)
-            checks.append(ConstraintCheck(f"sharp_away:{s}", ang >= cfg.sharp_min_deg, ang, cfg.sharp_min_deg))
-        m = HandoverMeasurements(
-            reached=True, held_s=held, slip_m=slip(),
-            clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks),
-        )
-        ok, cause = judge_handover(m, cfg)
-        msg = "" if ok else _explain(cause, m, cfg)
-        if cause is FailureCause.GRASP_SLIP_DROP:
-            lost_in = next((k for k, v in phase_slip.items() if v > cfg.slip_max_m), None)
-            if lost_in is not None:
-                msg += f", lost during the {lost_in}"
-        frames = recorder.save(Path(record)) if recorder is not None else None
-        return SimulationResult(
-            success=ok, failure_cause=None if cause is None else cause.value, held_s=m.held_s,
-            clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
-            mass_kg=body.mass_kg, message=msg, frames_path=frames, sim_time_s=sim_steps * dt,
-            wall_time_s=time.perf_counter() - t_wall, scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
-            slip_by_phase_m=phase_slip,
-        )
+        ep = _Episode.start(world, obj_in, cfg, recorder, record, colors, t_wall)
+        return _execute(ep, grasp_world, plan, human_pts_obj, sharp_pts, upright_axis_object)
     finally:
         world.close()
+
+
+class _Episode:
+    """One simulated handover in a built world: the object body, the Panda, the step count and the recorder."""
+
+    def __init__(self, world: Any, obj: SimObject, cfg: SimulationConfig, body: Any, recorder: Any,
+                 record: Path | str | None, t_wall: float):
+        from llm_handover.simulation.panda import Panda
+
+        self.world, self.obj, self.cfg, self.body = world, obj, cfg, body
+        self.c = world.client
+        self.recorder, self.record, self.t_wall = recorder, record, t_wall
+        self.panda = Panda(world)
+        self.sim_steps = 0
+        self.settle_deg = 0.0
+        self.hold_id: int | None = None
+        self.grasp_point_obj = np.zeros(3)
+
+    @classmethod
+    def start(cls, world: Any, obj: SimObject, cfg: SimulationConfig, recorder: Any, record: Path | str | None,
+              colors: Mapping[str, Any], t_wall: float) -> _Episode:
+        from llm_handover.simulation import world as W
+
+        body = W.build_object_body(world.client, obj.part_meshes, obj.object2world, cfg, obj.object_class,
+                                   com_object=obj.com_object)
+        if recorder is not None:
+            recorder.attach(body, W.add_part_visuals(world.client, obj.part_meshes, colors))
+        return cls(world, obj, cfg, body, recorder, record, t_wall)
+
+    def run(self, n: int) -> None:
+        self.world.step(n)
+        self.sim_steps += n
+
+    def capture(self, label: str, scene_camera: bool = False) -> None:
+        if self.recorder is not None:
+            self.recorder.capture(self.c, label, scene_camera=scene_camera)
+
+    def frames(self) -> Path | None:
+        return self.recorder.save(Path(self.record)) if self.recorder is not None else None
+
+    def slip(self) -> float:
+        """How far the object point that was between the pads has moved away from them (a rotation about
+        the grasp point -- the object pivoting in the grip -- is not slip)."""
+        from llm_handover.simulation import world as W
+
+        rel = invert_transform(grasp_from_grasptarget(self.panda.ee_pose())) @ W.object_pose(self.c, self.body)
+        return float(np.linalg.norm(rel[:3, :3] @ self.grasp_point_obj + rel[:3, 3]))
+
+    def fail(self, cause: FailureCause, msg: str, retryable: bool = False) -> SimulationResult:
+        return SimulationResult(
+            success=False, failure_cause=cause.value, held_s=0.0, clearance_m=float("nan"),
+            facing_angle_deg=float("nan"), constraints=(), mass_kg=self.body.mass_kg, message=msg,
+            frames_path=self.frames(), sim_time_s=self.sim_steps * self.cfg.time_step,
+            wall_time_s=time.perf_counter() - self.t_wall, scene_id=self.obj.scene_id,
+            settle_rotation_deg=self.settle_deg, retryable=retryable,
+        )
+
+
+def _place_object(ep: _Episode) -> tuple[np.ndarray, np.ndarray]:
+    """Where the object is when the robot starts: ``(object2world now, drift from the seen pose)``."""
+    from llm_handover.simulation import world as W
+
+    cfg, obj_in, c, body = ep.cfg, ep.obj, ep.c, ep.body
+    hold_id = None
+    if cfg.hold_object_until_grasp:
+        # the object stays where the camera saw it until the fingers have closed: the simulated body
+        # (convex hulls) can rest differently from the real object (a lying knife or spoon rolls
+        # 14-33 deg on its hulls), and a real object does not move between perception and grasping
+        hold_id = _hold_where_seen(body, None, c)
+    else:
+        # move the arm out of the way while the object settles
+        ep.sim_steps += W.settle(ep.world, body, cfg)
+    obj_now = W.object_pose(c, body)
+    drift = obj_now @ invert_transform(obj_in.object2world)
+    ep.settle_deg = rotation_angle_deg(drift)
+    if hold_id is None and 0 < cfg.hold_if_settle_deg < ep.settle_deg:
+        # the hull body came to rest far from the seen pose (a lying spoon rolls on its hulls): a real
+        # object stays where the camera saw it, so it is put back there and held until the grasp
+        hold_id = _hold_where_seen(body, obj_in.object2world, c)
+        drift = np.eye(4)
+    ep.hold_id = hold_id
+    return obj_now, drift
+
+
+def _approach_and_close(ep: _Episode, motion: Mapping[str, Any], obj_now: np.ndarray) -> SimulationResult | None:
+    """Approach along +z through the checked waypoints and close; a failure when a finger misses."""
+    from llm_handover.simulation import world as W
+
+    cfg, panda, c, body = ep.cfg, ep.panda, ep.c, ep.body
+    dt = cfg.time_step
+    panda.set_arm(motion["approach"][0])
+    panda.set_fingers(motion["open_each"])
+    panda.command_arm(motion["approach"][0])
+    panda.command_fingers_position(motion["open_each"])
+    wps = motion["approach"]
+    n_app = max(1, int(cfg.approach_s / dt))
+    for i in range(n_app):
+        k = (i + 1) / n_app * (len(wps) - 1)
+        j = min(int(k), len(wps) - 2)
+        q = wps[j] + (wps[j + 1] - wps[j]) * (k - j)
+        panda.command_arm(q)
+        ep.run(1)
+    panda.command_arm(wps[-1])
+    ep.run(int(0.1 / dt))
+    ep.capture("grasp")
+    panda.command_grip(cfg.grasp_force_n(body.mass_kg))
+    ep.run(max(1, int(cfg.close_s / dt)))
+    if ep.hold_id is not None:  # released: from here on only the fingers hold it
+        W.pybullet().removeConstraint(ep.hold_id, physicsClientId=c)
+        ep.run(max(1, int(0.05 / dt)))
+    grip_obj2gripper = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
+    left, right = panda.finger_contacts(body.body_id)
+    if left == 0 or right == 0:
+        # retryable when the closing left the object where it rested (the next grasp, planned on the
+        # same perception, then meets the same scene)
+        after = W.object_pose(c, body)
+        shift_m = float(np.linalg.norm(after[:3, 3] - obj_now[:3, 3]))
+        turn_deg = rotation_angle_deg(after[:3, :3] @ obj_now[:3, :3].T)
+        still = shift_m <= cfg.retry_max_shift_m and turn_deg <= cfg.retry_max_turn_deg
+        return ep.fail(FailureCause.GRASP_SLIP_DROP,
+                       f"after closing, the {'left' if left == 0 else 'right'} finger does not touch the object"
+                       + (f" (it did not move: {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg; another grasp can be tried)"
+                          if still else f" (it moved {shift_m * 1000:.0f} mm, {turn_deg:.0f} deg)"),
+                       retryable=still)
+    ep.grasp_point_obj = invert_transform(grip_obj2gripper)[:3, 3]
+    return None
+
+
+def _lift_carry_hold(ep: _Episode, motion: Mapping[str, Any]) -> tuple[float, dict[str, float]]:
+    """Lift, carry to the handover pose (joint space, minimum jerk) and hold: ``(held_s, slip by phase)``."""
+    cfg, panda, body = ep.cfg, ep.panda, ep.body
+    dt = cfg.time_step
+    phase_slip: dict[str, float] = {}
+    # (the lift time-scaled to the Panda's joint velocity limits; the carry with carry_velocity_limited)
+    lift_path = motion["lift"]
+    for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
+        panda.command_arm(q)
+        ep.run(1)
+    phase_slip["lift"] = ep.slip()
+    ep.capture("lift")
+    carry = [motion["q_lift"], motion["q_handover"]]
+    carry_time = timed_duration(carry, cfg.carry_s) if cfg.carry_velocity_limited else cfg.carry_s
+    n_carry = max(1, int(carry_time / dt))
+    for i, q in enumerate(_interp(motion["q_lift"], motion["q_handover"], n_carry)):
+        panda.command_arm(q)
+        ep.run(1)
+        if i == n_carry // 2:
+            ep.capture("carry")
+    phase_slip["carry"] = ep.slip()
+    ep.run(int(0.15 / dt))  # settle at the handover pose
+    phase_slip["handover"] = ep.slip()
+    ep.capture("handover")
+    held = 0.0
+    n_hold = max(1, int(cfg.hold_s / dt))
+    check_every = max(1, int(0.1 / dt))
+    lost = False
+    for i in range(0, n_hold, check_every):
+        ep.run(min(check_every, n_hold - i))
+        l, r = panda.finger_contacts(body.body_id)
+        if (l == 0 and r == 0) or ep.slip() > cfg.slip_max_m:
+            lost = True
+            break
+        held = min(cfg.hold_s, (i + check_every) * dt)
+    if ep.slip() > cfg.slip_max_m and not lost:
+        lost = True
+    if not lost:  # the whole hold ran (the step count rounds hold_s / dt down)
+        held = cfg.hold_s
+    phase_slip["hold"] = ep.slip()
+    ep.capture("hold")
+    return held, phase_slip
+
+
+def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj: np.ndarray,
+             sharp_pts: Mapping[str, np.ndarray], upright_axis_object: np.ndarray | None) -> SimulationResult:
+    """Plan the motion, execute it, measure the handover at the end of the hold and judge it."""
+    from llm_handover.simulation import world as W
+
+    cfg = ep.cfg
+    obj_now, drift = _place_object(ep)
+    grasp2world = drift @ grasp_world.pose
+    ep.capture("scene", scene_camera=True)
+    try:
+        motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width,
+                             {"table": ep.world.table_id, "object": ep.body.body_id})
+    except MotionPlanningError as e:
+        log.info("motion failure: %s", e)
+        return ep.fail(FailureCause.MOTION_FAILURE, str(e))
+    failed = _approach_and_close(ep, motion, obj_now)
+    if failed is not None:
+        return failed
+    held, phase_slip = _lift_carry_hold(ep, motion)
+    # measurements at the end of the hold
+    receive = cfg.receive_point()
+    human_center_obj = human_pts_obj.mean(axis=0)
+    obj_T = W.object_pose(ep.c, ep.body)
+    ee = grasp_from_grasptarget(ep.panda.ee_pose())
+    hand = ep.panda.link_pose(8)
+    fingers = [ep.panda.link_pose(9), ep.panda.link_pose(10)]
+    human_world = transform_points(obj_T, human_pts_obj)
+    clearance = gripper_clearance(human_world, hand, fingers)
+    to_human = receive - ee[:3, 3]
+    human_center_world = obj_T[:3, :3] @ human_center_obj + obj_T[:3, 3]
+    facing = angle_between_deg(human_center_world - ee[:3, 3], to_human)
+    checks: list[ConstraintCheck] = []
+    if upright_axis_object is not None:
+        up = obj_T[:3, :3] @ np.asarray(upright_axis_object, float)
+        tilt = angle_between_deg(up, [0.0, 0.0, 1.0])
+        checks.append(ConstraintCheck("upright", tilt <= cfg.upright_max_deg, tilt, cfg.upright_max_deg))
+    for s, pts in sharp_pts.items():
+        s_center = obj_T[:3, :3] @ pts.mean(axis=0) + obj_T[:3, 3]
+        ang = angle_between_deg(s_center - human_center_world, receive - human_center_world)
+        checks.append(ConstraintCheck(f"sharp_away:{s}", ang >= cfg.sharp_min_deg, ang, cfg.sharp_min_deg))
+    m = HandoverMeasurements(
+        reached=True, held_s=held, slip_m=ep.slip(),
+        clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks),
+    )
+    ok, cause = judge_handover(m, cfg)
+    msg = "" if ok else _explain(cause, m, cfg)
+    if cause is FailureCause.GRASP_SLIP_DROP:
+        lost_in = next((k for k, v in phase_slip.items() if v > cfg.slip_max_m), None)
+        if lost_in is not None:
+            msg += f", lost during the {lost_in}"
+    return SimulationResult(
+        success=ok, failure_cause=None if cause is None else cause.value, held_s=m.held_s,
+        clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
+        mass_kg=ep.body.mass_kg, message=msg, frames_path=ep.frames(), sim_time_s=ep.sim_steps * cfg.time_step,
+        wall_time_s=time.perf_counter() - ep.t_wall, scene_id=ep.obj.scene_id, settle_rotation_deg=ep.settle_deg,
+        slip_by_phase_m=phase_slip,
+    )
 
 
 def _explain(cause: FailureCause | None, m: HandoverMeasurements, cfg: SimulationConfig) -> str:

@@ -10,7 +10,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from llm_handover.core.types import HandoverPlan
-from llm_handover.errors import HandoverError, InputError, SimulationError
+from llm_handover.errors import InputError, SimulationError
 from llm_handover.simulation.config import SimulationConfig
 
 log = logging.getLogger(__name__)
@@ -96,9 +96,9 @@ class FrameRecorder:
 
 def run_and_record(
     scene_or_generated: Any,
-    grasp_world: Any = None,
-    plan: HandoverPlan | None = None,
-    human_part: str | None = None,
+    grasp_world: Any,
+    plan: HandoverPlan,
+    human_part: str,
     out_dir: Path | str | None = None,
     part_points_world: Mapping[str, np.ndarray] | None = None,
     config: SimulationConfig | None = None,
@@ -109,96 +109,28 @@ def run_and_record(
 ) -> dict[str, Any]:
     """Simulate one handover, write ``handover_strip.png`` + ``handover.gif`` into ``out_dir`` (when given)
     and return ``{"simulation": {success, failure_cause, held_s, clearance_m, facing_angle_deg, ...},
-    "artifacts": {...}}``.
-
-    Two call forms:
-
-    * ``run_and_record(pipeline_result, scene, run_dir)`` -- what ``llm-handover run --simulate`` uses:
-      the grasp (``grasp2cam``, mapped to the world with the scene's ``cam2world``), the handover plan,
-      the human/robot parts and the applied constraints come from the
-      :class:`~llm_handover.pipeline.PipelineResult`; the object comes from ``scene`` (a generated scene,
-      a scene folder with ``meshes/``, or -- for a real capture -- the perceived part point clouds).
-    * ``run_and_record(scene, grasp_world, plan, human_part, out_dir, ...)`` -- explicit inputs.
-    """
+    "artifacts": {...}}``. (A pipeline result is simulated by ``llm_handover.pipeline.simulate_result``.)"""
     from llm_handover.simulation.execute import simulate_handover
 
-    if hasattr(scene_or_generated, "grasp") and hasattr(scene_or_generated, "reasoning"):
-        return _run_pipeline_result(scene_or_generated, grasp_world, plan if out_dir is None else out_dir, config)
     if grasp_world is None or plan is None or human_part is None:
-        raise InputError("run_and_record needs grasp_world, plan and human_part (or a PipelineResult first)")
+        raise InputError("run_and_record needs grasp_world, plan and human_part")
     res = simulate_handover(
         scene_or_generated, grasp_world, plan, human_part, part_points_world, config,
         record=None if out_dir is None else Path(out_dir),
         robot_part=robot_part, upright_axis_object=upright_axis_object, sharp_parts=sharp_parts,
     )
-    return _wrap(res)
+    return {"simulation": res.to_json(), "artifacts": recording_artifacts(res)}
 
 
-def _wrap(res: Any) -> dict[str, Any]:
+def recording_artifacts(res: Any) -> dict[str, str]:
+    """The files a recorded :class:`SimulationResult` wrote (``handover_strip``, ``handover_gif``)."""
     arts: dict[str, str] = {}
     if res.frames_path is not None:
         arts["handover_strip"] = str(res.frames_path)
         gif = Path(res.frames_path).with_name("handover.gif")
         if gif.exists():
             arts["handover_gif"] = str(gif)
-    return {"simulation": res.to_json(), "artifacts": arts}
-
-
-def _run_pipeline_result(result: Any, scene: Any, run_dir: Any, config: SimulationConfig | None) -> dict[str, Any]:
-    from llm_handover.core.transforms import invert_transform, transform_points
-    from llm_handover.simulation.execute import as_sim_object, simulate_handover
-
-    frame = getattr(scene, "frame", None) or getattr(getattr(scene, "scene", None), "frame", None) or scene
-    cam2world = getattr(frame, "cam2world", None)
-    if cam2world is None:
-        raise SimulationError(
-            "the scene has no cam2world (camera_pose.json); the simulation needs the camera pose to place "
-            "the grasp and the object in the robot's world"
-        )
-    if result.handover is None:
-        raise SimulationError("the pipeline produced no handover pose (no cam2world?); nothing to simulate")
-    cam2world = np.asarray(cam2world, float)
-    grasp_world = result.grasp.transformed(cam2world, "world")
-    human = str(result.extras.get("human_part") or result.reasoning.human_grasp_part)
-    robot = str(result.reasoning.robot_grasp_part)
-    pts_cam = dict(result.extras.get("part_points_cam", {}) or {})
-    pts_world = {k: transform_points(cam2world, v) for k, v in pts_cam.items()}
-    try:
-        obj = as_sim_object(scene)
-    except (InputError, SimulationError, HandoverError):
-        obj = sim_object_from_points(pts_world, result.object_name)
-        # a real capture's world frame need not be the work cell's: when the object lies out of the
-        # Panda's reach, move it (and its grasp) onto the cell's table in front of the robot; the handover
-        # pose is relative to the robot and stays
-        cfg = config or SimulationConfig()
-        allp = np.vstack([np.asarray(v, float) for v in pts_world.values()])
-        base = np.asarray(cfg.robot_base_xyz, float)
-        if np.linalg.norm(allp[:, :2].mean(0) - base[:2]) > 0.7 or abs(allp[:, 2].min()) > 0.03:
-            shift = np.eye(4)
-            shift[:2, 3] = -allp[:, :2].mean(0)
-            shift[2, 3] = -allp[:, 2].min()
-            log.info("real capture: object moved by %s m onto the simulated table", np.round(shift[:3, 3], 3))
-            pts_world = {k: transform_points(shift, np.asarray(v, float)) for k, v in pts_world.items()}
-            obj = sim_object_from_points(pts_world, result.object_name)
-            grasp_world = grasp_world.transformed(shift, "world")
-    names = set(result.handover.constraints)
-    upright = None
-    if "upright" in names:
-        # judged against the true up axis when the scene knows it (a generated scene), else against the
-        # up axis the pipeline perceived and planned with (a real capture has no ground truth)
-        if getattr(obj, "up_object", None) is not None:
-            upright = np.asarray(obj.up_object, float)
-        else:
-            up_est = result.extras.get("up_axis_world")
-            upright = invert_transform(obj.object2world)[:3, :3] @ (
-                np.asarray(up_est, float) if up_est is not None else np.array([0.0, 0.0, 1.0]))
-    sharp = tuple(n.split(":", 1)[1] for n in names if n.startswith("sharp_away:"))
-    res = simulate_handover(
-        obj, grasp_world, result.handover, human, pts_world, config,
-        record=None if run_dir is None else Path(run_dir), robot_part=robot,
-        upright_axis_object=upright, sharp_parts=sharp,
-    )
-    return _wrap(res)
+    return arts
 
 
 def sim_object_from_points(part_points_world: Mapping[str, np.ndarray], object_name: str | None = None) -> Any:

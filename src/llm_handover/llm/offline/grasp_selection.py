@@ -57,7 +57,7 @@ CLEARANCE_TIE_M = 0.001
 #: how the offline solver trades its cues off (see ``solve``). ``hold`` 3 since session 9 (was 1): with the
 #: per-class hold model, replayed on recorded trials (benchmarks/replay_selection.py) of sets its model
 #: was not fitted on, HSR +9 of 525 handovers (+3 / +6 on two folds) and +2 of 150 on two later sets
-#: (docs/simulation.md, session 9)
+#: (CHANGELOG.md, session 9)
 WEIGHTS = {"distance": 0.5, "centre": 0.6, "clearance": 0.3, "score": 0.35, "side": 0.15, "robot_part": 0.1,
            "torque": 0.4, "hold": 3.0}
 

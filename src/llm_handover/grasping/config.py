@@ -1,0 +1,33 @@
+"""Stage 4's config: the grasp generator, the clearance refinement and the hold estimates."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from llm_handover.grasping.antipodal import AntipodalConfig
+from llm_handover.grasping.refine import RefineConfig
+
+
+@dataclass(frozen=True)
+class GraspingConfig:
+    """Which generator (its options: the field named after it), then the per-candidate refinements.
+
+    ``refine``: candidates whose hand comes closer than ``refine.target_clear_m`` to the perceived human
+    part slide away within their contacts (grasping.refine); a target of 0 disables it.
+    ``relaxed_overlap_m``: when no refined candidate keeps ``success_clearance_m`` (the success rule's
+    2 cm), the refinement runs again allowing a contact patch this short along the pad width; 0 disables.
+    Measured (HSR, 75 each): 0 / 3 mm / 2 mm: test 66 / 67 / 68, dev 64 / 64 / 64, seed-11 set 54 / 56 /
+    56, seed-13 54 / 55 / 55. ``hidden_side``: clearances are measured from the human part extruded
+    along the view rays by its width (its hidden side). ``hold_model``: each candidate's estimated
+    chance of holding the object (grasping.hold), shown to the selector: "shipped" (the model fitted on
+    simulated trials), a path to another hold-model JSON, or "" (off).
+    """
+
+    backend: str = "antipodal"  # antipodal | edgegrasp
+    antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    relaxed_overlap_m: float = 0.002
+    success_clearance_m: float = 0.02
+    hidden_side: bool = True
+    max_hidden_side_m: float = 0.08  # the extrusion is the part's width, at most this
+    hold_model: str = "shipped"
