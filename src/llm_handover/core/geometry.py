@@ -311,3 +311,63 @@ def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         e1 = np.cross(n, [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     return e1, np.cross(n, e1)
+
+
+# --- ray queries against triangle meshes ---------------------------------------------------------------
+# open3d's RaycastingScene (Embree inside, float32) for every mesh ray query, so ray casting needs no
+# ``embreex`` (which has no aarch64 wheel) and gives the same answers whether or not it is installed.
+
+
+def _raycasting_scene(vertices: np.ndarray, faces: np.ndarray):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(vertices, np.float32)),
+                        o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)))
+    return scene
+
+
+def cast_rays(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, directions: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of each ray on the triangle mesh ``(vertices (V, 3), faces (F, 3))``: ``(t (N,), tri (N,))``
+    with ``t`` the distance along the (normalised) direction, ``inf`` and tri ``-1`` where a ray misses."""
+    import open3d as o3d
+
+    O = np.asarray(origins, float).reshape(-1, 3)
+    D = np.asarray(directions, float).reshape(-1, 3)
+    if len(O) != len(D):
+        raise InputError(f"cast_rays: {len(O)} origins but {len(D)} directions; give one direction per origin")
+    D = D / np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-12)
+    if len(O) == 0 or len(faces) == 0:
+        return np.full(len(O), np.inf), np.full(len(O), -1, np.int64)
+    rays = o3d.core.Tensor(np.hstack([O, D]).astype(np.float32))
+    ans = _raycasting_scene(vertices, faces).cast_rays(rays)
+    t = ans["t_hit"].numpy().astype(np.float64)
+    tri = ans["primitive_ids"].numpy().astype(np.int64)
+    miss = ~np.isfinite(t)
+    tri[miss] = -1
+    t[miss] = np.inf
+    return t, tri
+
+
+def ray_hits(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, directions: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(locations (M, 3), ray_index (M,), tri (M,))`` of the rays that hit the mesh, first hit only
+    (the answer of trimesh's ``mesh.ray.intersects_location(..., multiple_hits=False)``)."""
+    O = np.asarray(origins, float).reshape(-1, 3)
+    D = np.asarray(directions, float).reshape(-1, 3)
+    t, tri = cast_rays(vertices, faces, O, D)
+    idx = np.flatnonzero(tri >= 0)
+    Dn = D[idx] / np.maximum(np.linalg.norm(D[idx], axis=1, keepdims=True), 1e-12)
+    return O[idx] + t[idx, None] * Dn, idx, tri[idx]
+
+
+def points_in_convex_hull(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray,
+                          points: np.ndarray, tol_m: float = 1e-9) -> np.ndarray:
+    """Boolean mask of (N, 3) points inside a convex mesh with outward ``face_normals`` (its half-spaces;
+    no ray casting)."""
+    P = np.asarray(points, float).reshape(-1, 3)
+    Nf = np.asarray(face_normals, float).reshape(-1, 3)
+    v0 = np.asarray(vertices, float)[np.asarray(faces)[:, 0]]
+    offsets = np.einsum("ij,ij->i", Nf, v0)
+    return np.all(P @ Nf.T - offsets[None, :] <= tol_m, axis=1)

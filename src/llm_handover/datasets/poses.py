@@ -40,12 +40,27 @@ def _orient3d(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, pd: np.ndarray) ->
     return adx * (bdy * cdz - bdz * cdy) + bdx * (cdy * adz - cdz * ady) + cdx * (ady * bdz - adz * bdy)
 
 
+def _static_prob(tri: np.ndarray, com: np.ndarray) -> float:
+    """Probability that triangle ``tri`` (3, 3) is the first to touch the ground when the object is dropped
+    in a uniformly random orientation: the spherical area it subtends from ``com`` over 4 pi (L'Huilier's
+    formula). trimesh's private ``poses._compute_static_prob`` (MIT), copied operation for operation so
+    the probabilities and the ties between them stay the same, and no private trimesh API is needed."""
+    sv = [(v - com) / np.linalg.norm(v - com) for v in tri]
+    a = np.arccos(min(1, max(-1, np.dot(sv[0], sv[1]))))
+    b = np.arccos(min(1, max(-1, np.dot(sv[1], sv[2]))))
+    c = np.arccos(min(1, max(-1, np.dot(sv[2], sv[0]))))
+    s = (a + b + c) / 2.0
+    with np.errstate(invalid="ignore"):
+        return 1.0 / np.pi * np.arctan(np.sqrt(np.tan(s / 2) * np.tan((s - a) / 2) * np.tan((s - b) / 2)
+                                               * np.tan((s - c) / 2)))
+
+
 def stable_poses(mesh: trimesh.Trimesh, center_mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``trimesh.poses.compute_stable_poses(mesh, center_mass, sigma=0, n_samples=1)``, the same
     (transforms, probabilities) at a fraction of the cost: the topple graph of the convex hull is built
     with arrays instead of networkx and cached-property lookups per face, and the resting height from the
     transformed hull vertices instead of a transformed mesh copy. The per-face landing probabilities use
-    trimesh's own function, and the propagation repeats trimesh's loop step by step, so ties between
+    trimesh's formula (:func:`_static_prob`), and the propagation repeats trimesh's loop step by step, so ties between
     equally probable faces break the same way (tests compare the two)."""
     cvh = mesh.convex_hull
     com = np.asarray(center_mass, float)
@@ -54,7 +69,7 @@ def stable_poses(mesh: trimesh.Trimesh, center_mass: np.ndarray) -> tuple[np.nda
     centers = np.asarray(cvh.triangles_center)
     verts = np.asarray(cvh.vertices)
     n_f = len(tris)
-    prob = np.array([trimesh.poses._compute_static_prob(tri, com) for tri in tris], float)
+    prob = np.array([_static_prob(tri, com) for tri in tris], float)
     # neighbours of each face in networkx's adjacency order (first appearance), edge vertices of the last
     nbrs: list[dict[int, int]] = [{} for _ in range(n_f)]
     for k, (a, b) in enumerate(np.asarray(cvh.face_adjacency).tolist()):

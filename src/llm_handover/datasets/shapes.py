@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from scipy.spatial import QhullError
 
 from llm_handover.core.catalog import CLASS_PARTS
 from llm_handover.datasets import meshkit as mk
@@ -106,7 +107,7 @@ class ObjectModel:
                     hull = p.mesh.convex_hull
                     vol = max(float(hull.volume), 1e-9)
                     c = hull.center_mass
-                except Exception:  # noqa: BLE001 - degenerate (flat) piece
+                except (QhullError, ValueError):  # degenerate (flat) piece
                     vol, c = 1e-9, p.mesh.vertices.mean(0)
                 if p.material.kind == "ceramic" or p.mesh.is_watertight is False:
                     vol *= 0.35  # hollow / shell pieces weigh less than their hull

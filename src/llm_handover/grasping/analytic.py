@@ -13,6 +13,7 @@ from typing import Mapping
 
 import numpy as np
 
+from llm_handover.core.geometry import ray_hits
 from llm_handover.core.transforms import invert_transform, look_at, transform_points
 from llm_handover.core.types import TablePlane
 
@@ -46,7 +47,7 @@ def _render(meshes: list, names: tuple[str, ...], eye, target, n_rays: int = 160
     dirs_cam /= np.linalg.norm(dirs_cam, axis=1, keepdims=True)
     dirs_w = dirs_cam @ cam2world[:3, :3].T
     origins = np.repeat(cam2world[:3, 3][None], len(dirs_w), 0)
-    locs, ray_idx, tri = combined.ray.intersects_location(origins, dirs_w, multiple_hits=False)
+    locs, ray_idx, tri = ray_hits(combined.vertices, combined.faces, origins, dirs_w)
     rng = np.random.default_rng(seed)
     pts_w = locs + rng.normal(0.0, 0.0003, locs.shape)
     nrm_w = combined.face_normals[tri]

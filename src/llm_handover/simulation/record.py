@@ -15,6 +15,9 @@ from llm_handover.simulation.config import SimulationConfig
 
 log = logging.getLogger(__name__)
 
+#: Display time of each frame of ``handover.gif`` (ms).
+GIF_FRAME_MS = 600
+
 #: Overview camera: beside the table, seeing the robot, the object and the human.
 OVERVIEW_EYE = (0.35, -0.95, 0.65)
 OVERVIEW_TARGET = (0.1, 0.0, 0.18)
@@ -85,12 +88,10 @@ class FrameRecorder:
         strip = np.concatenate([f for _, f in self.frames], axis=1)
         strip_path = out_dir / "handover_strip.png"
         Image.fromarray(strip).save(strip_path)
-        try:
-            import imageio.v2 as imageio
-
-            imageio.mimsave(out_dir / "handover.gif", [f for _, f in self.frames], duration=0.6, loop=0)
-        except Exception as e:  # pragma: no cover - imageio is a declared dependency
-            log.warning("could not write handover.gif (%s); the PNG strip is at %s", e, strip_path)
+        gif = [Image.fromarray(f) for _, f in self.frames]
+        # GIF frame delays are stored in 1/100 s; Pillow takes milliseconds
+        gif[0].save(out_dir / "handover.gif", save_all=True, append_images=gif[1:], duration=GIF_FRAME_MS,
+                    loop=0)
         return strip_path
 
 
@@ -205,6 +206,7 @@ def sim_object_from_points(part_points_world: Mapping[str, np.ndarray], object_n
     """An object for simulation from perceived part point clouds (world frame) -- for real captures
     without meshes: each part's convex hull, extended down to the table (the camera sees only the top)."""
     import trimesh
+    from scipy.spatial import QhullError
 
     from llm_handover.simulation.execute import SimObject
 
@@ -217,7 +219,7 @@ def sim_object_from_points(part_points_world: Mapping[str, np.ndarray], object_n
         floor[:, 2] = np.maximum(0.0, min(p[:, 2].min(), 0.002))
         try:
             meshes[name] = trimesh.convex.convex_hull(np.vstack([p, floor]))
-        except Exception:  # degenerate cloud
+        except (QhullError, ValueError):  # degenerate cloud
             continue
     if not meshes:
         raise SimulationError("no part has enough 3D points to build a simulated object; nothing to simulate")

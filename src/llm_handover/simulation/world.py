@@ -15,6 +15,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from llm_handover.core.geometry import cast_rays, points_in_convex_hull
 from llm_handover.core.transforms import check_transform
 from llm_handover.errors import BackendUnavailableError, InputError, SimulationError
 from llm_handover.simulation.config import SimulationConfig
@@ -108,15 +109,13 @@ def _convex_pieces(mesh: Any, max_pieces: int = 6, concave_pieces: int = 20) -> 
     (flat clusters thickened to 3 mm plates), so a finger can go inside a mug's rim.
     """
     import trimesh
+    from scipy.spatial import QhullError
 
     verts = np.asarray(mesh.vertices, float)
     if len(verts) < 4:
         raise InputError(f"part mesh has {len(verts)} vertices; a part needs a 3-D mesh with >= 4 vertices")
     pieces: list[np.ndarray] = []
-    try:
-        comps = mesh.split(only_watertight=False) if len(mesh.faces) else [mesh]
-    except Exception:  # pragma: no cover - split needs a graph backend; fall back to one hull
-        comps = [mesh]
+    comps = mesh.split(only_watertight=False) if len(mesh.faces) else [mesh]  # scipy's connected components
     comps = sorted(comps, key=lambda m: -len(m.vertices)) or [mesh]
     rest = comps[max_pieces:]
     comps = comps[:max_pieces]
@@ -128,18 +127,15 @@ def _convex_pieces(mesh: Any, max_pieces: int = 6, concave_pieces: int = 20) -> 
         if len(v) < 4 or np.linalg.matrix_rank(v - v.mean(0), tol=1e-6) < 3:
             continue
         groups = [v]
-        try:
-            if len(comp.faces) >= 4 * concave_pieces and _concave_fraction(comp) > 0.12:
-                groups = _cluster_face_vertices(comp, concave_pieces)
-        except Exception:  # pragma: no cover - keep the single hull
-            groups = [v]
+        if len(comp.faces) >= 4 * concave_pieces and _concave_fraction(comp) > 0.12:
+            groups = _cluster_face_vertices(comp, concave_pieces)
         for g in groups:
             if len(g) < 3:
                 continue
             g = _thicken_if_flat(g)
             try:
                 pieces.append(np.asarray(trimesh.convex.convex_hull(g).vertices, float))
-            except Exception:  # pragma: no cover - degenerate
+            except (QhullError, ValueError):  # pragma: no cover - degenerate point set
                 pieces.append(g)
     if not pieces:
         pieces.append(verts)
@@ -174,13 +170,13 @@ def _concave_fraction(mesh: Any, n: int = 160, seed: int = 0) -> float:
     rng = np.random.default_rng(seed)
     lo, hi = hull.bounds
     pts = rng.uniform(lo, hi, size=(n * 3, 3))
-    pts = pts[hull.contains(pts)][:n]
+    pts = pts[points_in_convex_hull(hull.vertices, hull.faces, hull.face_normals, pts)][:n]
     if len(pts) < 10:
         return 0.0
     dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
     origins = np.repeat(pts, len(dirs), axis=0)
     rays = np.tile(dirs, (len(pts), 1))
-    hit = mesh.ray.intersects_any(origins, rays)
+    hit = cast_rays(mesh.vertices, mesh.faces, origins, rays)[1] >= 0
     escapes = (~hit.reshape(len(pts), len(dirs))).any(axis=1)
     return float(escapes.mean())
 
@@ -213,11 +209,11 @@ def _cluster_face_vertices(mesh: Any, k: int) -> list[np.ndarray]:
 
 
 def _hull_volume(vertices: np.ndarray) -> float:
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     try:
         return float(ConvexHull(vertices).volume)
-    except Exception:
+    except (QhullError, ValueError):
         ext = vertices.max(0) - vertices.min(0)
         return float(np.prod(np.maximum(ext, 1e-3)))
 
@@ -280,14 +276,14 @@ def _compound_collision_shape(pb: Any, client: int, hulls: list[np.ndarray]) -> 
     object of a mesh file into a convex hull of a compound shape); the file is deleted once loaded."""
     import tempfile
 
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     lines: list[str] = []
     offset = 1
     for i, v in enumerate(hulls):
         try:
             faces = ConvexHull(v).simplices
-        except Exception:  # degenerate (flat) piece: thicken it slightly
+        except QhullError:  # degenerate (flat) piece: thicken it slightly
             v = np.vstack([v, v + 1e-4 * np.ones(3)])
             faces = ConvexHull(v, qhull_options="QJ").simplices
         lines.append(f"o piece_{i}")
