@@ -66,16 +66,26 @@ def run_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+HELP = "generate or inspect the synthetic RGB-D part dataset"
+
+
 def register(sub) -> None:
-    p = sub.add_parser("dataset", help="generate or inspect the synthetic RGB-D part dataset")
+    from llm_handover.cli.common import SEED_HELP
+
+    p = sub.add_parser("dataset", help=HELP, description=(
+        "The synthetic RGB-D dataset of part-labelled tools (docs/dataset.md): generate it, draw a contact "
+        "sheet of it, or count what it holds."))
     dsub = p.add_subparsers(dest="dataset_cmd", metavar="ACTION", required=True)
-    g = dsub.add_parser("generate", help="render scenes + ground truth into --out (default 180 scenes)")
+    g = dsub.add_parser("generate", help="render scenes + ground truth into --out (default 180 scenes)",
+                        description="Render classes x instances x poses scenes (colour, depth, intrinsics, "
+                                    "object and part masks, meshes) and index.json into --out; or a user mesh "
+                                    "(--mesh), or the part-labelled real scans (--real-scans).")
     g.add_argument("--out", type=Path, required=True, help="dataset folder to write")
     g.add_argument("--classes", default=None,
                    help="comma-separated classes (default: all 12), e.g. hammer,mug; with --real-scans: scan names")
     g.add_argument("--instances", type=int, default=5, help="instances per class (default 5)")
     g.add_argument("--poses", type=int, default=3, help="resting poses per instance (default 3)")
-    g.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    g.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     g.add_argument("--workers", type=int, default=None, help="worker processes (default: min(2, cores))")
     g.add_argument("--mesh", type=Path, default=None, help="render this user mesh instead (.obj/.ply/.glb/.stl)")
     g.add_argument("--object", default=None, help="class of --mesh (catalog spelling, e.g. 'spraying bottle')")
@@ -86,7 +96,9 @@ def register(sub) -> None:
     g.add_argument("--real-scans", type=Path, default=None,
                    help="render the part-labelled real scans found in this folder (../shared/ext)")
     g.set_defaults(func=run_generate)
-    s = dsub.add_parser("show", help="contact sheet of a dataset with part masks overlaid")
+    s = dsub.add_parser("show", help="contact sheet of a dataset with part masks overlaid",
+                        description="Draw thumbnails of a dataset's scenes with their ground-truth part masks "
+                                    "overlaid into one PNG.")
     s.add_argument("data", type=Path, help="dataset folder (with index.json)")
     s.add_argument("--out", type=Path, required=True, help="PNG to write")
     s.add_argument("--max", type=int, default=180, help="at most this many scenes (default 180)")
@@ -95,7 +107,9 @@ def register(sub) -> None:
     s.add_argument("--alpha", type=float, default=0.35, help="opacity of the part colours (0 = plain images)")
     s.add_argument("--classes", default=None, help="only these classes (comma-separated)")
     s.set_defaults(func=run_show)
-    t = dsub.add_parser("stats", help="scenes per class, object image area, part visibility rates")
+    t = dsub.add_parser("stats", help="scenes per class, object image area, part visibility rates",
+                        description="Print scenes per class, object image area and part visibility rates "
+                                    "of a dataset (Markdown, or JSON with --json).")
     t.add_argument("data", type=Path, help="dataset folder (with index.json)")
     t.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
     t.set_defaults(func=run_stats)

@@ -6,12 +6,20 @@ import argparse
 from pathlib import Path
 
 
+HELP = "generate a scene and run the whole pipeline on the embedded defaults"
+
+
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="generate a scene and run the whole pipeline on the embedded defaults")
+    from llm_handover.cli.common import SEED_HELP
+
+    p = sub.add_parser("demo", help=HELP, description=(
+        "Generate one synthetic RGB-D scene of a tool (with its meshes), run the whole pipeline on it with "
+        "the embedded offline reasoner and print a summary; writes OUT/scene and OUT/run (overlay.png, "
+        "scene3d.html, result.json, config.json, transcript.jsonl)."))
     p.add_argument("--object", dest="object_class", default="hammer", help="class to generate (default: hammer)")
     p.add_argument("--task", default=None, help="task text (default: a conventional task for the class)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default: out/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     p.add_argument("--simulate", action="store_true", help="also execute the handover in PyBullet")
     p.add_argument("--json", action="store_true", help="print the result JSON instead of the summary")
     p.set_defaults(func=cmd_demo)

@@ -29,16 +29,23 @@ def _common(p: argparse.ArgumentParser, data_required: bool) -> None:
     p.add_argument("--out", type=Path, required=True, help="folder for the Markdown/JSON tables and plots")
 
 
+HELP = "paper-style evaluation tables (Markdown + JSON + plots)"
+
+
 def register(sub) -> None:
-    p = sub.add_parser("eval", help="paper-style evaluation tables (Markdown + JSON + plots)")
+    p = sub.add_parser("eval", help=HELP, description=(
+        "Paper-style evaluations on a dataset folder: each KIND writes its Markdown table, JSON and plots "
+        "into --out; `all` runs every kind into its own sub-folder."))
     esub = p.add_subparsers(dest="eval_kind", metavar="KIND", required=True)
     modules = _modules()
     for m in modules:
-        ep = esub.add_parser(m.KIND, help=m.HELP)
+        ep = esub.add_parser(m.KIND, help=m.HELP, description=getattr(m, "DESCRIPTION", None) or m.HELP)
         _common(ep, data_required=getattr(m, "NEEDS_DATA", True))
         m.add_arguments(ep)
         ep.set_defaults(func=m.run_cli)
-    ap = esub.add_parser("all", help="every evaluation above, each into its own sub-folder of --out")
+    ap = esub.add_parser("all", help="every evaluation above, each into its own sub-folder of --out",
+                         description="Every evaluation (" + ", ".join(m.KIND for m in modules) + "), each "
+                                     "into its own sub-folder of --out; the kinds' flags are accepted too.")
     _common(ap, data_required=True)
     seen: set[str] = {"data", "out", "help"}
     for m in modules:  # union of the kinds' flags, so `all` accepts them too

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+HELP = "Task Reasoning alone: functional, human and robot grasp parts"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("reason", help="Task Reasoning alone: functional, human and robot grasp parts")
+    p = sub.add_parser("reason", help=HELP, description=(
+        "Task Reasoning alone (no image): from the object and the task text, the parts the task uses, the "
+        "part the person should receive and the part the robot should hold."))
     p.add_argument("--object", required=True, help="object name, e.g. screwdriver (any object; unknown ones get inferred parts)")
     p.add_argument("--task", required=True, help="post-handover task, e.g. 'tighten a screw' or the full request")
     p.add_argument("--parts", default=None, help="comma-separated candidate parts (default: the class's parts)")
@@ -27,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
     reasoner = make_reasoner(args.reasoner, run_dir=args.run_dir)
     result = reason_about_task(args.object, task_from_utterance(args.task), parts, reasoner)
     if args.json:
+        from llm_handover.cli.common import print_json
+
         print_json(result.to_dict())
     else:
         print(result.post_handover_task)

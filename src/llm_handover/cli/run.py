@@ -6,10 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+HELP = "run the pipeline on one RGB-D image"
 
 
 def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
+    from llm_handover.cli.common import SEED_HELP
+
     p.add_argument("--task", required=True, help='task text, e.g. "hand me the hammer, I want to hit a nail"')
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>)")
@@ -21,7 +23,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grasp-backend", default="antipodal", help="antipodal | edgegrasp")
     p.add_argument("--selector", default="llm", help="llm | llm-nG | llm-nH | heuristic | planner | random")
     p.add_argument("--k", type=int, default=10, help="diverse candidates given to the selector")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
     p.add_argument("--complete-back", action="store_true",
@@ -29,12 +31,15 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="run the pipeline on one RGB-D image")
+    p = sub.add_parser("run", help=HELP, description=(
+        "Run the whole pipeline on one RGB-D image: task reasoning, object and part segmentation, grasp "
+        "candidates, task-aware selection and the handover pose (optionally simulated in PyBullet). Writes "
+        "the run folder (overlay.png, scene3d.html, result.json, config.json) and prints a summary."))
     src = p.add_argument_group("input (either --scene or the three files)")
     src.add_argument("--scene", type=Path, help="scene directory (docs/conventions.md)")
-    src.add_argument("--color", type=Path)
+    src.add_argument("--color", type=Path, help="colour image (.png/.jpg, RGB)")
     src.add_argument("--depth", type=Path, help="depth .png (uint16 mm) or .npy (float32 m)")
-    src.add_argument("--intrinsics", type=Path)
+    src.add_argument("--intrinsics", type=Path, help="intrinsics.json (fx, fy, cx, cy, width, height)")
     src.add_argument("--camera-pose", type=Path, help="camera_pose.json with cam2world (optional)")
     add_pipeline_arguments(p)
     p.set_defaults(func=cmd_run)
@@ -67,6 +72,8 @@ def execute(scene, args: argparse.Namespace) -> int:
 
         result = simulate_result(result, scene, out)
     if args.json:
+        from llm_handover.cli.common import print_json
+
         print_json(result.to_json())
     else:
         for line in summary_lines(result):

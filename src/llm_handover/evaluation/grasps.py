@@ -476,7 +476,7 @@ def add_arguments(p) -> None:
     p.add_argument("--classes", default=None, help="comma list of classes (default: all 12)")
     p.add_argument("--instances", type=int, default=5, help="instances per class when generating in memory")
     p.add_argument("--poses", type=int, default=3, help="poses per instance when generating in memory")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the generated scenes and the grasp sampling")
     p.add_argument("--k", type=int, default=10, help="diverse candidates given to the selector")
     p.add_argument("--no-end-to-end", dest="end_to_end", action="store_false",
                    help="only the ground-truth-inputs half (no pipeline runs)")

@@ -700,7 +700,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-task", type=int, default=5, help="handovers per object-task pair (paper: 5)")
     p.add_argument("--constraints", choices=("both", "on", "off"), default="both",
                    help="with and/or without the task-aware orientation constraints (default both)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the generated scenes, the pipeline and the simulation")
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
