@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import CLASS_PARTS, CLASSES
 from llm_handover.core.transforms import invert_transform
 from llm_handover.core.types import CameraIntrinsics, Mask, RGBDFrame
@@ -383,10 +384,12 @@ def generate_dataset(
     R.warm_caches()  # table textures, noise banks, rays: built once, before forking, shared by the workers
     if workers > 1 and len(jobs) > 1:
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-        with ctx.Pool(workers) as pool:
-            results = pool.map(_instance_job, jobs, chunksize=1)
+        with ctx.Pool(workers) as pool:  # imap keeps the jobs' order, so the dataset is the same as map's
+            results = list(progress_bar(pool.imap(_instance_job, jobs, chunksize=1), total=len(jobs),
+                                    desc="dataset generate", unit="instance"))
     else:
-        results = [_instance_job(j) for j in jobs]
+        results = [_instance_job(j) for j in progress_bar(jobs, total=len(jobs), desc="dataset generate",
+                                                       unit="instance")]
     rels = [r for res in results for r, _ in res]
     stats = {r: s for res in results for r, s in res}
     write_dataset_index(out, rels, {

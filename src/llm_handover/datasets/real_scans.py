@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import CLASS_PARTS
 from llm_handover.datasets.importer import _vertex_colors, model_from_face_labels
 from llm_handover.datasets.shapes import ObjectModel
@@ -173,7 +174,7 @@ def generate_real_scans(shared_ext: str | os.PathLike, out_dir: str | os.PathLik
     todo = list(names) if names else sorted(specs)
     out = Path(out_dir)
     rels = []
-    for name in todo:
+    for name in progress_bar(todo, total=len(todo), desc="dataset generate --real-scans", unit="scan"):
         model = load_real_scan(name, root, specs)
         for k in range(poses):
             rel = f"{name}_p{k}"

@@ -29,6 +29,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.geometry import backproject, geometry_from_points
 from llm_handover.core.transforms import invert_transform, transform_points
@@ -133,6 +134,20 @@ class CaseData:
         if o2w is None or c2w is None:
             return None
         return invert_transform(np.asarray(o2w, float)) @ np.asarray(c2w, float)
+
+
+def _n_scenes(data: Path | None, classes: Sequence[str] | None, instances: int, poses: int,
+              limit: int | None) -> int | None:
+    """How many scenes :func:`_scene_sources` yields (with ``--data`` and ``--classes``: at most this many)."""
+    if data is not None:
+        from llm_handover.io.scene import dataset_scene_dirs
+
+        n = len(dataset_scene_dirs(data))
+    else:
+        from llm_handover.core.catalog import CLASSES
+
+        n = len(classes or CLASSES) * instances * poses
+    return min(n, limit) if limit else n
 
 
 def _scene_sources(data: Path | None, classes: Sequence[str] | None, instances: int, poses: int, seed: int,
@@ -400,7 +415,9 @@ def run_eval(
     outcomes: list[Outcome] = []
     t0 = time.perf_counter()
     n_scenes = 0
-    for case in _scene_sources(Path(data) if data else None, classes, instances, poses, seed, limit):
+    cases = _scene_sources(Path(data) if data else None, classes, instances, poses, seed, limit)
+    for case in progress_bar(cases, total=_n_scenes(Path(data) if data else None, classes, instances, poses, limit),
+                         desc="eval grasps", unit="scene"):
         n_scenes += 1
         for pair in (p for p in PAPER_PAIRS if p.object == case.object_name):
             hp = human_table.get((pair.object, pair.task))

@@ -37,6 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, TablePlane
@@ -530,7 +531,7 @@ def evaluate(
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
-        for i, case in enumerate(cases):
+        for i, case in enumerate(progress_bar(cases, total=len(cases), desc="eval handover", unit="case")):
             loaded = case.load()
             for on in constraints:
                 try:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.errors import ConfigError, HandoverError, InputError
 from llm_handover.evaluation.metrics_parts import IOU_THRESHOLD, SceneScore, TableRow, aggregate, score_scene
 
@@ -74,7 +75,7 @@ def evaluate_parts(
     failures: list[dict[str, str]] = []
     times: dict[str, list[float]] = {v: [] for v in variants}
     n = 0
-    for d in dirs:
+    for d in progress_bar(dirs, total=len(dirs), desc="eval parts", unit="scene"):
         scene = load_scene(d)
         cls = scene.object_name or "unknown"
         if want and cls not in want:

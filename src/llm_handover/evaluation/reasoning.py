@@ -27,6 +27,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover import __version__
 from llm_handover.errors import ConfigError, HandoverError
 
@@ -161,7 +162,7 @@ def run_benchmark(
         reasoner = make_reasoner(name, run_dir=run_dir, **opts)
         records = []
         t_start = time.perf_counter()
-        for p in pairs:
+        for p in progress_bar(pairs, total=len(pairs), desc=f"eval reasoning {name}", unit="pair"):
             for k in range(runs):
                 if hasattr(reasoner, "seed"):
                     reasoner.seed = k
