@@ -2,7 +2,10 @@
 
 Cases: the paper's 16 object-task pairs plus the project's own pairs (new phrasings, unconventional
 uses, objects outside the 12 classes), with hand-labelled ground truth in
-``llm_handover/reasoning/benchmark_pairs.json`` (read only here, never by a reasoner).
+``llm_handover/reasoning/benchmark_pairs.json``, and the task-reading pairs of
+``llm_handover/reasoning/reasoning_pairs_task.json`` (a part named as the instrument, the object as the
+target, part conditions, verbs, other languages, unknown part names, explanations); both files are read
+only here, never by a reasoner.
 
 Metrics per group, as in the paper's table (percent of runs):
 
@@ -48,7 +51,16 @@ SPLIT_GROUPS = {
     "heldout": "held-out batch 1 (any group; 2 general fixes after its first scoring)",
     "heldout2": "held-out batch 2 (any group; blind)",
     "heldout3": "held-out batch 3 (any group; blind)",
+    "taskdev": "task-reading dev batch (looked at while building)",
+    "taskblind": "task-reading blind batch (scored once)",
 }
+TASK_GROUPS = tuple(
+    f"task: {c}"
+    for c in ("instrument part", "object as target", "part condition", "verbs", "other languages", "unknown parts", "explanation")
+)
+NEUTRAL_TASK = "ok"
+PAIR_FILES = ("benchmark_pairs.json", "reasoning_pairs_task.json")
+TASK_AGGREGATE = "ALL task-reading pairs (new)"
 TARGETS = {  # done-criteria for the offline default (H and R)
     "ALL conventional (12 classes)": 95.0,
     "ALL unconventional (12 classes)": 80.0,
@@ -68,17 +80,19 @@ class Pair:
     robot: tuple[str, ...]
     functional: tuple[str, ...]
     note: str = ""
+    task_driven: bool | None = None  # hand label; None: derived from the control run
+    expect_understood: bool | None = None
 
 
 def load_pairs(path: str | os.PathLike | None = None) -> list[Pair]:
-    """The benchmark pairs (package data unless ``path`` is given)."""
+    """The benchmark pairs (both package-data files unless ``path`` is given)."""
     if path is None:
-        text = resources.files("llm_handover.reasoning").joinpath("benchmark_pairs.json").read_text(encoding="utf-8")
+        texts = [resources.files("llm_handover.reasoning").joinpath(f).read_text(encoding="utf-8") for f in PAIR_FILES]
     else:
-        text = Path(path).read_text(encoding="utf-8")
-    doc = json.loads(text)
+        texts = [Path(path).read_text(encoding="utf-8")]
+    raw = [p for t in texts for p in json.loads(t)["pairs"]]
     out = []
-    for p in doc["pairs"]:
+    for p in raw:
         out.append(
             Pair(
                 id=p["id"],
@@ -91,8 +105,13 @@ def load_pairs(path: str | os.PathLike | None = None) -> list[Pair]:
                 robot=tuple(p["robot"]),
                 functional=tuple(p["functional"]),
                 note=p.get("note", ""),
+                task_driven=p.get("task_driven"),
+                expect_understood=p.get("expect_understood"),
             )
         )
+    ids = [p.id for p in out]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"benchmark pair ids are not unique: {sorted({i for i in ids if ids.count(i) > 1})}")
     return out
 
 
@@ -143,6 +162,7 @@ def run_benchmark(
         pairs = pairs[:max_pairs]
     if not pairs:
         raise ConfigError(f"no benchmark pairs left after filtering (suites={suites}, splits={splits})")
+    reference = _default_answers(pairs)
     load_before = os.getloadavg()
     results: dict[str, Any] = {
         "kind": KIND,
@@ -160,6 +180,7 @@ def run_benchmark(
             opts["temperature"] = temperature
         reasoner = make_reasoner(name, run_dir=run_dir, **opts)
         records = []
+        control: dict[str, bool] = {}
         t_start = time.perf_counter()
         for p in pairs:
             for k in range(runs):
@@ -190,15 +211,46 @@ def run_benchmark(
                         "latency_s": wall,
                         "attempts": tr.attempts,
                         "n_calls": tr.n_calls,
+                        "understood": tr.understood,
+                        "understanding": tr.understanding,
                     }
                 )
-        results["backends"][name] = _summarise(name, pairs, records, time.perf_counter() - t_start)
+            try:  # control: the same object and parts with the neutral task
+                ctl = reason_about_task(p.object, NEUTRAL_TASK, list(p.parts) if p.parts else None, reasoner)
+                control[p.id] = ctl.human_grasp_part in p.human and ctl.robot_grasp_part in p.robot
+            except HandoverError:
+                control[p.id] = False
+        td = {p.id: (p.task_driven if p.task_driven is not None else not reference[p.id]) for p in pairs}
+        results["backends"][name] = _summarise(name, pairs, records, time.perf_counter() - t_start, control, td)
     results["load_avg_after"] = [round(x, 2) for x in os.getloadavg()]
     return results
 
 
-def _summarise(name: str, pairs: list[Pair], records: list[dict], total_s: float) -> dict[str, Any]:
+def _default_answers(pairs: list[Pair]) -> dict[str, bool]:
+    """Per pair: is the object's default (the offline reasoner's answer to the neutral task) acceptable?"""
+    from llm_handover.reasoning.task import reason_about_task
+
+    out = {}
+    for p in pairs:
+        if p.task_driven is not None:
+            out[p.id] = not p.task_driven
+            continue
+        d = reason_about_task(p.object, NEUTRAL_TASK, list(p.parts) if p.parts else None, "offline")
+        out[p.id] = d.human_grasp_part in p.human and d.robot_grasp_part in p.robot
+    return out
+
+
+def _summarise(
+    name: str,
+    pairs: list[Pair],
+    records: list[dict],
+    total_s: float,
+    control: dict[str, bool] | None = None,
+    task_driven: dict[str, bool] | None = None,
+) -> dict[str, Any]:
     by_id = {p.id: p for p in pairs}
+    control = control or {}
+    task_driven = task_driven or {}
     groups: dict[str, list[dict]] = {}
     for r in records:
         p = by_id[r["id"]]
@@ -208,15 +260,24 @@ def _summarise(name: str, pairs: list[Pair], records: list[dict], total_s: float
                 groups.setdefault(agg, []).append(r)
         if p.split in SPLIT_GROUPS:
             groups.setdefault(SPLIT_GROUPS[p.split], []).append(r)
+        if p.suite in TASK_GROUPS:
+            groups.setdefault(TASK_AGGREGATE, []).append(r)
     table = {}
     for g, rs in groups.items():
         lat = [r["latency_s"] for r in rs]
+        ids = sorted({r["id"] for r in rs})
+        td_runs = [r for r in rs if task_driven.get(r["id"])]
         table[g] = {
-            "n_pairs": len({r["id"] for r in rs}),
+            "n_pairs": len(ids),
             "n_runs": len(rs),
             "T": round(_pct([r["T"] for r in rs]), 1),
             "H": round(_pct([r["H"] for r in rs]), 1),
             "R": round(_pct([r["R"] for r in rs]), 1),
+            "both": round(_pct([r["H"] and r["R"] for r in rs]), 1),
+            "n_task_driven": len({r["id"] for r in td_runs}),
+            "task_driven": round(_pct([r["H"] and r["R"] for r in td_runs]), 1),
+            "control": round(_pct([control[i] for i in ids if i in control]), 1),
+            "not_understood": round(_pct([r.get("understood") is False for r in rs]), 1),
             "latency_median_s": round(statistics.median(lat), 4),
             "latency_p90_s": round(sorted(lat)[int(0.9 * (len(lat) - 1))], 4),
         }
@@ -239,6 +300,8 @@ def _summarise(name: str, pairs: list[Pair], records: list[dict], total_s: float
                     "expected": {"human": list(p.human), "robot": list(p.robot), "functional": list(p.functional)},
                     "which": [m for m in ("T", "H", "R") if not r[m]],
                     "description": r.get("description", ""),
+                    "task_driven": bool(task_driven.get(p.id)),
+                    "understood": r.get("understood"),
                 }
             )
     lat_all = [r["latency_s"] for r in records]
@@ -251,7 +314,7 @@ def _summarise(name: str, pairs: list[Pair], records: list[dict], total_s: float
     }
 
 
-_ORDER = PAPER_GROUPS + OWN_GROUPS + tuple(SPLIT_GROUPS.values()) + tuple(AGGREGATES)
+_ORDER = PAPER_GROUPS + OWN_GROUPS + TASK_GROUPS + tuple(SPLIT_GROUPS.values()) + tuple(AGGREGATES) + (TASK_AGGREGATE,)
 
 
 def to_markdown(results: dict[str, Any]) -> str:
@@ -266,19 +329,24 @@ def to_markdown(results: dict[str, Any]) -> str:
         (
             "H: human grasp part correct; R: robot grasp part correct; T: post-handover task description correct "
             "(first functional part is a ground-truth functional part, and the description names it and the task). "
-            "Percent of runs. Latency: wall time of one task reasoning (median / 90th percentile)."
+            "Percent of runs. both: H and R right together. task-driven: both right on the pairs whose right answer "
+            "differs from the object's default (count in brackets). control: both right when the task is the neutral "
+            f"{NEUTRAL_TASK!r}. not underst.: runs flagged understood=false. "
+            "Latency: wall time of one task reasoning (median / 90th percentile)."
         ),
         "",
-        "| reasoner | group | pairs | T % | H % | R % | latency median (s) | p90 (s) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| reasoner | group | pairs | T % | H % | R % | both % | task-driven % | control % | not underst. % | latency median (s) | p90 (s) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, b in results["backends"].items():
         for g in _ORDER:
             if g in b["groups"]:
                 s = b["groups"][g]
-                gname = f"**{g}**" if g in AGGREGATES else g
+                gname = f"**{g}**" if g in AGGREGATES or g == TASK_AGGREGATE else g
+                tdv = "–" if not s["n_task_driven"] else f"{s['task_driven']:.0f} ({s['n_task_driven']})"
                 lines.append(
                     f"| {name} | {gname} | {s['n_pairs']} | {s['T']:.0f} | {s['H']:.0f} | {s['R']:.0f} | "
+                    f"{s['both']:.0f} | {tdv} | {s['control']:.0f} | {s['not_understood']:.0f} | "
                     f"{s['latency_median_s']:.4f} | {s['latency_p90_s']:.4f} |"
                 )
     for name, b in results["backends"].items():
@@ -290,7 +358,8 @@ def to_markdown(results: dict[str, Any]) -> str:
             lines.append(
                 f"- [{f['split']}] {f['object']} / {f['task']} ({f['suite']}): wrong {','.join(f['which'])} in "
                 f"{f['failed_runs']}/{f['runs']} runs; predicted H={pr.get('human')} R={pr.get('robot')} "
-                f"F={pr.get('functional')}{' error=' + pr['error'] if pr.get('error') else ''}; expected "
+                f"F={pr.get('functional')}{' error=' + pr['error'] if pr.get('error') else ''}"
+                f"{' (flagged not understood)' if f.get('understood') is False else ''}; expected "
                 f"H={f['expected']['human']} R={f['expected']['robot']} F={f['expected']['functional']}"
             )
     return "\n".join(lines) + "\n"

@@ -40,6 +40,10 @@ class TaskReasoning:
     prompt_hash: str = ""
     attempts: int = 1
     cached: bool = False
+    #: False when the reasoner did not understand the task (unknown verb, unreadable language, a task that
+    #: does not need the object's use) and answered with the object's default; ``understanding`` says why
+    understood: bool = True
+    understanding: str = ""
 
     def __post_init__(self) -> None:
         if self.human_grasp_part == self.robot_grasp_part:
@@ -123,4 +127,6 @@ def reason_about_task(
         prompt_hash=ans.prompt_hash,
         attempts=ans.attempts,
         cached=ans.cached,
+        understood=bool(ans.meta.get("understood", True)),
+        understanding=str(ans.meta.get("understanding", "")),
     )
