@@ -154,7 +154,11 @@ def part_kind(name: str) -> PartKind:
         for cand in (w, _singular(w)):
             if cand in _PART_INDEX:
                 return _PART_INDEX[cand]
-    return PartKind(name, (), _NEUTRAL.hand, {}, _NEUTRAL.pos, _NEUTRAL.size, "a part")
+    head = _singular(words[-1]) if words else ""
+    if len(head) > 4 and head.endswith(("er", "or")):  # an agent noun (cutter, scraper, striker): a working part
+        return PartKind(name, (), 0.05, {"end": 1.0, "unknown": 1.0, "maybe_sharp": 1.0}, 1.0, 0.5, "a working part")
+    # an unfamiliar name: nothing known, and it may be sharp (a sickle's crescent, a plane's iron)
+    return PartKind(name, (), _NEUTRAL.hand, {"unknown": 1.0, "maybe_sharp": 1.0}, _NEUTRAL.pos, _NEUTRAL.size, "a part")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -265,15 +269,30 @@ ACTIONS: tuple[Action, ...] = (
 )
 
 
-def match_actions(task: str) -> list[tuple[Action, str]]:
-    """Actions whose verb pattern occurs in the task text, with the matched phrase."""
+def match_actions(task: str, nouns: Iterable[str] = ()) -> list[tuple[Action, str]]:
+    """Actions whose verb pattern occurs in the task text, with the matched phrase.
+
+    A match is skipped where its word is a noun: an agent/instrument noun built on the verb ("sprayer",
+    "drawer", "cutter": the word minus "-er"/"-r" matches the same pattern), or one of ``nouns`` (the
+    object's own names) after a determiner ("put the hammer away")."""
     t = _norm(task)
+    nouns = {_norm(n) for n in nouns}
     out = []
     for a in ACTIONS:
-        m = re.search(a.pattern, t)
-        if m:
+        for m in re.finditer(a.pattern, t):
+            word = m.group(0).split()[0]
+            k = 3 if word.endswith(("ers", "ors")) else 2 if word.endswith(("er", "or")) else 0
+            if k and len(word) - k >= 3 and re.fullmatch(a.pattern, word[:-k]):
+                continue
+            before = t[: m.start()].split()
+            if word in nouns and before and before[-1] in _DETERMINERS:
+                continue
             out.append((a, m.group(0)))
+            break
     return out
+
+
+_DETERMINERS = frozenset("the a an my your its his her our their this that these those some".split())
 
 
 # ------------------------------------------------------------------------------------------------
@@ -385,6 +404,9 @@ class Reasoning:
     confidence: float  # margin-based, 0..1
     scores: dict[str, dict[str, float]]
     explanation: list[str]
+    understood: bool = True  # False: the task was not understood and the answer is the object's default
+    understanding: str = ""  # why not
+    structure: dict = field(default_factory=dict)  # what the task reader found (task_structure)
 
 
 def _views(object_name: str, parts: Iterable[str]) -> list[PartView]:
@@ -420,6 +442,28 @@ def _functional_scores(views: list[PartView], actions: list[Action]) -> dict[str
 
 #: weight of the prior "the part least made for the hand is the working end" in the contact-part score
 PRIOR_WORKING_END = 0.8
+#: human-part penalty for a part the task says is hot, damaged, detached or dirty (the hand does not take it)
+CONDITION_PENALTY = 2.5
+#: human-part penalty for an unfamiliar part name that may be sharp (never the human part without a reason)
+UNKNOWN_SHARP_PENALTY = 1.0
+#: robot-part penalties: the part the task works on, a detached part, a damaged one
+ROBOT_TARGET_PENALTY = 1.0
+ROBOT_CONDITION_PENALTY = {"detached": 1.5, "damaged": 0.3}
+_COND_WORD = {"hot": "hot", "damaged": "damaged", "detached": "loose", "dirty": "dirty"}
+
+
+def _rank_key(score: float, v: PartView) -> tuple:
+    """Order by score, ties broken by what is known about the part, then by its name — never by list order."""
+    return (round(score, 9), v.props.get("unknown", 0.0) == 0.0, v.kind.size, -v.kind.pos, v.name)
+
+
+def _best(views: list[PartView], score: dict[str, float]) -> PartView:
+    return max(views, key=lambda v: _rank_key(score[v.name], v))
+
+
+def _main_part(views: list[PartView]) -> PartView:
+    """The object's main part (what "the back of the pan" or "the bottle" means): the bulkiest known part."""
+    return max(views, key=lambda v: (v.props.get("bulky", 0.0) + v.props.get("broad", 0.0) + v.kind.size, -v.kind.pos, v.name))
 
 
 def reason(
@@ -429,49 +473,95 @@ def reason(
     contact_bonus: dict[str, float] | None = None,
     human_bonus: dict[str, float] | None = None,
 ) -> Reasoning:
-    """Task reasoning from general knowledge; see the module docstring.
+    """Task reasoning from general knowledge and the task's structure; see the module docstring.
 
     ``contact_bonus`` / ``human_bonus``: extra score per part name (e.g. a helper LLM's vote) added to the
     knowledge's contact-part and human-part scores.
     """
+    from llm_handover.llm.offline.task_structure import read_task
+
     views = _views(object_name, parts)
-    matched = match_actions(task)
+    by_name = {v.name: v for v in views}
+    cat = find_category(object_name)
+    ts = read_task(object_name, task, parts, {v.name: v.kind.name for v in views}, cat.nouns if cat else ())
+    why: list[str] = list(ts.notes)
+    # the action: the first clause (not a condition statement) with a known verb
+    matched: list[tuple[Action, str]] = []
+    task_clause = ""
+    if ts.readable:
+        for clause in ts.action_clauses or ts.clauses:
+            m = match_actions(clause, ts.object_forms)
+            if m and not task_clause:
+                task_clause = clause
+            matched += [x for x in m if x[0].name not in {a.name for a, _ in matched}]
+    if not task_clause:
+        task_clause = ts.task_clause
+    instrument = None
+    if ts.instrument == "\0object":
+        instrument = _main_part(views)
+    elif ts.instrument:
+        instrument = by_name[ts.instrument]
+    target = by_name[ts.target] if ts.target else (_main_part(views) if ts.target_is_object else None)
+    conditions = dict(ts.conditions) if ts.readable else {}
+    understood, understanding = True, ""
+    if not ts.readable:
+        understood, understanding = False, ts.notes[-1] if ts.notes else "the task could not be read"
+        matched, instrument, target = [], None, None
+    elif ts.no_use and instrument is None:
+        understood = False
+        understanding = f"the task ({ts.verb!r} the {object_name}) moves or stores the object and does not need its use"
+        matched, target = [], None
+    elif not matched and instrument is None and target is None:
+        understood = False
+        understanding = f"no known task verb in {task_clause!r}" if task_clause else "the task names no action"
+    if not understood:
+        why.append(f"not understood: {understanding}; answering with the {object_name}'s default")
     actions = [a for a, _ in matched]
-    why: list[str] = []
     if matched:
         why.append("task verbs: " + ", ".join(f"{a.name} ({phrase!r})" for a, phrase in matched))
-    # 1. the part that touches the environment
+    if instrument is not None:
+        why.append(f"the task names the {instrument.name} as the part that does the work")
+    if target is not None:
+        why.append(f"the task works on the {object_name}'s {target.name}: it is the work site, not the tool")
+    for p, c in sorted(conditions.items()):
+        why.append(f"the {p} is {ts.condition_words.get(p, c)} ({c}): the hand does not take it")
+    # 1. the part that touches the environment (or that the task works on)
     if actions:
         fscore = _functional_scores(views, actions)
         # weak prior: the part least made for the hand is the usual working end (breaks ties, covers unknown parts)
         for v in views:
             fscore[v.name] += PRIOR_WORKING_END * (1.0 - v.hand)
-    else:  # unknown verb: the object is used as made -> its working end
+    else:  # no known verb: the object is used as made -> its working end
         fscore = {v.name: (1.0 - v.hand) + 0.3 * v.props.get("end", 0.0) - 0.5 * v.props.get("removable", 0.0) for v in views}
-        why.append("no known task verb: assuming the object's usual use (its working end does the work)")
+        if instrument is None and target is None:
+            why.append("no known task verb: assuming the object's usual use (its working end does the work)")
     for name, b in (contact_bonus or {}).items():
         if name in fscore:
             fscore[name] += b
-    ranked = sorted(views, key=lambda v: -fscore[v.name])
+    forced = instrument or target
+    if forced is not None:  # the task said which part does the work / is worked on
+        fscore[forced.name] = max(fscore.values()) + 3.0
+    ranked = sorted(views, key=lambda v: _rank_key(fscore[v.name], v), reverse=True)
     top = fscore[ranked[0].name]
     second = fscore[ranked[1].name] if len(ranked) > 1 else 0.0
     primary = ranked[0]
-    actuator_names = {n for a in actions for n in a.actuators}
+    actuator_names = {n for a in actions for n in a.actuators} if target is None else set()
     # other contact parts: nearly as good, not made for the hand (a handle that could also strike is still held)
-    functional = [
-        v.name
-        for v in ranked
-        if v is primary or (fscore[v.name] > 0 and fscore[v.name] >= 0.75 * top and v.hand < 0.7 and not _is(v, actuator_names))
-    ]
-    if primary.name not in functional:
-        functional.insert(0, primary.name)
-    functional += [v.name for v in views if _is(v, actuator_names) and v.name not in functional]  # task-relevant too
+    if forced is not None:
+        functional = [primary.name]
+    else:
+        functional = [
+            v.name
+            for v in ranked
+            if v is primary or (fscore[v.name] > 0 and fscore[v.name] >= 0.75 * top and v.hand < 0.7 and not _is(v, actuator_names))
+        ]
+    functional += sorted(v.name for v in views if _is(v, actuator_names) and v.name not in functional)  # task-relevant too
     why.append(f"contact part: {primary.name} (score {top:.2f}, next {second:.2f})")
     # 2. the part the hand holds
     fmax = max(abs(top), 1e-6)
     hscore = {}
     for v in views:
-        actuated = _is(v, actuator_names)
+        actuated = _is(v, actuator_names) and v is not primary
         s = v.hand + (1.0 if actuated else 0.0)
         if not actuated:
             if v is primary:
@@ -482,10 +572,15 @@ def reason(
         # safety first: a hand never takes a sharp part, even when the held part is also the contact part
         s -= 4.0 * v.props.get("sharp", 0.0) + 0.3 * v.props.get("pointed", 0.0) + 0.3 * v.props.get("small", 0.0)
         s -= 0.5 * v.props.get("hot", 0.0)
+        s -= UNKNOWN_SHARP_PENALTY * v.props.get("maybe_sharp", 0.0)
+        if v.name in conditions:
+            s -= CONDITION_PENALTY
         hscore[v.name] = s + (human_bonus or {}).get(v.name, 0.0)
-    human = max(views, key=lambda v: hscore[v.name])
-    made_for_hand = max(views, key=lambda v: v.hand)
-    conventional = not (made_for_hand is primary or (made_for_hand.name in functional and not _is(made_for_hand, actuator_names)))
+    human = _best(views, hscore)
+    made_for_hand = max(views, key=lambda v: (v.hand, -v.kind.pos, v.name))
+    conventional = target is not None or not (
+        made_for_hand is primary or (made_for_hand.name in functional and not _is(made_for_hand, actuator_names))
+    )
     if not conventional:
         why.append(
             f"unconventional use: the {made_for_hand.name}, normally held, does the work, so the hand takes the {human.name}"
@@ -503,13 +598,19 @@ def reason(
             - 0.6 * v.props.get("removable", 0.0)
             - 0.8 * v.props.get("soft", 0.0)
             - 0.5 * v.props.get("actuator", 0.0)
+            - (ROBOT_TARGET_PENALTY if target is not None and v is target else 0.0)
+            - ROBOT_CONDITION_PENALTY.get(conditions.get(v.name, ""), 0.0)
         )
-    robot_name = max(rscore, key=rscore.get)
-    robot = next(v for v in views if v.name == robot_name)
+    robot = _best([v for v in views if v is not human], rscore)
     why.append(f"robot grasp part: {robot.name} (graspable, away from the {human.name})")
-    description = _describe(object_name, task, matched, primary, human, robot, functional, conventional, made_for_hand, views)
+    description = _describe(
+        object_name, ts, task_clause, matched, primary, human, robot, functional, conventional, made_for_hand, views,
+        instrument, target, conditions, understood,
+    )
     hs = sorted(hscore.values(), reverse=True)
     conf = min(1.0, max(0.0, (top - second) / (abs(top) + 1e-6))) * 0.5 + min(1.0, (hs[0] - hs[1]) if len(hs) > 1 else 1.0) * 0.5
+    if not understood:
+        conf = min(conf, 0.1)
     return Reasoning(
         functional=functional,
         primary=primary.name,
@@ -521,34 +622,71 @@ def reason(
         confidence=round(conf, 3),
         scores={"functional": fscore, "human": hscore, "robot": rscore},
         explanation=why,
+        understood=understood,
+        understanding=understanding,
+        structure={
+            "lang": ts.lang,
+            "read_as": ts.english if ts.lang != "en" else "",
+            "task_clause": task_clause,
+            "instrument": instrument.name if instrument is not None else None,
+            "target": target.name if target is not None else None,
+            "conditions": dict(sorted(conditions.items())),
+        },
     )
 
 
-def _describe(object_name, task, matched, primary, human, robot, functional, conventional, made_for_hand, views) -> str:
-    task_txt = task.strip().rstrip(".")
-    if matched:
+_LANG_NAMES = {"fr": "French", "de": "German", "es": "Spanish"}
+
+
+def _describe(object_name, ts, clause, matched, primary, human, robot, functional, conventional, made_for_hand, views,
+              instrument, target, conditions, understood) -> str:
+    """Sentences about the task, built from the decisions (never the pasted input)."""
+    what = re.sub(r"\b(\w+) s\b", r"\1's", clause.strip(" ,.")) or "the task"
+    lead = ""
+    if ts.lang in ("fr", "de", "es") and ts.readable:
+        lead = f"Read from {_LANG_NAMES[ts.lang]} (\"{ts.text.strip()}\") as \"{what}\". "
+    if not understood:
+        if not ts.readable:
+            s = f"I cannot read this task (\"{ts.text.strip()[:60]}\"), so I assume the {object_name}'s usual use: "
+        elif ts.no_use:
+            s = f"{lead}Moving or storing the {object_name} ({what}) does not need its use, so I give the usual answer: "
+        else:
+            verb = what.split()[0] if what else "?"
+            s = f"{lead}I do not know the verb \"{verb}\" ({what}), so I assume the {object_name}'s usual use: "
+        s += f"the {primary.name} is its working end"
+    elif target is not None:
+        s = (f"{lead}The {object_name} is what the task works on ({what}): the {target.name} is the work site and must "
+             f"stay free for the work")
+    elif matched:
         a = matched[0][0]
+        tgt = _target(clause, matched[0][1])
         contact = f"the {'end of the ' if human is primary else ''}{primary.name} {a.contact}"
-        target = _target(task_txt, matched[0][1])
-        if target and a.name not in ("pour", "drink", "cook", "staple", "spray") or a.name in ("spray",) and target:
-            contact += f" the {target}"
-    else:
-        contact = f"the {primary.name}, its working end, does the work"
-    s = f"After the handover the person will {task_txt} with the {object_name}: {contact}"
+        if tgt and a.name not in ("pour", "drink", "cook", "staple"):
+            contact += f" the {tgt}"
+        s = f"{lead}After the handover the person will {what} with the {object_name}: {contact}"
+        if instrument is not None:
+            s += f" (the task names the {instrument.name} as the part to use)"
+    else:  # an instrument named, verb unknown
+        s = f"{lead}After the handover the person will {what}: the task names the {primary.name} as the part that does the work"
     others = [f for f in functional if f != primary.name]
     if others:
         s += f" (the {' and the '.join(others)} also take part)"
     actuators = {n for a, _ in matched for n in a.actuators}
-    if human.kind.name in actuators or _norm(human.name) in actuators:
+    if target is None and (human.kind.name in actuators or _norm(human.name) in actuators):
         s += f", while the person's hand holds and operates the {human.name}."
     else:
         s += f", while the person's hand holds the {human.name}."
-    if human is primary:
+    for p in sorted(p for p in conditions if p != human.name):
+        s += f" The {p} is {ts.condition_words.get(p) or _COND_WORD[conditions[p]]}, so the hand does not take it."
+    if human.name in conditions:
+        s += (f" The {human.name} is {ts.condition_words.get(human.name) or _COND_WORD[conditions[human.name]]}, but the "
+              f"other parts are unsafe or unfit to hold.")
+    elif human is primary:
         s += f" The hand stays on the {human.name} because the other parts are unsafe or unfit to hold."
-    elif not conventional:
+    elif not conventional and target is None:
         s += (
-            f" This is not the usual use of the {object_name}: the {made_for_hand.name} that is normally held touches the "
-            f"target, so the person holds the {human.name} instead."
+            f" This is not the usual use of the {object_name}: the {made_for_hand.name} that is normally held does the "
+            f"work, so the person holds the {human.name} instead."
         )
     removable = [v.name for v in views if v.props.get("removable", 0) > 0.5 and v.name not in (human.name, robot.name)]
     if removable and matched and matched[0][0].name == "pour":
@@ -561,13 +699,19 @@ _STOP = {"a", "an", "the", "my", "some", "to", "it", "with", "of", "in", "into",
 
 
 def _target(task: str, phrase: str) -> str:
-    """The object of the verb: the words after the matched verb phrase (no articles), else the task's last
-    content word that is not the verb itself, else "target"."""
+    """The object of the verb: the words after the matched verb phrase up to an instrument phrase (no
+    articles), else the task's last content word that is not the verb itself, else "target"."""
     t = _norm(task)
     p = _norm(phrase)
     i = t.find(p)
     rest = t[i + len(p) :].split() if i >= 0 else []
-    words = [w for w in rest if w not in _STOP][:3]
+    words = []
+    for w in rest:
+        if w in ("with", "using", "by"):
+            break
+        if w not in _STOP:
+            words.append(w)
+    words = words[:3]
     if not words:
         ph = [w for w in p.split()[1:] if w not in _STOP]
         words = ph[-2:]

@@ -52,10 +52,15 @@ def solve(query: TaskReasoningQuery, ctx: OfflineContext) -> TaskReasoningAnswer
         "conventional": r.conventional,
         "confidence": r.confidence,
         "explanation": r.explanation,
+        "structure": r.structure,
     }
+    ctx.notes["understood"] = r.understood
+    ctx.notes["understanding"] = r.understanding
     if ctx.chat_model is None:
         return _answer(r)
     mode = ctx.options.get("helper_mode", "mc")
+    if not r.understood:  # what the knowledge could not read goes to the LLM first
+        return _with_llm_answer(query, ctx, r, sent_because=r.understanding)
     if mode == "answer":
         return _with_llm_answer(query, ctx, r)
     return _with_llm_votes(query, ctx, r)
@@ -152,10 +157,12 @@ def _with_llm_votes(query: TaskReasoningQuery, ctx: OfflineContext, r) -> TaskRe
 
 # ------------------------------------------------------------------------------------------------
 # full answers
-def _with_llm_answer(query: TaskReasoningQuery, ctx: OfflineContext, r) -> TaskReasoningAnswer:
+def _with_llm_answer(query: TaskReasoningQuery, ctx: OfflineContext, r, sent_because: str = "") -> TaskReasoningAnswer:
     llm = _ask_llm(query, ctx)
     if llm is None:
         ctx.notes["llm"] = {"verdict": "no valid answer; knowledge only"}
+        if sent_because:
+            ctx.notes["llm"]["sent_because"] = sent_because
         return _answer(r)
     problems = []
     if llm.human_grasp_part == r.primary and llm.human_grasp_part != r.human:
@@ -163,7 +170,7 @@ def _with_llm_answer(query: TaskReasoningQuery, ctx: OfflineContext, r) -> TaskR
     if llm.robot_grasp_part == r.human:
         problems.append(f"LLM's robot part {llm.robot_grasp_part!r} is the part the person needs")
     agree = llm.human_grasp_part == r.human and llm.robot_grasp_part == r.robot
-    unsure = r.confidence < CONFIDENCE_FOR_LLM or not r.actions
+    unsure = r.confidence < CONFIDENCE_FOR_LLM or not r.actions or not r.understood
     ctx.notes["llm"] = {
         "human": llm.human_grasp_part,
         "robot": llm.robot_grasp_part,
@@ -171,8 +178,11 @@ def _with_llm_answer(query: TaskReasoningQuery, ctx: OfflineContext, r) -> TaskR
         "agrees": agree,
         "verdict": "agrees" if agree else ("inconsistent, ignored: " + "; ".join(problems) if problems else "disagrees"),
     }
+    if sent_because:
+        ctx.notes["llm"]["sent_because"] = sent_because
     if not agree and not problems and unsure:
         ctx.notes["llm"]["used"] = True
+        ctx.notes["answered_by"] = "llm"
         return llm
     return _answer(r)
 
