@@ -722,6 +722,8 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    if not getattr(r, "understood", True):  # the reasoner answered with the object's default
+        lines.append(f"task not understood: {r.understanding}; the parts are the object's default")
     hidden = result.extras.get("hidden_part")
     if hidden:
         where = (f" in the {hidden['sector_deg']:.0f} deg around the body hidden from the camera"

@@ -33,6 +33,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"functional parts : {', '.join(result.object_parts)}")
         print(f"human grasp part : {result.human_grasp_part}")
         print(f"robot grasp part : {result.robot_grasp_part}")
+        if not result.understood:
+            print(f"not understood   : {result.understanding} (the object's default)")
         print(f"(parts {', '.join(result.parts)} [{result.parts_source}]; reasoner {result.reasoner}; "
               f"{result.latency_s * 1000:.1f} ms; {result.n_calls} model calls)")
     return 0

@@ -71,9 +71,17 @@ def task_from_utterance(text: str) -> str:
     """The post-handover task inside a request: 'Hand me the screwdriver, I need to tighten a screw' ->
     'tighten a screw'. A text without such a clause is returned unchanged (stripped)."""
     m = _UTTERANCE_TASK.search(text)
+    if m and _states_condition(text[: m.start()]):  # "the handle is hot, I need to ..." : the condition matters
+        return text.strip()
     task = m.group(1).strip().rstrip(".!") if m else text.strip()
     # "hammer a nail with it" -> "hammer a nail": the object is named separately
     return re.sub(r"\s+(?:with|using)\s+(?:it|this|that|them)$", "", task, flags=re.IGNORECASE)
+
+
+def _states_condition(text: str) -> bool:
+    from llm_handover.llm.offline.task_structure import CONDITIONS
+
+    return any(w in CONDITIONS for w in re.findall(r"[a-z]+", text.lower()))
 
 
 def candidate_parts(object_name: str, parts: list[str] | tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:

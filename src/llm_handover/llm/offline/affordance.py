@@ -514,6 +514,7 @@ def reason(
     elif not matched and instrument is None and target is None:
         understood = False
         understanding = f"no known task verb in {task_clause!r}" if task_clause else "the task names no action"
+    undecided = None
     if not understood:
         why.append(f"not understood: {understanding}; answering with the {object_name}'s default")
     actions = [a for a, _ in matched]
@@ -577,6 +578,17 @@ def reason(
             s -= CONDITION_PENALTY
         hscore[v.name] = s + (human_bonus or {}).get(v.name, 0.0)
     human = _best(views, hscore)
+    tied = [v for v in views if v is not human and abs(hscore[v.name] - hscore[human.name]) < 1e-9]
+    ftied = [v for v in views if v is not primary and abs(fscore[v.name] - top) < 1e-9]
+    if forced is None and ftied and all(v.props.get("unknown") for v in (primary, *ftied)):
+        tied = [v for v in (primary, *ftied) if v is not human]
+    if tied and all(v.props.get("unknown") for v in (human, *tied)):
+        undecided = f"the part names {sorted([human.name, *(v.name for v in tied)])} tell nothing about which does what"
+        why.append(undecided + " (tie broken by name)")
+        if understood:
+            understood, understanding = False, undecided
+    # the held part is not also a contact part, unless the hand operates it or it is the only contact part
+    functional = [f for f in functional if f != human.name or f == primary.name or _is(by_name[f], actuator_names)]
     made_for_hand = max(views, key=lambda v: (v.hand, -v.kind.pos, v.name))
     conventional = target is not None or not (
         made_for_hand is primary or (made_for_hand.name in functional and not _is(made_for_hand, actuator_names))
@@ -605,7 +617,7 @@ def reason(
     why.append(f"robot grasp part: {robot.name} (graspable, away from the {human.name})")
     description = _describe(
         object_name, ts, task_clause, matched, primary, human, robot, functional, conventional, made_for_hand, views,
-        instrument, target, conditions, understood,
+        instrument, target, conditions, understood, undecided,
     )
     hs = sorted(hscore.values(), reverse=True)
     conf = min(1.0, max(0.0, (top - second) / (abs(top) + 1e-6))) * 0.5 + min(1.0, (hs[0] - hs[1]) if len(hs) > 1 else 1.0) * 0.5
@@ -638,10 +650,37 @@ def reason(
 _LANG_NAMES = {"fr": "French", "de": "German", "es": "Spanish"}
 
 
+def _plural(name: str) -> bool:
+    w = name.split()[-1] if name.split() else name
+    return w.endswith("s") and not w.endswith(("ss", "us", "is"))
+
+
+def _be(name: str) -> str:
+    return "are" if _plural(name) else "is"
+
+
+def _it(name: str) -> str:
+    return "them" if _plural(name) else "it"
+
+
+def _agree(name: str, verb_phrase: str) -> str:
+    """ "cuts through" -> "cut through" after a plural subject ("the blades")."""
+    if not _plural(name):
+        return verb_phrase
+    first, _, rest = verb_phrase.partition(" ")
+    if first == "is":
+        first = "are"
+    elif first.endswith(("ches", "shes", "sses", "xes")):
+        first = first[:-2]
+    elif first.endswith("s") and not first.endswith("ss"):
+        first = first[:-1]
+    return f"{first} {rest}".strip()
+
+
 def _describe(object_name, ts, clause, matched, primary, human, robot, functional, conventional, made_for_hand, views,
-              instrument, target, conditions, understood) -> str:
+              instrument, target, conditions, understood, undecided=None) -> str:
     """Sentences about the task, built from the decisions (never the pasted input)."""
-    what = re.sub(r"\b(\w+) s\b", r"\1's", clause.strip(" ,.")) or "the task"
+    what = re.sub(r"\b(\w+) s\b", r"\1's", clause.strip(" ,."))
     lead = ""
     if ts.lang in ("fr", "de", "es") and ts.readable:
         lead = f"Read from {_LANG_NAMES[ts.lang]} (\"{ts.text.strip()}\") as \"{what}\". "
@@ -650,20 +689,24 @@ def _describe(object_name, ts, clause, matched, primary, human, robot, functiona
             s = f"I cannot read this task (\"{ts.text.strip()[:60]}\"), so I assume the {object_name}'s usual use: "
         elif ts.no_use:
             s = f"{lead}Moving or storing the {object_name} ({what}) does not need its use, so I give the usual answer: "
+        elif not what:
+            s = f"The task names no action, so I assume the {object_name}'s usual use: "
+        elif what.split()[0] in _DETERMINERS or not matched and instrument is None and target is None and undecided is None:
+            s = f"{lead}I find no verb I know in \"{what}\", so I assume the {object_name}'s usual use: "
         else:
-            verb = what.split()[0] if what else "?"
-            s = f"{lead}I do not know the verb \"{verb}\" ({what}), so I assume the {object_name}'s usual use: "
-        s += f"the {primary.name} is its working end"
+            s = f"{lead}The part names do not tell which part to hold ({undecided}), so I assume the {object_name}'s usual use: "
+        s += f"the {primary.name} {_be(primary.name)} its working end"
     elif target is not None:
         s = (f"{lead}The {object_name} is what the task works on ({what}): the {target.name} is the work site and must "
              f"stay free for the work")
     elif matched:
         a = matched[0][0]
         tgt = _target(clause, matched[0][1])
-        contact = f"the {'end of the ' if human is primary else ''}{primary.name} {a.contact}"
+        contact = f"the {'end of the ' if human is primary else ''}{primary.name} {_agree(primary.name, a.contact)}"
         if tgt and a.name not in ("pour", "drink", "cook", "staple"):
             contact += f" the {tgt}"
-        s = f"{lead}After the handover the person will {what} with the {object_name}: {contact}"
+        tool = "" if re.search(r"\b(with|using|by)\b", what) else f" with the {object_name}"
+        s = f"{lead}After the handover the person will {what}{tool}: {contact}"
         if instrument is not None:
             s += f" (the task names the {instrument.name} as the part to use)"
     else:  # an instrument named, verb unknown
@@ -677,10 +720,10 @@ def _describe(object_name, ts, clause, matched, primary, human, robot, functiona
     else:
         s += f", while the person's hand holds the {human.name}."
     for p in sorted(p for p in conditions if p != human.name):
-        s += f" The {p} is {ts.condition_words.get(p) or _COND_WORD[conditions[p]]}, so the hand does not take it."
+        s += f" The {p} {_be(p)} {ts.condition_words.get(p) or _COND_WORD[conditions[p]]}, so the hand does not take {_it(p)}."
     if human.name in conditions:
-        s += (f" The {human.name} is {ts.condition_words.get(human.name) or _COND_WORD[conditions[human.name]]}, but the "
-              f"other parts are unsafe or unfit to hold.")
+        s += (f" The {human.name} {_be(human.name)} {ts.condition_words.get(human.name) or _COND_WORD[conditions[human.name]]},"
+              f" but the other parts are unsafe or unfit to hold.")
     elif human is primary:
         s += f" The hand stays on the {human.name} because the other parts are unsafe or unfit to hold."
     elif not conventional and target is None:

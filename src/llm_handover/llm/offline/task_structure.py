@@ -231,7 +231,8 @@ _PREAMBLE = re.compile(
     r"|(?:hand|pass|give) me (?:the |that |this |a |my )?\w+(?: \w+)?\b(?: please)?[\s,]*"
     r"|i (?:need|want|have|would like|d like|must|am going|m going|will|ll|should|wish) (?:to )?"
     r"|i (?:must|should|can|will|ll)\b\s*"
-    r"|let me |i d like |i would like |i want |i need |so (?:that )?i can |to )+"
+    r"|let me |i d like |i would like |i want |i need |so (?:that )?i can |to "
+    r"|(?:want|need|would like|like|must|have|should) to |must )+"
 )
 _CLAUSE_SPLIT = re.compile(r"\s*(?:[.;:!?]+|,|\s-+\s|\s–\s|\s—\s|\bbut\b|\bso\b|\bwhile\b|\bbecause\b)\s*")
 
@@ -272,7 +273,8 @@ def detect_language(text: str) -> tuple[str, dict[str, int]]:
     words = re.findall(r"[^\W\d_]+", text.lower().replace("’", "'"))
     hits = {lang: sum(1 for w in words if w in fw) for lang, fw in FUNCTION_WORDS.items()}
     foreign = max(("fr", "de", "es"), key=lambda k: (hits[k], k))
-    if hits[foreign] >= 2 and hits[foreign] > hits["en"]:  # one shared word ("pour", "in") is not enough
+    # one word shared with English ("pour", "in") is not enough on its own
+    if (hits[foreign] >= 2 and hits[foreign] > hits["en"]) or (hits[foreign] == 1 and hits["en"] == 0 and len(words) >= 2):
         return foreign, hits
     if hits["en"] == 0 and any(ord(c) > 127 for w in words for c in w):
         return "unknown", hits  # letters English does not use, and no English function word
@@ -318,11 +320,11 @@ def gloss(text: str, lang: str) -> tuple[str, int, int]:
             pending_it = True  # an object pronoun before an infinitive: "je veux la recoller" -> glue it
             continue
         g = table.get(tok)
-        lem = _lemma(tok, lang)
-        if g is None:
+        if g is None and tok not in FUNCTION_WORDS[lang]:  # the dictionary loads once per language, on first need
+            lem = _lemma(tok, lang)
             g = table.get(lem)
-        if g is not None and lang == "es" and lem != tok and tok.endswith(("la", "lo", "las", "los")) and lem.endswith("r"):
-            g += " it"  # an enclitic pronoun: "pegarla" -> glue it
+            if g is not None and lang == "es" and tok.endswith(("la", "lo", "las", "los")) and lem.endswith("r"):
+                g += " it"  # an enclitic pronoun: "pegarla" -> glue it
         if pending_it and g is not None:
             g += " it"
             pending_it = False
@@ -330,7 +332,17 @@ def gloss(text: str, lang: str) -> tuple[str, int, int]:
             n_content += 1
             n_known += g is not None
         out.append(g if g is not None else tok)
-    return " ".join(out).replace(" ,", ",").replace(" .", "."), n_content, n_known
+    text_en = " ".join(out).replace(" ,", ",").replace(" .", ".")
+    if lang == "de":  # "ich will den Nagel einschlagen": the infinitive closes the clause after a modal verb
+        clauses = []
+        for c in re.split(r"(\s*[,.;:!?]\s*)", text_en):
+            m = re.match(r"^(.*?\b(?:must|want to|would like to|like to|should|can)\b)\s+(.+?)\s+(\S+(?: in| out| up)?)$", c)
+            if m and m.group(3) not in ("it",):
+                c = f"{m.group(1)} {m.group(3)} {m.group(2)}"
+            clauses.append(c)
+        text_en = "".join(clauses)
+        text_en = re.sub(r"\b(must|want to|would like to|like to|should|can) it (\w+)", r"\1 \2 it", text_en)
+    return text_en, n_content, n_known
 
 
 def _part_forms(part: str, kind_name: str) -> list[str]:
@@ -418,7 +430,11 @@ def _find_parts(
     def part_at(clause: str) -> list[tuple[int, int, str]]:
         found: list[tuple[int, int, str]] = []
         for p in sorted(parts, key=lambda q: (-len(q), q)):
-            for s, e in _mentions(clause, forms[p]):
+            spans = _mentions(clause, forms[p])
+            last = p.lower().split()[-1]
+            if " " in p.strip():  # "toothbrush head" names the "brush head": the object's name + the part's head noun
+                spans += [(m.start(), m.end()) for f in obj_forms for m in re.finditer(rf"\b{re.escape(f)} {re.escape(last)}\b", clause)]
+            for s, e in spans:
                 if not any(s < e2 and s2 < e for s2, e2, _ in found):
                     found.append((s, e, p))
         return sorted(found)
