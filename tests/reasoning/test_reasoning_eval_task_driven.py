@@ -1,0 +1,93 @@
+"""``eval reasoning``: the task-driven and control columns, and the same evaluation through an
+OpenAI-compatible backend (a local fake server on 127.0.0.1, stdlib only)."""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+from http.server import BaseHTTPRequestHandler, HTTPServer
+
+import pytest
+
+from llm_handover.evaluation.reasoning import TASK_GROUPS, load_pairs, run_benchmark, to_markdown
+from llm_handover.llm.chat import allow_model_requests
+
+
+def test_task_pairs_load_with_their_labels():
+    pairs = load_pairs()
+    task = [p for p in pairs if p.suite in TASK_GROUPS]
+    assert len(task) >= 60 and len({p.id for p in pairs}) == len(pairs)
+    blind = [p for p in task if p.split == "taskblind"]
+    assert len(blind) >= 30 and all(p.task_driven is not None for p in task)
+    assert {p.suite for p in blind} == set(TASK_GROUPS)
+
+
+def test_task_driven_and_control_columns_offline():
+    res = run_benchmark(["offline"], runs=1, splits=["paper"])
+    g = res["backends"]["offline"]["groups"]
+    # the paper's unconventional pairs are exactly the ones whose answer differs from the object's default
+    assert g["unconventional"]["n_task_driven"] == 4 and g["conventional easy"]["n_task_driven"] == 0
+    assert g["unconventional"]["task_driven"] == 100.0 and g["unconventional"]["control"] == 0.0
+    assert g["conventional easy"]["control"] == 100.0
+    md = to_markdown(res)
+    assert "| task-driven % | control % |" in md and "100 (4)" in md
+
+
+class _Fake(BaseHTTPRequestHandler):
+    """Answers every task-reasoning request with the first two parts of the schema's enum (a fixed,
+    task-blind policy), and multiple-choice letter questions with "A"."""
+
+    seen: list[dict] = []
+
+    def log_message(self, *a):
+        pass
+
+    def do_POST(self):
+        body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+        self.seen.append(body)
+        schema = (body.get("response_format") or {}).get("json_schema", {}).get("schema")
+        if schema:
+            parts = schema["properties"]["human_grasp_part"]["enum"]
+            content = json.dumps({"post_handover_task": f"use the {parts[1]}", "object_parts": [parts[1]],
+                                  "human_grasp_part": parts[0], "robot_grasp_part": parts[1]})
+        else:
+            content = "A"
+        msg = {"role": "assistant", "content": content}
+        data = json.dumps({"id": "x", "object": "chat.completion", "created": 0, "model": body["model"],
+                           "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}]}).encode()
+        self.send_response(200)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        self.end_headers()
+        self.wfile.write(data)
+
+
+@pytest.fixture
+def fake_openai(monkeypatch):
+    srv = HTTPServer(("127.0.0.1", 0), _Fake)
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    monkeypatch.setenv("OPENAI_BASE_URL", f"http://127.0.0.1:{srv.server_address[1]}/v1")
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test-taskdriven-0001")
+    _Fake.seen.clear()
+    yield _Fake
+    srv.shutdown()
+    srv.server_close()
+
+
+def test_the_same_evaluation_runs_through_an_openai_compatible_backend(fake_openai, tmp_path):
+    names = ["openai:fake-model", "offline+openai:fake-model"]
+    with allow_model_requests():
+        res = run_benchmark(names, runs=1, out=tmp_path, splits=["taskdev"], suites=["task: verbs", "task: instrument part"])
+    key = "task-reading dev batch (looked at while building)"
+    for n in names:
+        g = res["backends"][n]["groups"][key]
+        assert g["n_pairs"] == 14 and {"task_driven", "control", "both", "not_understood"} <= set(g)
+    llm = res["backends"]["openai:fake-model"]["groups"][key]
+    hyb = res["backends"]["offline+openai:fake-model"]["groups"][key]
+    assert hyb["task_driven"] > llm["task_driven"]  # the task-blind fake loses where the task changes the answer
+    # the hybrid sent the tasks the knowledge did not understand to the LLM as full queries
+    full = [b for b in fake_openai.seen if b.get("response_format")]
+    assert any(re.search(r"frobnicate", json.dumps(b)) for b in full)
+    assert "sk-test-taskdriven-0001" not in "".join(p.read_text() for p in tmp_path.rglob("*.jsonl"))
