@@ -1,0 +1,233 @@
+"""What a pipeline worker process does: warm up once, then answer jobs (handover, perceive, reason).
+
+Runs inside a worker process (:mod:`llm_handover.service.workers`); it is the only part of the service
+that imports the pipeline. Uploaded images are written to a private temporary folder and decoded by the
+same loaders as the CLI (:func:`llm_handover.io.load_frame`), so an upload is accepted or rejected
+exactly as ``llm-handover run --color --depth --intrinsics`` would, with the same message.
+
+A job is a plain dict and so is its answer (both cross a process boundary): ``{"ok": True, "body": <JSON
+text>, "timings_ms": {...}}`` or ``{"ok": False, "status": int, "type": str, "message": str}``.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import io
+import logging
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+#: The embedded scene of the warm-up run and the task asked of it.
+WARMUP_CLASS, WARMUP_TASK = "hammer", "Hand me the hammer, I want to hit a nail"
+
+
+def error_status(exc: BaseException) -> int:
+    """The HTTP status of a :class:`~llm_handover.errors.HandoverError` (see docs/service.md)."""
+    from llm_handover import errors as E
+
+    if isinstance(exc, E.LLMTimeoutError):
+        return 504
+    if isinstance(exc, E.ReasoningError):
+        return 502  # the model behind the reasoner failed
+    if isinstance(exc, (E.InputError, E.PerceptionError, E.GraspError, E.BackendUnavailableError)):
+        return 422  # this request's content: a bad input, or no object / no grasp in it
+    return 500
+
+
+def one_line(exc: BaseException) -> str:
+    """The CLI's one-line message (``llm-handover`` prints ``error: <this>``)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class Worker:
+    """The warm state of one worker process: a pipeline config, a reasoner, the kinematics."""
+
+    def __init__(self, pipeline_overrides: Mapping[str, Any], warmup: bool = True, warmup_simulate: bool = True):
+        t0 = time.perf_counter()
+        from llm_handover.llm import make_reasoner
+        from llm_handover.pipeline import PipelineConfig
+
+        self.tmp_root = Path(tempfile.mkdtemp(prefix="llm-handover-service-"))
+        self.base_config = replace(PipelineConfig(), **dict(pipeline_overrides), write_artifacts=False)
+        self.reasoner = make_reasoner(self.base_config.reasoner)
+        self.timings_ms: dict[str, float] = {"imports": (time.perf_counter() - t0) * 1e3}
+        if warmup:
+            self._warm_up(warmup_simulate)
+        self.timings_ms["start"] = (time.perf_counter() - t0) * 1e3
+        self.info = self._info()
+
+    # ------------------------------------------------------------------------------------------- warm-up
+    def _warm_up(self, simulate: bool) -> None:
+        """One whole run on an embedded generated scene: imports, first-call costs, the Panda IK model
+        (reachability), the hold model and, with ``simulate``, the simulator's robot and world."""
+        from llm_handover.datasets import make_scene
+        from llm_handover.pipeline import run_pipeline, simulate_result
+
+        t0 = time.perf_counter()
+        scene = make_scene(WARMUP_CLASS, instance=0, pose=0, seed=0).scene
+        t1 = time.perf_counter()
+        result = run_pipeline(scene.frame, WARMUP_TASK, WARMUP_CLASS, self.base_config, reasoner=self.reasoner)
+        t2 = time.perf_counter()
+        self.timings_ms.update(warmup_scene=(t1 - t0) * 1e3, warmup_run=(t2 - t1) * 1e3)
+        if simulate:
+            simulate_result(result, scene.frame, None, max_reselections=0)
+            self.timings_ms["warmup_simulation"] = (time.perf_counter() - t2) * 1e3
+
+    def _info(self) -> dict[str, Any]:
+        import importlib.metadata as md
+        import platform
+
+        import llm_handover
+        from llm_handover.llm.query import prompt_hash, query_kinds
+
+        prompts = {}
+        for kind in query_kinds():
+            try:
+                prompts[kind] = prompt_hash(kind)
+            except Exception:  # noqa: BLE001 - a kind registered at run time without a packaged prompt
+                log.debug("no packaged prompt for %s", kind)
+        pkg = Path(llm_handover.__file__).parent
+        models = {str(p.relative_to(pkg)): hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+                  for p in sorted(pkg.glob("*/*.json"))}
+        versions = {"llm-handover": llm_handover.__version__, "python": platform.python_version()}
+        for name in ("numpy", "open3d-cpu", "open3d", "pybullet", "pydantic"):
+            try:
+                versions[name] = md.version(name)
+            except md.PackageNotFoundError:
+                continue
+        cfg = self.base_config
+        return {
+            "version": llm_handover.__version__,
+            "versions": versions,
+            "backends": {"reasoner": getattr(self.reasoner, "name", str(cfg.reasoner)), "segmenter": cfg.segmenter,
+                         "parts_backend": cfg.parts_backend, "grasp_backend": cfg.grasp_backend,
+                         "selector": cfg.selector},
+            "pipeline_config": cfg.to_dict(),
+            "prompt_hashes": prompts,
+            "model_hashes": models,
+            "warmup_ms": {k: round(v, 1) for k, v in self.timings_ms.items()},
+        }
+
+    # ------------------------------------------------------------------------------------------- jobs
+    def handle(self, job: Mapping[str, Any]) -> dict[str, Any]:
+        """Answer one job; every exception becomes an error answer (the worker keeps running)."""
+        from llm_handover.errors import HandoverError
+
+        t0 = time.perf_counter()
+        try:
+            kind = job["kind"]
+            if kind == "handover":
+                body, timings = self._handover(job)
+            elif kind == "perceive":
+                body, timings = self._perceive(job)
+            elif kind == "reason":
+                body, timings = self._reason(job)
+            elif kind == "crash":  # tests: a request that kills its worker process
+                import os
+
+                os._exit(70)
+            else:
+                raise ValueError(f"unknown job kind {kind!r}")
+        except HandoverError as e:
+            return {"ok": False, "status": error_status(e), "type": type(e).__name__, "message": one_line(e)}
+        except Exception as e:  # a bug: answered as 500, logged with its traceback, the worker survives
+            log.exception("job %s failed", job.get("request_id"))
+            return {"ok": False, "status": 500, "type": "InternalError",
+                    "message": f"internal error ({type(e).__name__}: {one_line(e)}); see the service log"}
+        timings["worker_total"] = (time.perf_counter() - t0) * 1e3
+        return {"ok": True, "body": body, "timings_ms": timings}
+
+    def _frame(self, job: Mapping[str, Any]):
+        """The uploaded frame, decoded by the CLI's loaders from files in a private temporary folder."""
+        from llm_handover.io import load_frame
+
+        d = Path(tempfile.mkdtemp(dir=self.tmp_root))
+        try:
+            paths = {}
+            for key, name in (("color", "color.png"), ("depth", "depth" + job["depth_suffix"]),
+                              ("intrinsics", "intrinsics.json"), ("camera_pose", "camera_pose.json")):
+                if job.get(key) is not None:
+                    paths[key] = d / name
+                    paths[key].write_bytes(job[key])
+            try:
+                return load_frame(paths["color"], paths["depth"], paths["intrinsics"], paths.get("camera_pose"))
+            except Exception as e:  # the loaders name the file by its path: name it by its form field
+                msg = str(e).replace(str(d) + "/", "")
+                if msg != str(e) and hasattr(e, "args"):
+                    e.args = (msg,)
+                raise
+        finally:
+            shutil.rmtree(d, ignore_errors=True)
+
+    def _config(self, overrides: Mapping[str, Any]):
+        from llm_handover.service.settings import check_pipeline_overrides
+
+        over = check_pipeline_overrides(overrides or {}, "config", request=True)
+        return replace(self.base_config, **over) if over else self.base_config
+
+    def _handover(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
+        from llm_handover.io.jsonio import dumps
+        from llm_handover.pipeline import run_pipeline, simulate_result
+
+        t0 = time.perf_counter()
+        config = self._config(job.get("config") or {})
+        frame = self._frame(job)
+        t1 = time.perf_counter()
+        result = run_pipeline(frame, job["task"], job.get("object"), config, reasoner=self.reasoner)
+        t2 = time.perf_counter()
+        timings = {"decode": (t1 - t0) * 1e3, "pipeline": (t2 - t1) * 1e3}
+        if job.get("simulate"):
+            result = simulate_result(result, frame, None)
+            timings["simulation"] = (time.perf_counter() - t2) * 1e3
+        t3 = time.perf_counter()
+        body = dumps(result.to_json(), indent=None)
+        timings["serialize"] = (time.perf_counter() - t3) * 1e3
+        return body, timings
+
+    def _perceive(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
+        from llm_handover.io.jsonio import dumps
+        from llm_handover.perception.perceive import part_mask_images, perceive
+
+        t0 = time.perf_counter()
+        config = self._config(job.get("config") or {})
+        frame = self._frame(job)
+        t1 = time.perf_counter()
+        res = perceive(frame, job["object"], job.get("parts"), segmenter=config.segmenter,
+                       parts_backend=config.parts_backend, seed=config.seed)
+        t2 = time.perf_counter()
+        out = res.to_dict()
+        out["masks"] = {"encoding": "png_base64", "object": _png_b64(res.objseg.mask.to_uint8()),
+                        "parts": {n: _png_b64(m.to_uint8()) for n, m in part_mask_images(res).items()}}
+        body = dumps(out, indent=None)
+        return body, {"decode": (t1 - t0) * 1e3, "pipeline": (t2 - t1) * 1e3,
+                      "serialize": (time.perf_counter() - t2) * 1e3}
+
+    def _reason(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
+        from llm_handover.io.jsonio import dumps
+        from llm_handover.reasoning.task import reason_about_task, task_from_utterance
+
+        t0 = time.perf_counter()
+        r = reason_about_task(job["object"], task_from_utterance(job["task"]), job.get("parts"), self.reasoner)
+        return dumps(r.to_dict(), indent=None), {"pipeline": (time.perf_counter() - t0) * 1e3}
+
+    def close(self) -> None:
+        shutil.rmtree(self.tmp_root, ignore_errors=True)
+
+
+def _png_b64(arr) -> str:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(arr).save(buf, format="PNG", compress_level=1)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+__all__ = ["Worker", "error_status", "one_line"]

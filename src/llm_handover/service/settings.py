@@ -1,0 +1,127 @@
+"""The service's settings: limits, worker count and the pipeline defaults every request starts from.
+
+``llm-handover serve --config FILE`` reads a JSON or TOML file: its ``service`` table sets
+:class:`ServiceSettings` fields, every other key is a :class:`~llm_handover.pipeline.PipelineConfig`
+override (so a ``run --config`` file serves as it is). Command-line flags win over the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from llm_handover.errors import ConfigError
+
+#: Environment variable holding the optional bearer token (never read from a file or a flag).
+TOKEN_ENV = "LLM_HANDOVER_API_TOKEN"
+
+#: Pipeline fields a request's ``config`` may not change: the reasoner (a server-side choice that may
+#: reach a paid API or read a server file), files on the server, and writing run folders (stateless).
+SERVER_ONLY_FIELDS = frozenset({"reasoner", "write_artifacts", "hold_model"})
+
+
+class ServiceSettings(BaseModel):
+    """Every bound of the service. Sizes in bytes or pixels, times in seconds."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8080, ge=0, le=65535)
+    workers: int = Field(1, ge=1, le=64, description="pipeline worker processes (each warm, one request at a time)")
+    max_queue: int = Field(8, ge=0, le=10_000, description="requests waiting for a worker beyond those running; more -> 503")
+    max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="request body limit -> 413")
+    max_image_side_px: int = Field(4096, ge=16, description="largest image width or height accepted -> 422")
+    max_image_pixels: int = Field(4096 * 4096, ge=256, description="largest width x height accepted -> 422")
+    deadline_s: float = Field(30.0, gt=0, description="per-request deadline, queue wait included -> 504")
+    warmup: bool = Field(True, description="run the pipeline once on an embedded generated scene at start")
+    warmup_simulate: bool = Field(True, description="the warm-up also loads the simulator's robot and world")
+    worker_start_timeout_s: float = Field(300.0, gt=0, description="a worker that is not warm by then is restarted")
+    pipeline: dict[str, Any] = Field(default_factory=dict, description="PipelineConfig overrides: every request's defaults")
+
+
+def pipeline_defaults() -> dict[str, Any]:
+    """Every :class:`~llm_handover.pipeline.PipelineConfig` field and its default."""
+    from llm_handover.pipeline import PipelineConfig
+
+    default = PipelineConfig()
+    return {f.name: getattr(default, f.name) for f in fields(PipelineConfig)}
+
+
+def _type_ok(value: Any, default: Any) -> bool:
+    if default is None:
+        return value is None or isinstance(value, str)
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, type(default))
+
+
+def check_pipeline_overrides(overrides: Mapping[str, Any], where: str, request: bool = False) -> dict[str, Any]:
+    """Validate a mapping of :class:`PipelineConfig` overrides (names only; values are checked by the
+    config and the stages). ``request``: the overrides come from a request, which may not set
+    :data:`SERVER_ONLY_FIELDS`."""
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"{where} must be a JSON object of pipeline settings, got {type(overrides).__name__}")
+    defaults = pipeline_defaults()
+    unknown = sorted(k for k in overrides if k not in defaults)
+    if unknown:
+        raise ConfigError(f"{where}: unknown pipeline setting(s) {unknown}; known: {', '.join(defaults)}")
+    for k, v in overrides.items():
+        if not _type_ok(v, defaults[k]):
+            want = "a string or null" if defaults[k] is None else type(defaults[k]).__name__
+            raise ConfigError(f"{where}: pipeline setting {k!r} must be {want}, got {v!r}")
+    if request:
+        barred = sorted(k for k in overrides if k in SERVER_ONLY_FIELDS)
+        if barred:
+            raise ConfigError(f"{where}: {barred} can only be set by the server (serve --config), not per request")
+    return dict(overrides)
+
+
+def _read_config_file(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    try:
+        if path.suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'JSON'} ({e})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: must hold an object of settings")
+    return data
+
+
+def load_settings(config_file: str | os.PathLike | None = None, **flags: Any) -> ServiceSettings:
+    """Settings from an optional config file, then the given flags (``None`` values are ignored)."""
+    data: dict[str, Any] = {}
+    pipeline: dict[str, Any] = {}
+    if config_file is not None:
+        path = Path(config_file)
+        raw = _read_config_file(path)
+        service = raw.pop("service", {}) or {}
+        if not isinstance(service, dict):
+            raise ConfigError(f"{path}: 'service' must be a table of service settings")
+        pipeline = check_pipeline_overrides(raw.pop("config", None) or raw, str(path))
+        data.update(service)
+    data.update({k: v for k, v in flags.items() if v is not None})
+    data["pipeline"] = {**pipeline, **dict(data.get("pipeline") or {})}
+    try:
+        return ServiceSettings(**data)
+    except ValidationError as e:
+        first = e.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"])
+        raise ConfigError(f"service setting {loc}: {first['msg']} (got {first.get('input')!r})") from None

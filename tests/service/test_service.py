@@ -1,0 +1,246 @@
+"""The real service on 127.0.0.1 (a subprocess on a free port) over real HTTP: every endpoint, every
+bound (401, 413, 422, 503 under a burst, 504 on a deadline), a malformed body, a crashed worker,
+concurrent requests each with its own answer -- and the service still healthy after all of them.
+
+One worker process (warm-up without the simulator, to keep the file short); every request loop is
+bounded in count and time.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+from llm_handover.client import HandoverClient, ServiceRequestError, decode_mask
+from llm_handover.service.models import HandoverResult
+
+REPO = Path(__file__).resolve().parents[2]
+TOKEN = "test-token-3f9a"  # a test value, not a secret
+MAX_BODY = 3 * 1024 * 1024
+
+TASKS = {"hammer": "Hand me the hammer, I want to hit a nail", "mug": "Hand me the mug, I want to drink"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory) -> dict[str, Path]:
+    from llm_handover.datasets import make_scene
+    from llm_handover.io import save_scene
+    from llm_handover.io.scene import Scene
+
+    root = tmp_path_factory.mktemp("service_scenes")
+    out = {}
+    for cls, seed in (("hammer", 5), ("mug", 6)):
+        sc = make_scene(cls, instance=1, pose=0, seed=seed).scene
+        out[cls] = save_scene(Scene(frame=sc.frame), root / cls)
+    return out
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    port = _free_port()
+    cfg = tmp_path_factory.mktemp("service_cfg") / "serve.json"
+    cfg.write_text(json.dumps({"service": {"workers": 1, "max_queue": 1, "max_body_bytes": MAX_BODY,
+                                           "warmup_simulate": False, "deadline_s": 60}}))
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
+           "LLM_HANDOVER_API_TOKEN": TOKEN, "LLM_HANDOVER_SERVICE_TEST_CRASH": "1"}
+    log = tmp_path_factory.mktemp("service_log") / "serve.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen([sys.executable, "-m", "llm_handover.cli.main", "serve", "--port", str(port),
+                                 "--config", str(cfg)], env=env, stdout=fh, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    client = HandoverClient(url, token=TOKEN, timeout_s=60)
+    try:
+        client.wait_ready(timeout_s=120)
+        yield {"url": url, "client": client, "log": log, "proc": proc}
+    finally:
+        client.close()
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def _form(scene: Path, task: str, **extra):
+    files = {"color": ("color.png", (scene / "color.png").read_bytes(), "image/png"),
+             "depth": ("depth.png", (scene / "depth.png").read_bytes(), "image/png")}
+    data = {"intrinsics": (scene / "intrinsics.json").read_text(), "task": task,
+            "camera_pose": (scene / "camera_pose.json").read_text(), **extra}
+    return files, data
+
+
+def _auth() -> dict[str, str]:
+    return {"Authorization": f"Bearer {TOKEN}"}
+
+
+def test_probes_info_and_openapi(server):
+    assert httpx.get(server["url"] + "/healthz").json() == {"status": "ok"}  # probes need no token
+    assert httpx.get(server["url"] + "/readyz").json()["status"] == "ready"
+    info = server["client"].info()
+    assert info.backends["reasoner"] == "offline" and info.prompt_hashes and info.model_hashes
+    assert info.limits["max_body_bytes"] == MAX_BODY and info.limits["auth"] is True
+    spec = httpx.get(server["url"] + "/openapi.json").json()
+    assert {"/v1/handover", "/v1/reason", "/v1/perceive", "/healthz", "/readyz", "/v1/info"} <= set(spec["paths"])
+    assert "HandoverResult" in spec["components"]["schemas"]
+
+
+def test_good_handover_matches_the_run_json_model(server, scenes):
+    r = server["client"].handover_scene(scenes["hammer"], TASKS["hammer"], "hammer")
+    assert isinstance(r, HandoverResult)
+    pose = np.asarray(r.grasp.pose)
+    assert pose.shape == (4, 4) and np.allclose(pose[3], [0, 0, 0, 1])
+    assert np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-6)
+    assert r.handover_pose is not None and r.reasoning.human_grasp_part == "handle"
+    assert r.artifacts == {}  # stateless: no run folder
+
+
+def test_reason_and_perceive(server, scenes):
+    c = server["client"]
+    r = c.reason("screwdriver", "I want to hammer a nail with it")
+    assert (r.human_grasp_part, r.robot_grasp_part) == ("shaft", "handle")
+    s = scenes["mug"]
+    p = c.perceive(s / "color.png", s / "depth.png", s / "intrinsics.json", "mug", camera_pose=s / "camera_pose.json")
+    mask = decode_mask(p.masks.object)
+    h, w = json.loads((s / "intrinsics.json").read_text())["height"], json.loads((s / "intrinsics.json").read_text())["width"]
+    assert mask.shape == (h, w) and mask.sum() == p.object_segmentation["mask_pixels"] > 0
+    assert p.masks.parts and all(decode_mask(m).shape == (h, w) for m in p.masks.parts.values())
+
+
+def test_401_without_or_with_a_wrong_token(server, scenes):
+    files, data = _form(scenes["hammer"], TASKS["hammer"])
+    for headers in ({}, {"Authorization": "Bearer wrong"}):
+        r = httpx.post(server["url"] + "/v1/handover", files=files, data=data, headers=headers)
+        assert r.status_code == 401 and r.json()["error"]["type"] == "Unauthorized"
+    assert httpx.post(server["url"] + "/v1/reason", json={"object": "mug", "task": "drink"}).status_code == 401
+
+
+def test_413_body_over_the_limit(server, scenes):
+    files, data = _form(scenes["hammer"], TASKS["hammer"])
+    files["color"] = ("color.png", os.urandom(MAX_BODY + 1024), "image/png")
+    r = httpx.post(server["url"] + "/v1/handover", files=files, data=data, headers=_auth())
+    assert r.status_code == 413 and r.json()["error"]["type"] == "PayloadTooLarge"
+    assert str(MAX_BODY) in r.json()["error"]["message"]
+
+
+def test_422_image_size_and_bad_inputs_with_the_cli_message(server, scenes, tmp_path):
+    from llm_handover.errors import HandoverError
+    from llm_handover.io import load_frame
+
+    s = scenes["hammer"]
+    url, h = server["url"] + "/v1/handover", _auth()
+    big = tmp_path / "big.png"
+    Image.fromarray(np.zeros((8, 5000, 3), np.uint8)).save(big)
+    files, data = _form(s, TASKS["hammer"])
+    files["color"] = ("color.png", big.read_bytes(), "image/png")
+    r = httpx.post(url, files=files, data=data, headers=h)
+    assert r.status_code == 422 and r.json()["error"]["type"] == "ImageTooLarge" and "5000x8" in r.json()["error"]["message"]
+
+    # depth sent as the colour image: the CLI's loader rejects it; the service says the same line
+    files, data = _form(s, TASKS["hammer"])
+    files["depth"] = ("depth.png", (s / "color.png").read_bytes(), "image/png")
+    r = httpx.post(url, files=files, data=data, headers=h)
+    with pytest.raises(HandoverError) as cli:
+        load_frame(s / "color.png", s / "color.png", s / "intrinsics.json")
+    cli_line = " ".join(str(cli.value).split())
+    assert r.status_code == 422 and r.json()["error"]["type"] == "SceneIOError"
+    assert cli_line.endswith(r.json()["error"]["message"].split("depth.png: ", 1)[1])
+
+    cases = [  # (change to the form, expected error type, a word of the message)
+        ({"intrinsics": "{not json"}, "SceneIOError", "JSON"),
+        ({"intrinsics": json.dumps({"fx": 500})}, "SceneIOError", "missing keys"),
+        ({"task": "do it now"}, "InputError", "--object"),  # the CLI's own hint: no object named
+        ({"config": json.dumps({"no_such_setting": 1})}, "ConfigError", "unknown pipeline setting"),
+        ({"config": json.dumps({"reasoner": "openai:gpt-4o"})}, "ConfigError", "only be set by the server"),
+        ({"config": json.dumps({"k_diverse": "ten"})}, "ConfigError", "must be int"),
+        ({"simulate": "maybe"}, "InputError", "simulate"),
+    ]
+    for change, etype, word in cases:
+        files, data = _form(s, TASKS["hammer"])
+        data.update(change)
+        r = httpx.post(url, files=files, data=data, headers=h)
+        assert r.status_code == 422, (change, r.text)
+        err = r.json()["error"]
+        assert err["type"] == etype and word in err["message"] and "\n" not in err["message"], (change, err)
+    files, data = _form(s, TASKS["hammer"])
+    del files["depth"]
+    r = httpx.post(url, files=files, data=data, headers=h)
+    assert r.status_code == 422 and "depth" in r.json()["error"]["message"]
+
+
+def test_malformed_multipart_body(server):
+    r = httpx.post(server["url"] + "/v1/handover", content=b"--xyz\r\nnot a part at all",
+                   headers={**_auth(), "Content-Type": "multipart/form-data; boundary=xyz"})
+    assert r.status_code in (400, 422) and r.json()["error"]["type"] in ("MalformedRequest", "InputError")
+    r = httpx.post(server["url"] + "/v1/reason", content=b"{oops", headers={**_auth(), "Content-Type": "application/json"})
+    assert r.status_code == 422 and "error" in r.json()
+
+
+def test_concurrent_requests_each_get_their_own_answer(server, scenes):
+    c = server["client"]
+    order = ["hammer", "mug"]
+
+    def one(cls):
+        return cls, c.handover_scene(scenes[cls], TASKS[cls], cls, request_id=f"req-{cls}")
+
+    with cf.ThreadPoolExecutor(2) as ex:  # two at once: one running, one queued (max_queue 1)
+        results = dict(f.result(timeout=120) for f in [ex.submit(one, k) for k in order])
+    assert results["hammer"].object == "hammer" and results["mug"].object == "mug"
+    assert results["mug"].reasoning.human_grasp_part == "handle"
+    assert {p.name for p in results["mug"].parts} & {"body", "rim", "handle"}
+
+
+def test_503_with_retry_after_under_a_burst(server):
+    url, n = server["url"] + "/v1/reason", 12
+
+    def one(i):
+        return httpx.post(url, json={"object": "knife", "task": "cut bread"}, headers=_auth(), timeout=60)
+
+    with cf.ThreadPoolExecutor(n) as ex:
+        rs = [f.result(timeout=120) for f in [ex.submit(one, i) for i in range(n)]]
+    codes = [r.status_code for r in rs]
+    assert set(codes) <= {200, 503}, codes
+    busy = [r for r in rs if r.status_code == 503]
+    assert busy and any(r.status_code == 200 for r in rs), codes
+    assert all(int(r.headers["Retry-After"]) >= 1 and r.json()["error"]["type"] == "Overloaded" for r in busy)
+
+
+def test_crash_and_504_deadline_then_still_healthy(server, scenes):
+    c, url = server["client"], server["url"]
+    r = httpx.post(url + "/v1/_crash", headers=_auth(), timeout=60)  # the worker process dies
+    assert r.status_code == 500 and r.json()["error"]["type"] == "WorkerCrashed"
+    assert httpx.get(url + "/healthz").status_code == 200
+    c.wait_ready(timeout_s=120)
+    with pytest.raises(ServiceRequestError) as e:  # busy past its deadline: stopped, replaced
+        c.handover_scene(scenes["hammer"], TASKS["hammer"], "hammer", deadline_s=0.05)
+    assert e.value.status == 504 and e.value.type == "DeadlineExceeded"
+    c.wait_ready(timeout_s=120)
+    ready = httpx.get(url + "/readyz").json()
+    assert ready["status"] == "ready" and ready["restarts"] >= 2
+    r = c.handover_scene(scenes["mug"], TASKS["mug"], "mug")  # and it still answers
+    assert r.object == "mug"
+    assert server["proc"].poll() is None
+
+
+def test_logs_are_one_json_line_per_request_without_secrets(server):
+    lines = [ln for ln in server["log"].read_text().splitlines() if ln.startswith("{")]
+    recs = [json.loads(ln) for ln in lines]
+    assert recs and all({"request_id", "path", "status", "outcome", "timings_ms"} <= set(r) for r in recs)
+    assert any(r["path"] == "/v1/handover" and r["status"] == 200 and "pipeline" in r["timings_ms"] for r in recs)
+    assert TOKEN not in server["log"].read_text()
+    assert any(r["request_id"] == "req-hammer" for r in recs)
