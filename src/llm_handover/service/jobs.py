@@ -121,7 +121,7 @@ class Worker:
         """Answer one job; every exception becomes an error answer (the worker keeps running)."""
         from llm_handover.errors import HandoverError
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             kind = job["kind"]
             if kind == "handover":
@@ -143,6 +143,7 @@ class Worker:
             return {"ok": False, "status": 500, "type": "InternalError",
                     "message": f"internal error ({type(e).__name__}: {one_line(e)}); see the service log"}
         timings["worker_total"] = (time.perf_counter() - t0) * 1e3
+        timings["worker_cpu"] = (time.process_time() - c0) * 1e3  # every thread of the worker process
         return {"ok": True, "body": body, "timings_ms": timings}
 
     def _frame(self, job: Mapping[str, Any]):
