@@ -143,3 +143,21 @@ def test_the_pipeline_allows_a_shorter_patch_only_when_nothing_reaches_the_rule(
     assert hand_clearance(out[0].pose, out[0].width, handle) == pytest.approx(relaxed[0], abs=1e-6)
     _, moved, clear = run(0.0265, 0.003)  # reaches the rule: no second pass
     assert clear[0] >= HANDOVER_CLEARANCE_M and all("relaxed_overlap_m" not in m for m in moved)
+
+
+def test_clearance_many_equals_the_per_box_distance():
+    """The batched clearance (boxes of every variant at once) is exactly the per-grasp box model."""
+    from llm_handover.grasping.gripper import PANDA
+    from llm_handover.grasping.refine import _clearance_many, _hand_boxes_many, hand_clearance_local
+
+    rng = np.random.default_rng(7)
+    P = rng.normal(0.0, 0.04, (400, 3))
+    shifts = rng.uniform(-0.02, 0.02, (30, 3))
+    widths = rng.uniform(0.0, 0.08, 30)
+    lo, hi = _hand_boxes_many(widths, PANDA)
+    for v in (0, 13, 29):
+        boxes = PANDA.hand_boxes(float(widths[v]))
+        assert np.array_equal(lo[v], [b[0] for b in boxes]) and np.array_equal(hi[v], [b[1] for b in boxes])
+    got = _clearance_many(P, shifts, widths, PANDA)
+    want = [hand_clearance_local(P - s, w).min() for s, w in zip(shifts, widths)]
+    assert np.allclose(got, want, atol=1e-6)  # float32 inside

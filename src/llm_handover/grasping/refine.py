@@ -72,8 +72,19 @@ def hand_clearance_local(points_grasp: np.ndarray, width: float, hand: PandaHand
 
 def _hand_boxes_many(widths: np.ndarray, hand: PandaHand) -> tuple[np.ndarray, np.ndarray]:
     """(V, 5, 3) lower and upper corners of :meth:`PandaHand.hand_boxes` for each jaw opening."""
-    boxes = np.array([hand.hand_boxes(float(w)) for w in np.asarray(widths, float).reshape(-1)])  # (V, 5, 2, 3)
-    return boxes[:, :, 0], boxes[:, :, 1]
+    h = 0.5 * np.asarray(widths, float).reshape(-1)  # the arithmetic of PandaHand.hand_boxes, for all at once
+    V = len(h)
+    lo, hi = np.empty((V, 5, 3)), np.empty((V, 5, 3))
+    for b, s in ((0, -1.0), (2, 1.0)):  # pad then finger root of each finger, as finger_boxes orders them
+        pa, pb = s * h, s * (h + hand.pad_thickness)
+        lo[:, b] = np.column_stack([np.full(V, -hand.pad_half_x), np.minimum(pa, pb), np.full(V, -hand.pad_half_z)])
+        hi[:, b] = np.column_stack([np.full(V, hand.pad_half_x), np.maximum(pa, pb), np.full(V, hand.pad_half_z)])
+        ra, rb = s * (h + hand.finger_y_lo), s * (h + hand.finger_y_hi)
+        lo[:, b + 1] = np.column_stack([np.full(V, -hand.finger_half_x), np.minimum(ra, rb), np.full(V, hand.finger_z_lo)])
+        hi[:, b + 1] = np.column_stack([np.full(V, hand.finger_half_x), np.maximum(ra, rb), np.full(V, -hand.pad_half_z)])
+    palm_lo, palm_hi = hand.palm_box()
+    lo[:, 4], hi[:, 4] = palm_lo, palm_hi
+    return lo, hi
 
 
 def _clearance_many(points_grasp: np.ndarray, shifts: np.ndarray, widths: np.ndarray, hand: PandaHand,
@@ -87,10 +98,15 @@ def _clearance_many(points_grasp: np.ndarray, shifts: np.ndarray, widths: np.nda
     # boxes moved by the shifts instead of the points moved (the same distances), in float32
     lo = (lo + shifts[:, None, :]).astype(np.float32)
     hi = (hi + shifts[:, None, :]).astype(np.float32)
-    q = np.asarray(points_grasp, np.float32)[None, None, :, :]
+    q = np.asarray(points_grasp, np.float32).T.copy()  # (3, N): one contiguous row per axis
     for s in range(0, len(shifts), chunk):
-        d = np.maximum(np.maximum(lo[s:s + chunk, :, None, :] - q, 0.0), q - hi[s:s + chunk, :, None, :])
-        out[s:s + chunk] = np.sqrt(np.einsum("cbnk,cbnk->cbn", d, d).min(axis=(1, 2)))
+        # per axis on (c, 5, N) arrays: the squared distance summed x, y, z in that order, as before
+        # with one (c, 5, N, 3) array and einsum (the same float32 values), at half the time
+        d2 = None
+        for k in range(3):
+            dk = np.maximum(np.maximum(lo[s:s + chunk, :, k, None] - q[k], 0.0), q[k] - hi[s:s + chunk, :, k, None])
+            d2 = dk * dk if d2 is None else d2 + dk * dk
+        out[s:s + chunk] = np.sqrt(d2.min(axis=(1, 2)))
     return out
 
 

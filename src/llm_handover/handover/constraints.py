@@ -83,16 +83,19 @@ class HandoverContext:
             raise InputError("the human's hand coincides with the handover location; move one of them")
         centers = {k: np.asarray(v, float).reshape(3) for k, v in self.part_centers_world.items()}
         object.__setattr__(self, "part_centers_world", centers)
-        if self.human_center() is None:
+        # computed once: the orientation search asks for them a few thousand times per handover
+        names = [n for n in self.human_part.split("+") if n in centers]
+        hc = np.mean([centers[n] for n in names], axis=0) if names else centers.get(self.human_part)
+        if hc is None:
             raise InputError(
                 f"human part {self.human_part!r} has no center; known parts: {sorted(centers)}"
             )
+        d = self.receive_world - self.location_world
+        object.__setattr__(self, "_human_center", np.asarray(hc, float))
+        object.__setattr__(self, "_to_human", d / np.linalg.norm(d))
 
     def human_center(self) -> np.ndarray | None:
-        names = [n for n in self.human_part.split("+") if n in self.part_centers_world]
-        if not names:
-            return self.part_centers_world.get(self.human_part)
-        return np.mean([self.part_centers_world[n] for n in names], axis=0)
+        return self._human_center.copy()
 
     @property
     def grasp_center(self) -> np.ndarray:
@@ -100,8 +103,7 @@ class HandoverContext:
 
     @property
     def to_human(self) -> np.ndarray:
-        d = self.receive_world - self.location_world
-        return d / np.linalg.norm(d)
+        return self._to_human.copy()
 
 
 # ------------------------------------------------------------------------------------------ constraints
