@@ -6,10 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+HELP = "run the pipeline on one RGB-D image"
 
 
 def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
+    from llm_handover.cli.common import SEED_HELP
+
     p.add_argument("--task", required=True, help='task text, e.g. "hand me the hammer, I want to hit a nail"')
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>)")
@@ -18,14 +20,16 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
                    help="TOML / YAML / JSON file of config overrides, or a run folder's config.json (reruns it); "
                         "the flags below override it (docs/architecture.md)")
     p.add_argument("--reasoner", help="reasoner backend (default: the embedded offline reasoner)")
-    p.add_argument("--segmenter", default=None, help="object segmentation backend: depth (default) | gt | langsam")
+    p.add_argument("--segmenter", default=None, help="object segmentation backend: depth | gt | langsam (default: depth)")
     p.add_argument("--parts-backend", default=None,
-                   help="part segmentation: geometric (default) | gt | gt-degraded | vlpart")
+                   help="part segmentation: geometric | gt | gt-degraded | vlpart (default: geometric)")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
-    p.add_argument("--grasp-backend", default=None, help="antipodal (default) | edgegrasp")
-    p.add_argument("--selector", default=None, help="llm (default) | llm-nG | llm-nH | heuristic | planner | random")
-    p.add_argument("--k", type=int, default=None, help="diverse candidates given to the selector (default 10)")
-    p.add_argument("--seed", type=int, default=None, help="default 0")
+    # defaults None: a flag given on the command line goes over --config; the defaults are the config's
+    p.add_argument("--grasp-backend", default=None, help="antipodal | edgegrasp (default: antipodal)")
+    p.add_argument("--selector", default=None,
+                   help="llm | llm-nG | llm-nH | heuristic | planner | random (default: llm)")
+    p.add_argument("--k", type=int, default=None, help="diverse candidates given to the selector (default: 10)")
+    p.add_argument("--seed", type=int, default=None, help=SEED_HELP + " (default: 0)")
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
     p.add_argument("--complete-back", action="store_true",
@@ -33,12 +37,15 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="run the pipeline on one RGB-D image")
+    p = sub.add_parser("run", help=HELP, description=(
+        "Run the whole pipeline on one RGB-D image: task reasoning, object and part segmentation, grasp "
+        "candidates, task-aware selection and the handover pose (optionally simulated in PyBullet). Writes "
+        "the run folder (overlay.png, scene3d.html, result.json, config.json) and prints a summary."))
     src = p.add_argument_group("input (either --scene or the three files)")
     src.add_argument("--scene", type=Path, help="scene directory (docs/conventions.md)")
-    src.add_argument("--color", type=Path)
+    src.add_argument("--color", type=Path, help="colour image (.png/.jpg, RGB)")
     src.add_argument("--depth", type=Path, help="depth .png (uint16 mm) or .npy (float32 m)")
-    src.add_argument("--intrinsics", type=Path)
+    src.add_argument("--intrinsics", type=Path, help="intrinsics.json (fx, fy, cx, cy, width, height)")
     src.add_argument("--camera-pose", type=Path, help="camera_pose.json with cam2world (optional)")
     add_pipeline_arguments(p)
     p.set_defaults(func=cmd_run)
@@ -78,6 +85,8 @@ def execute(scene, args: argparse.Namespace) -> int:
 
         result = simulate_result(result, scene, out)
     if args.json:
+        from llm_handover.cli.common import print_json
+
         print_json(result.to_json())
     else:
         for line in summary_lines(result):

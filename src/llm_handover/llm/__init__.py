@@ -29,6 +29,7 @@ from llm_handover.llm.reasoner import (
 )
 
 __all__ = [
+    "CONDITIONS",
     "GRIP",
     "Answer",
     "GeometryInfo",
@@ -70,6 +71,7 @@ _LAZY = {
     "infer_parts": "llm_handover.llm.offline.affordance",
     "GRIP": "llm_handover.llm.offline.part_refinement",
     "expected_axial": "llm_handover.llm.offline.part_refinement",
+    "CONDITIONS": "llm_handover.llm.offline.task_structure",
 }
 
 
