@@ -7,7 +7,11 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    p = sub.add_parser("serve", help="the pipeline as an HTTP service (FastAPI on uvicorn; docs/service.md)")
+    p = sub.add_parser("serve", help="the pipeline as an HTTP service (FastAPI on uvicorn; docs/service.md)",
+                       description=(
+                           "Serve the handover pipeline over HTTP: POST /v1/handover, /v1/reason, /v1/perceive, "
+                           "GET /healthz, /readyz, /v1/info (OpenAPI at /docs). Binds to 127.0.0.1 unless told "
+                           "otherwise; warm worker processes; limits and deadline configurable (docs/service.md)."))
     p.add_argument("--host", default=None, help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=None, help="port (default 8080; 0 picks a free one)")
     p.add_argument("--workers", type=int, default=None,
