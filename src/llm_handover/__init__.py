@@ -34,14 +34,9 @@ if TYPE_CHECKING:
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'llm_handover' has no attribute {name!r}")
-    import importlib
+    from llm_handover._lazy import lazy_getattr
 
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+    return lazy_getattr("llm_handover", _LAZY, globals())(name)
 
 
 def __dir__() -> list[str]:

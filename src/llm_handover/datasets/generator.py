@@ -174,6 +174,34 @@ def render_model(
         return _render_model(model, pose, seed, instance, scene_name, intrinsics)
 
 
+def _gt_points(model: ObjectModel, part_names: tuple[str, ...], object2world: np.ndarray, cam2world: np.ndarray,
+               intrinsics: CameraIntrinsics, rc: Any, part_img: np.ndarray, rng: np.random.Generator):
+    """3D ground truth: points on every part's surface (world frame), their part labels and per-point
+    visibility in the rendered view; with the part meshes (object frame)."""
+    H, W = rc.depth.shape
+    part_meshes, areas = _model_part_meshes(model)
+    counts = np.maximum(MIN_POINTS_PER_PART, np.round(GT_POINTS_TOTAL * areas / areas.sum())).astype(int)
+    pts_obj, labels = [], []
+    sample_seed = int(rng.integers(1 << 30))
+    for i, n in enumerate(part_names):
+        pts, _ = trimesh.sample.sample_surface(part_meshes[n], int(counts[i]), seed=sample_seed + i)
+        pts_obj.append(pts)
+        labels.append(np.full(len(pts), i, np.int32))
+    pts_obj = np.vstack(pts_obj)
+    labels = np.concatenate(labels)
+    pts_w = pts_obj @ object2world[:3, :3].T + object2world[:3, 3]
+    pc = (pts_w - cam2world[:3, 3]) @ cam2world[:3, :3]
+    uv = intrinsics.project(pc)
+    col = np.round(uv[:, 0]).astype(int)
+    row = np.round(uv[:, 1]).astype(int)
+    inside = (pc[:, 2] > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    visible = np.zeros(len(pc), bool)
+    idx = np.flatnonzero(inside)
+    zr = rc.depth[row[idx], col[idx]]
+    visible[idx] = (part_img[row[idx], col[idx]] == labels[idx]) & (np.abs(zr - pc[idx, 2]) < np.maximum(0.004, 0.01 * pc[idx, 2]))
+    return part_meshes, pts_w, labels, visible
+
+
 def _render_model(model: ObjectModel, pose: int, seed: int, instance: int | str, scene_name: str | None,
                   intrinsics: CameraIntrinsics) -> GeneratedScene:
     rng = np.random.default_rng([int(seed), _key(model.object_class), _key(str(instance)), int(pose), 2])
@@ -234,27 +262,8 @@ def _render_model(model: ObjectModel, pose: int, seed: int, instance: int | str,
     color = R.shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
     depth = R.realsense_depth(rc, intrinsics, rng)
 
-    # 3D ground truth: points on every part's surface, with per-point visibility
-    part_meshes, areas = _model_part_meshes(model)
-    counts = np.maximum(MIN_POINTS_PER_PART, np.round(GT_POINTS_TOTAL * areas / areas.sum())).astype(int)
-    pts_obj, labels = [], []
-    sample_seed = int(rng.integers(1 << 30))
-    for i, n in enumerate(part_names):
-        pts, _ = trimesh.sample.sample_surface(part_meshes[n], int(counts[i]), seed=sample_seed + i)
-        pts_obj.append(pts)
-        labels.append(np.full(len(pts), i, np.int32))
-    pts_obj = np.vstack(pts_obj)
-    labels = np.concatenate(labels)
-    pts_w = pts_obj @ object2world[:3, :3].T + object2world[:3, 3]
-    pc = (pts_w - cam2world[:3, 3]) @ cam2world[:3, :3]
-    uv = intrinsics.project(pc)
-    col = np.round(uv[:, 0]).astype(int)
-    row = np.round(uv[:, 1]).astype(int)
-    inside = (pc[:, 2] > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
-    visible = np.zeros(len(pc), bool)
-    idx = np.flatnonzero(inside)
-    zr = rc.depth[row[idx], col[idx]]
-    visible[idx] = (part_img[row[idx], col[idx]] == labels[idx]) & (np.abs(zr - pc[idx, 2]) < np.maximum(0.004, 0.01 * pc[idx, 2]))
+    part_meshes, pts_w, labels, visible = _gt_points(model, part_names, object2world, cam2world, intrinsics, rc,
+                                                     part_img, rng)
 
     pix = {n: int(part_masks[n].area) for n in part_names}
     vis_frac = {n: round(float(visible[labels == i].mean()), 4) for i, n in enumerate(part_names)}

@@ -139,6 +139,20 @@ def _swept_hits(local: np.ndarray, half_open: np.ndarray, cfg: RefineConfig, han
     return (pad | root | palm).sum(-1)
 
 
+def _above_table(T: np.ndarray, shifts: np.ndarray, half_open: np.ndarray, table: TablePlane, cfg: RefineConfig,
+                 hand: PandaHand) -> np.ndarray:
+    """(V,) whether every hand corner (jaws at the pre-grasp opening) of each shifted grasp and its
+    pre-grasp stays ``table_clearance_m`` above the table."""
+    from llm_handover.grasping.antipodal import hand_corners
+
+    R = T[:3, :3]
+    corners = (hand_corners(hand, 2 * half_open) + shifts[:, None, :]) @ R.T + T[:3, 3]
+    n_t = np.asarray(table.normal, float)
+    h = corners @ n_t + table.offset
+    low = np.minimum(h.min(1), h.min(1) - cfg.approach_distance_m * float(R[:, 2] @ n_t))
+    return low >= cfg.table_clearance_m
+
+
 def slide_clear(
     grasp: Grasp,
     object_points: np.ndarray,
@@ -226,15 +240,7 @@ def slide_clear(
     if not len(cand):
         return same
     if table is not None:
-        from llm_handover.grasping.antipodal import hand_corners
-
-        R = T[:3, :3]
-        # every hand corner (jaws at the pre-grasp opening) at each shifted grasp and its pre-grasp
-        corners = (hand_corners(hand, 2 * half_open[cand]) + shifts[cand][:, None, :]) @ R.T + T[:3, 3]
-        n_t = np.asarray(table.normal, float)
-        h = corners @ n_t + table.offset
-        low = np.minimum(h.min(1), h.min(1) - cfg.approach_distance_m * float(R[:, 2] @ n_t))
-        cand = cand[low >= cfg.table_clearance_m]
+        cand = cand[_above_table(T, shifts[cand], half_open[cand], table, cfg, hand)]
         if not len(cand):
             return same
     # clearance of every surviving variant from the avoided points (jaws closed on the contacts); a

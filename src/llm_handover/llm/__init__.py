@@ -5,6 +5,7 @@
 See docs/llm_layer.md.
 """
 
+from llm_handover._lazy import lazy_getattr
 from llm_handover.llm.chat import (
     ChatMessage,
     ChatModel,
@@ -75,12 +76,4 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'llm_handover.llm' has no attribute {name!r}")
-    import importlib
-
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr("llm_handover.llm", _LAZY, globals())

@@ -124,16 +124,6 @@ class GeometryDoc(_Doc):
     frame: str
 
 
-class ClearanceMoveDoc(_Doc):
-    index: int
-    shift_x_m: float
-    shift_z_m: float
-    clearance_before_m: float
-    clearance_m: float
-    contacts: int
-    relaxed_overlap_m: float | None = None
-
-
 class CompletionDoc(_Doc):
     applied: bool
     n_observed: int
@@ -154,7 +144,7 @@ class GraspDoc(_Doc):
     n_candidates: int
     n_generated: int
     selector: str
-    clearance_refinement: list[ClearanceMoveDoc]
+    clearance_refinement: list[ClearanceMove]  # the stage's own type: its fields are the JSON's
     completion: CompletionDoc | None  # the mirrored back the generator used, or why there was none
     hold_probabilities: list[float] | None  # the hold model's estimate per candidate, in candidate order
 
@@ -163,14 +153,6 @@ class ContainerAxisDoc(_Doc):
     up_world: list[float]
     wall_fraction: float
     sign_cue: str
-
-
-class PartStepDoc(_Doc):
-    step: str
-    part: str
-    change: str
-    why: str
-    decided_by: str
 
 
 class HiddenPartDoc(_Doc):
@@ -216,7 +198,7 @@ class RunDocument(_Doc):
     handover_pose: list[list[float]] | None  # gripper2world
     handover_constraints: list[str]
     container_axis: ContainerAxisDoc | None  # a mug's up axis from its body's normals (else from the parts)
-    part_report: list[PartStepDoc]
+    part_report: list[ReasoningStep]
     human_region: str | None
     hidden_part: HiddenPartDoc | None  # its "parts" entry is this hypothesis
     arms: str | None
@@ -240,14 +222,14 @@ def result_document(r: PipelineResult) -> RunDocument:
         grasp=GraspDoc(
             pose=np.asarray(r.grasp.pose).tolist(), frame="grasp2cam", width=r.grasp.width, score=r.grasp.score,
             part=sel.part, index=sel.index, n_candidates=len(r.candidates), n_generated=r.n_generated,
-            selector=sel.selector, clearance_refinement=[ClearanceMoveDoc(**m.to_dict()) for m in r.clearance_refinement],
+            selector=sel.selector, clearance_refinement=list(r.clearance_refinement),
             completion=None if r.completion is None else CompletionDoc(**r.completion.to_dict()),
             hold_probabilities=(None if r.hold_probabilities is None
                                 else [round(float(v), 3) for v in r.hold_probabilities])),
         handover_pose=None if r.handover is None else np.asarray(r.handover.gripper2world).tolist(),
         handover_constraints=[] if r.handover is None else list(r.handover.constraints),
         container_axis=None if r.container_axis is None else ContainerAxisDoc(**r.container_axis.to_dict()),
-        part_report=[PartStepDoc(**s.to_dict()) for s in r.part_report],
+        part_report=list(r.part_report),
         human_region=None if r.human_region is None else r.human_region.reason,
         hidden_part=None if r.hidden_part is None else HiddenPartDoc(**r.hidden_part.to_dict()),
         arms=None if r.arms is None or not r.arms.applied else r.arms.reason,

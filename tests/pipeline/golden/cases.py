@@ -65,15 +65,24 @@ def cases() -> list[Case]:
 
 
 def golden_config():
-    """The pinned configuration: every field set explicitly (not left to the defaults)."""
+    """The pinned configuration: every backend and every choice set explicitly (not left to the defaults)."""
+    from llm_handover.grasping import GraspingConfig
+    from llm_handover.handover import HandoverStageConfig
+    from llm_handover.part_reasoning import PartReasoningStageConfig
+    from llm_handover.perception import PartSegmentationConfig, SegmentationConfig
     from llm_handover.pipeline import PipelineConfig
+    from llm_handover.reasoning import ReasoningConfig
+    from llm_handover.selection import SelectionConfig
 
     return PipelineConfig(
-        reasoner="offline", segmenter="depth", parts_backend="geometric", part_reasoning=True,
-        grasp_backend="antipodal", selector="llm", k_diverse=10, seed=0, constraints=True,
-        check_reachability=True, clearance_target_m=0.025, relaxed_overlap_m=0.002, hidden_side=True,
-        prefer_off_human_part=True, two_armed_fork=True, hidden_parts=True, hold_model="shipped",
-        complete_back=False, write_artifacts=False,
+        reasoning=ReasoningConfig(reasoner="offline"),
+        segmentation=SegmentationConfig(backend="depth", complete_back=False),
+        parts=PartSegmentationConfig(backend="geometric"),
+        part_reasoning=PartReasoningStageConfig(enabled=True, two_armed_fork=True, hidden_parts=True),
+        grasping=GraspingConfig(backend="antipodal", relaxed_overlap_m=0.002, hidden_side=True, hold_model="shipped"),
+        selection=SelectionConfig(selector="llm", k_diverse=10, prefer_off_human_part=True),
+        handover=HandoverStageConfig(constraints=True, check_reachability=True),
+        seed=0, write_artifacts=False,
     )
 
 
