@@ -48,24 +48,27 @@ class SelectorInputs:
 
 
 #: selector(inputs) -> (index, reason, llm calls, details); registered by name
-SelectorFn = Callable[[SelectorInputs], "tuple[int, str, int, dict[str, Any]]"]
+#: a selection's details: the reasoner's backend and prompt hash (llm selectors), the chosen candidate's
+#: distance to each part
+Details = dict[str, "str | dict[str, float]"]
+SelectorFn = Callable[[SelectorInputs], "tuple[int, str, int, Details]"]
 SELECTORS: Registry[SelectorFn] = Registry("grasp selector")
 
 
 @SELECTORS.register("planner")
-def _planner(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+def _planner(x: SelectorInputs) -> tuple[int, str, int, Details]:
     i = int(np.argmax([g.score for g in x.candidates]))
     return i, f"highest generator score {x.candidates[i].score:.3f}", 0, {}
 
 
 @SELECTORS.register("random")
-def _random(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+def _random(x: SelectorInputs) -> tuple[int, str, int, Details]:
     i = int(np.random.default_rng(x.seed).integers(len(x.candidates)))
     return i, f"uniform random choice (seed {x.seed})", 0, {}
 
 
 @SELECTORS.register("heuristic")
-def _heuristic(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+def _heuristic(x: SelectorInputs) -> tuple[int, str, int, Details]:
     cands, known_human = x.candidates, x.known_human
     if known_human is None:
         return int(np.argmax([g.score for g in cands])), "no human part known: highest generator score", 0, {}
@@ -80,7 +83,7 @@ def _heuristic(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
 def _llm_selector(variant: str) -> SelectorFn:
     """The paper's selector (``llm``) and its ablations (``llm-nG``: centres only, ``llm-nH``: no human part)."""
 
-    def select(x: SelectorInputs) -> tuple[int, str, int, dict[str, Any]]:
+    def select(x: SelectorInputs) -> tuple[int, str, int, Details]:
         reasoner = x.reasoner
         if reasoner is None:
             from llm_handover.llm import make_reasoner
@@ -123,7 +126,7 @@ class Selection:
     selector: str
     reason: str
     n_llm_calls: int = 0
-    details: Mapping[str, Any] = field(default_factory=dict)
+    details: Mapping[str, str | Mapping[str, float]] = field(default_factory=dict)
 
 
 def _r(v, d=3):
