@@ -26,6 +26,10 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
+    p.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd", type=str,
+                   help="also write a Rerun recording of the run (RGB, depth, cloud, parts, grasps, handover "
+                        "pose with their frames; open with `rerun FILE.rrd`); FILE defaults to <run folder>/run.rrd; "
+                        "needs the [rerun] extra")
     p.add_argument("--complete-back", action="store_true",
                    help="grasp on the object's unseen back mirrored from its front (perception.completion; off by default)")
 
@@ -66,11 +70,16 @@ def execute(scene, args: argparse.Namespace) -> int:
     from llm_handover.pipeline import run_pipeline, summary_lines
 
     out = args.out or default_run_dir()
+    rerun_path = rerun_target(args, out)
     result = run_pipeline(scene, args.task, args.object_name, config_from_args(args), run_dir=out)
     if args.simulate:
         from llm_handover.pipeline import simulate_result
 
         result = simulate_result(result, scene, out)
+    if rerun_path is not None:
+        from llm_handover.viz.rerun_log import write_rerun
+
+        write_rerun(result, scene, rerun_path)
     if args.json:
         from llm_handover.cli.common import print_json
 
@@ -79,6 +88,17 @@ def execute(scene, args: argparse.Namespace) -> int:
         for line in summary_lines(result):
             print(line)
     return 0
+
+
+def rerun_target(args: argparse.Namespace, run_dir: Path) -> Path | None:
+    """Where ``--rerun`` writes (None without it); checks that rerun-sdk is installed before the run."""
+    value = getattr(args, "rerun", None)
+    if value is None:
+        return None
+    from llm_handover.viz.rerun_log import require_rerun
+
+    require_rerun()
+    return Path(value) if value else Path(run_dir) / "run.rrd"
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -516,8 +516,10 @@ def evaluate(
     record_dir: Path | None = None,
     pairs: Sequence[ObjectTask] | None = None,
     progress: Callable[[str], None] | None = None,
+    rerun_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`)."""
+    """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
+    ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
     if mode == "auto":
@@ -541,10 +543,26 @@ def evaluate(
                     rec = Record(case.scene_id, case.pair.object, case.pair.task, case.pair.group, on, False,
                                  "motion_failure", detail=f"{type(e).__name__}: {e}")
                 records.append(rec)
+                if rerun_dir is not None and not rec.success:
+                    _failure_recording(rerun_dir, case, loaded, on, seed)
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {case.scene_id} {case.pair.task!r} constraints={'on' if on else 'off'}: "
                              f"{'ok' if rec.success else rec.cause}")
     return build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+
+
+def _failure_recording(rerun_dir: Path, case: Any, loaded: Any, constraints_on: bool, seed: int) -> None:
+    """Write the failed case's pipeline run as ``<rerun_dir>/<scene>_<task>_<constraints>.rrd`` (pipeline
+    mode; a case that failed before the pipeline produced a result has nothing to show)."""
+    from llm_handover.pipeline import PipelineResult
+    from llm_handover.viz.rerun_log import write_rerun
+
+    r = _PIPELINE_CACHE.get((case.scene_id, case.pair.task, seed))
+    if not isinstance(r, PipelineResult):
+        return
+    scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
+    name = f"{case.scene_id}_{case.pair.task.replace(' ', '_')}_{'constraints' if constraints_on else 'paper_rule'}.rrd"
+    write_rerun(r, scene, Path(rerun_dir) / name)
 
 
 def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall_s: float) -> dict[str, Any]:
@@ -705,6 +723,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
+    p.add_argument("--rerun", nargs="?", const="", default=None, metavar="DIR",
+                   help="write a Rerun recording (.rrd) of every failed pipeline case into DIR (default: "
+                        "--out/rerun); needs the [rerun] extra")
     p.add_argument("--pairs", type=str, default=None,
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
@@ -726,6 +747,16 @@ def select_pairs(spec: str | None) -> list[ObjectTask]:
                              + ", ".join(f"{p.object}/{p.task}" for p in pairs))
         out += [p for p in hit if p not in out]
     return out
+
+
+def _rerun_dir(args: argparse.Namespace, out: Path) -> Path | None:
+    value = getattr(args, "rerun", None)
+    if value is None:
+        return None
+    from llm_handover.viz.rerun_log import require_rerun
+
+    require_rerun()  # fail before hours of simulation, not at the first failure
+    return Path(value) if value else out / "rerun"
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -750,6 +781,7 @@ def run_cli(args: argparse.Namespace) -> int:
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
         pairs=select_pairs(getattr(args, "pairs", None)),
         progress=lambda s: log.info("%s", s),
+        rerun_dir=_rerun_dir(args, out),
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)
