@@ -7,27 +7,27 @@ import pytest
 
 from llm_handover.core.geometry import backproject
 from llm_handover.core.transforms import angle_between_deg
+from llm_handover.core.geometry import robust_circle
 from llm_handover.core.types import CameraIntrinsics, TablePlane
 from llm_handover.errors import InputError
 from llm_handover.part_reasoning.hidden import (
     HIDDEN_PART_LAYOUTS,
     _largest_circular_run,
-    fit_circle,
     free_space_contradicted,
     hypothesize_hidden_part,
 )
 
 
-def test_fit_circle_recovers_a_partial_noisy_arc_and_ignores_outliers():
+def test_robust_circle_recovers_a_partial_noisy_arc_and_ignores_outliers():
     rng = np.random.default_rng(0)
     th = rng.uniform(0.2, 2.4, 300)  # ~125 deg of arc, one side of a body as a camera sees it
     xy = np.column_stack([0.03 + 0.04 * np.cos(th), -0.01 + 0.04 * np.sin(th)]) + rng.normal(0, 0.0005, (300, 2))
     xy[:10] += 0.03  # a few stray points (a handle)
-    c, r = fit_circle(xy)
+    c, r, _ = robust_circle(xy)
     assert np.allclose(c, [0.03, -0.01], atol=0.002)
     assert r == pytest.approx(0.04, abs=0.002)
     with pytest.raises(InputError):
-        fit_circle(xy[:2])
+        robust_circle(xy[:2])
 
 
 def test_largest_circular_run_wraps_around():

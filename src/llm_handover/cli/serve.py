@@ -6,8 +6,13 @@ import argparse
 from pathlib import Path
 
 
+HELP = "the pipeline as an HTTP service (FastAPI on uvicorn; docs/service.md)"
+
+
 def register(sub) -> None:
-    p = sub.add_parser("serve", help="the pipeline as an HTTP service (FastAPI on uvicorn; docs/service.md)")
+    p = sub.add_parser("serve", help=HELP, description=(
+        "Serve the pipeline over HTTP (docs/service.md): POST /v1/handover, /v1/reason, /v1/perceive, "
+        "GET /healthz, /readyz, /v1/info; warm worker processes, a bounded queue and per-request deadlines."))
     p.add_argument("--host", default=None, help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=None, help="port (default 8080; 0 picks a free one)")
     p.add_argument("--workers", type=int, default=None,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 
 from llm_handover.core.transforms import check_points, transform_points
@@ -63,12 +65,21 @@ def observed_depth_at(points_cam: np.ndarray, depth_m: np.ndarray, intrinsics: C
     return d, row, col
 
 
-def pca_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Principal axes (columns of a proper rotation, largest variance first) and variances."""
-    pts = check_points(points)
-    centered = pts - pts.mean(axis=0)
+def pca(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(centre (3,), variances (3,), axes (3, 3))`` of (N, D) points: the eigen-decomposition of their
+    covariance (``numpy.linalg.eigh``), variances ascending and ``axes[:, i]`` the i-th axis, signs as
+    LAPACK returns them. The one PCA of the package; :func:`pca_axes` orders and orients it."""
+    pts = np.asarray(points, float)
+    centre = pts.mean(axis=0)
+    centered = pts - centre
     cov = centered.T @ centered / max(len(pts) - 1, 1)
     evals, evecs = np.linalg.eigh(cov)
+    return centre, evals, evecs
+
+
+def pca_axes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes (columns of a proper rotation, largest variance first) and variances."""
+    _, evals, evecs = pca(check_points(points))
     order = np.argsort(evals)[::-1]
     evals, evecs = evals[order], evecs[:, order]
     for i in range(3):  # deterministic sign: largest-magnitude component positive
@@ -167,14 +178,35 @@ def _rim_points(P: np.ndarray, rays: np.ndarray, radius: float, k: int = 12) -> 
     return (np.linalg.norm(mean, axis=1) > 0.35 * radius) | (ok.sum(1) < 4)
 
 
-def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = None):
-    """``(points, normals)``: the mean point (and renormalised mean normal, None without normals) of each
-    occupied ``voxel`` cube; one integer key per voxel, so a 1-D unique."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    keys -= keys.min(axis=0)
+def voxel_index(points: np.ndarray, voxel_m: float, anchor: str = "origin"
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The package's one voxel hash: ``(first, inverse, counts)`` for the occupied ``voxel_m`` cubes of
+    (N, 3) points, voxels in the lexicographic order of their integer coordinates -- ``first[j]`` the index
+    of voxel j's first point, ``inverse[i]`` point i's voxel, ``counts[j]`` its number of points. The grid
+    is aligned to the frame's origin (``anchor="origin"``) or starts at the points' minimum corner
+    (``"min"``); one integer key per voxel, so a 1-D unique."""
+    pts = np.asarray(points, np.float64)
+    if len(pts) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if not voxel_m > 0:
+        raise InputError(f"voxel size must be > 0 metres, got {voxel_m!r}")
+    if anchor == "origin":
+        keys = np.floor(pts / voxel_m).astype(np.int64)
+        keys -= keys.min(axis=0)
+    elif anchor == "min":
+        keys = np.floor((pts - pts.min(axis=0)) / voxel_m).astype(np.int64)
+    else:
+        raise InputError(f"voxel anchor must be 'origin' or 'min', got {anchor!r}")
     dims = keys.max(axis=0) + 1
     flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    _, first, inverse, counts = np.unique(flat, return_index=True, return_inverse=True, return_counts=True)
+    return first, inverse.reshape(-1), counts
+
+
+def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = None):
+    """``(points, normals)``: the mean point (and renormalised mean normal, None without normals) of each
+    occupied ``voxel`` cube (:func:`voxel_index`, grid aligned to the origin)."""
+    _, inv, counts = voxel_index(points, voxel)
     m = len(counts)
     out = np.zeros((m, 3))
     np.add.at(out, inv, points)
@@ -191,6 +223,56 @@ def voxel_mean(points: np.ndarray, voxel: float, normals: np.ndarray | None = No
         first[inv[::-1]] = np.arange(len(points))[::-1]
         nrm[bad] = normals[first[bad]]
     return out, nrm
+
+
+def estimate_normals(points: np.ndarray, knn: int = 16, voxel_m: float = 0.0,
+                     viewpoint: tuple[float, float, float] | np.ndarray | None = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Unit normals of (N, 3) points, oriented toward ``viewpoint`` (the camera origin for camera-frame
+    points; None: as estimated). The package's one normals function; backend: open3d's legacy
+    ``PointCloud.estimate_normals`` with ``knn`` nearest neighbours (a few ms on an object; the tensor API
+    is ~10x slower on CPU). With ``voxel_m`` > 0 they are estimated on a voxel subsample (the first point
+    of each voxel, grid at the points' minimum corner) and copied to every point of its voxel."""
+    import open3d as o3d
+
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        raise EmptyMaskError("cannot estimate normals of an empty cloud")
+    if voxel_m > 0:
+        rep, inverse, _ = voxel_index(pts, voxel_m, anchor="min")
+    else:
+        rep = inverse = np.arange(len(pts))
+    sub = pts[rep]
+    vp = None if viewpoint is None else np.asarray(viewpoint, float)
+    if len(sub) < 3:
+        n = (vp if vp is not None else np.zeros(3)) - sub
+        n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        return n[inverse]
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(int(min(knn, len(sub)))))
+    n = np.asarray(pc.normals)
+    if vp is not None:
+        flip = np.einsum("ij,ij->i", n, sub - vp) > 0  # normals point back toward the viewpoint
+        n[flip] *= -1
+    return n[inverse]
+
+
+def farthest_point_sampling(points: np.ndarray, k: int, start: int = 0, chosen: Sequence[int] = ()) -> np.ndarray:
+    """The package's one furthest point sampling (greedy, numpy, O(N k)): indices of ``k`` of (N, D)
+    ``points``, starting at index ``start``, or continuing from the indices already ``chosen`` (they come
+    first and count toward ``k``)."""
+    c = np.asarray(points, float)
+    k = min(int(k), len(c))
+    idx = np.empty(k, dtype=np.int64)
+    if k == 0:
+        return idx
+    first = [int(i) for i in chosen][:k] or [int(start)]
+    idx[: len(first)] = first
+    d = np.min(np.linalg.norm(c[:, None] - c[first][None], axis=-1), axis=1)
+    for i in range(len(first), k):
+        j = int(np.argmax(d))
+        idx[i] = j
+        d = np.minimum(d, np.linalg.norm(c - c[j], axis=1))
+    return idx
 
 
 def _unit_normals(normals: np.ndarray) -> np.ndarray:
@@ -267,31 +349,62 @@ def cylinder_axis_with_end_faces(normals: np.ndarray, face_deg: float = 15.0,
     return axis, float(np.mean(np.abs(rest @ axis) < 0.2)), float(vals[0] / max(vals[1], 1e-12)), float(end.mean())
 
 
-def kasa_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
-    """Kasa's algebraic least-squares circle through (N >= 3, 2) points: (centre (2,), radius)."""
+def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """The package's one circle fit: Taubin's algebraic fit (Chernov's SVD form) through (N >= 3, 2)
+    points, ``(centre (2,), radius)``. Unlike Kasa's fit (least squares on x^2 + y^2 + D x + E y + F),
+    which shrinks the radius on the partial arcs one view sees (a 4 cm mug seen over 90-120 deg: 2.5-7.6 mm
+    too small), Taubin's is nearly unbiased there (tests/core/test_core_geometry_circle.py). Collinear
+    points have no finite circle: their Kasa solution (a large circle) is returned."""
     P = np.asarray(xy, float).reshape(-1, 2)
+    if len(P) < 3:
+        raise InputError(f"a circle needs at least 3 points, got {len(P)}")
+    mean = P.mean(axis=0)
+    X, Y = P[:, 0] - mean[0], P[:, 1] - mean[1]
+    Z = X * X + Y * Y
+    z_mean = float(Z.mean())
+    if z_mean <= 0.0:
+        return mean, 0.0
+    z_scale = 2.0 * np.sqrt(z_mean)
+    _, _, vt = np.linalg.svd(np.column_stack([(Z - z_mean) / z_scale, X, Y]), full_matrices=False)
+    a, b, c = vt[2]
+    a = a / z_scale
+    if abs(a) < 1e-12 * max(abs(b), abs(c), 1e-300):  # collinear: no finite circle
+        return _kasa_circle(P)
+    d = -z_mean * a
+    centre = mean - np.array([b, c]) / (2.0 * a)
+    return centre, float(np.sqrt(max(b * b + c * c - 4.0 * a * d, 0.0)) / (2.0 * abs(a)))
+
+
+def _kasa_circle(P: np.ndarray) -> tuple[np.ndarray, float]:
     A = np.column_stack([2.0 * P, np.ones(len(P))])
     sol, *_ = np.linalg.lstsq(A, (P ** 2).sum(axis=1), rcond=None)
     c = sol[:2]
     return c, float(np.sqrt(max(sol[2] + c @ c, 0.0)))
 
 
-def robust_circle(xy: np.ndarray, iterations: int = 6) -> tuple[np.ndarray, float]:
-    """Least-squares circle through (N >= 3, 2) points: :func:`kasa_circle`, refitted without the points
-    more than 3 robust deviations (1.4826 x MAD) off the circle until the kept set settles (a handle's or
-    a trigger's points beside a round body). Returns (centre, radius)."""
+def _mad_cutoff(median_dev: float) -> float:
+    return 3.0 * 1.4826 * median_dev + 1e-4
+
+
+def robust_circle(xy: np.ndarray, iterations: int = 6, cutoff: Callable[[float], float] = _mad_cutoff,
+                  until_settled: bool = True) -> tuple[np.ndarray, float, np.ndarray]:
+    """:func:`fit_circle` through (N >= 3, 2) points, refitted without the points farther off the circle
+    than ``cutoff(median distance off it of the kept points)`` -- by default 3 robust deviations
+    (1.4826 x MAD) -- (a handle's or a trigger's points beside a round body). ``until_settled``: stop when
+    the kept set stops changing (or would keep < 3 points); else run all ``iterations``. Returns
+    ``(centre, radius, kept)``, ``kept`` the inliers of the returned circle."""
     P = np.asarray(xy, float).reshape(-1, 2)
     if len(P) < 3:
         raise InputError(f"a circle needs at least 3 points, got {len(P)}")
     keep = np.ones(len(P), bool)
     for _ in range(iterations):
-        c, rad = kasa_circle(P[keep])
+        c, rad = fit_circle(P[keep])
         dev = np.abs(np.linalg.norm(P - c, axis=1) - rad)
-        new = dev <= 3.0 * 1.4826 * float(np.median(dev[keep])) + 1e-4
-        if new.sum() < 3 or np.array_equal(new, keep):
+        new = dev <= cutoff(float(np.median(dev[keep])))
+        if new.sum() < 3 or (until_settled and np.array_equal(new, keep)):
             break
         keep = new
-    return c, rad
+    return c, rad, keep
 
 
 def box_distance(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from llm_handover.core.geometry import estimate_normals as _estimate_normals
 from llm_handover.core.transforms import check_points
 from llm_handover.core.types import TablePlane
 from llm_handover.core.registry import Registry
@@ -76,25 +77,13 @@ def generate_grasps(
 
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """Unit normals of (N, 3) points: the least-variance direction of each point's ``k`` nearest
-    neighbours (scipy KD-tree + batched 3x3 eigen-decompositions; single-threaded, ~10 ms for 10k
-    points), oriented toward ``viewpoint`` (the camera origin for camera-frame points)."""
-    from scipy.spatial import cKDTree
-
+    """Unit normals of (N, 3) points from their ``k`` nearest neighbours, oriented toward ``viewpoint``
+    (the camera origin for camera-frame points): :func:`llm_handover.core.geometry.estimate_normals`
+    (open3d) on every point."""
     P = check_points(points, "points")
     if len(P) < 3:
         raise InputError(f"normal estimation needs at least 3 points, got {len(P)}")
-    k = int(min(max(k, 3), len(P)))
-    _, nb = cKDTree(P).query(P, k=k)
-    Q = P[nb]
-    Q = Q - Q.mean(axis=1, keepdims=True)
-    cov = np.matmul(np.swapaxes(Q, 1, 2), Q)
-    _, evecs = np.linalg.eigh(cov)
-    n = evecs[:, :, 0]
-    if viewpoint is not None:
-        flip = np.sum(n * (np.asarray(viewpoint, float) - P), axis=1) < 0
-        n[flip] *= -1
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    return _estimate_normals(P, knn=int(min(max(k, 3), len(P))), voxel_m=0.0, viewpoint=viewpoint)
 
 
 __all__ = [

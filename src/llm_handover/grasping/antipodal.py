@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.geometry import farthest_point_sampling as farthest_point_indices  # noqa: F401 (re-exported)
 from llm_handover.core.geometry import voxel_mean as voxel_downsample  # noqa: F401 (re-exported)
 from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.errors import ConfigError, InputError, NoFeasibleGraspError
@@ -151,19 +152,6 @@ def _downsample_to(points: np.ndarray, voxel: float, max_points: int, normals: n
         voxel *= float(np.sqrt(len(P) / max_points)) * 1.05
         P, N = voxel_downsample(points, voxel, normals)
     return P, N
-
-
-def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
-    """Greedy furthest point sampling (numpy, O(N k)); returns up to ``k`` indices starting at ``start``."""
-    n = len(points)
-    k = min(int(k), n)
-    idx = np.empty(k, dtype=np.int64)
-    idx[0] = start
-    d = np.linalg.norm(points - points[start], axis=1)
-    for i in range(1, k):
-        idx[i] = int(np.argmax(d))
-        d = np.minimum(d, np.linalg.norm(points - points[idx[i]], axis=1))
-    return idx
 
 
 def _rodrigues(axes: np.ndarray, vecs: np.ndarray, angle) -> np.ndarray:

@@ -415,7 +415,7 @@ def _within_outer_wall(X: np.ndarray, N: np.ndarray, a: np.ndarray, t: np.ndarra
     side = np.abs(N @ a) < 0.2
     if side.sum() < 3 * min_points:
         return np.ones(len(X), bool)
-    cen, _ = robust_circle(xy[side])  # a handle's points beside the body are trimmed
+    cen, _, _ = robust_circle(xy[side])  # a handle's points beside the body are trimmed
     d = xy - cen
     r = np.linalg.norm(d, axis=1)
     n2 = np.column_stack([N @ e1, N @ e2])

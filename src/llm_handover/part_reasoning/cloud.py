@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from llm_handover.core.geometry import backproject, geometry_from_points
+from llm_handover.core.geometry import backproject, geometry_from_points, voxel_index
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Mask, PartGeometry, RGBDFrame, TablePlane
 from llm_handover.errors import EmptyMaskError, InputError
@@ -161,10 +161,8 @@ class ObjectCloud:
             return []
         eps = float(eps_m or self.cfg.dbscan_eps_m)
         voxel = min(self.cfg.voxel_m, eps / 2.0)
-        keys = np.floor(self.points[idx] / voxel).astype(np.int64)
-        uniq, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-        inverse = inverse.reshape(-1)
-        centers = np.zeros((len(uniq), 3))
+        _, inverse, counts = voxel_index(self.points[idx], voxel)
+        centers = np.zeros((len(counts), 3))
         np.add.at(centers, inverse, self.points[idx])
         centers /= counts[:, None]
         labels = _dbscan(centers, counts, eps, self.cfg.dbscan_min_samples)

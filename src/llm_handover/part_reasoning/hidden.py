@@ -7,7 +7,7 @@ out radially from the body's wall over most of its height, and it is hidden -- s
 has no free space. :func:`hypothesize_hidden_part` turns that into points:
 
 1. the body's cylinder from the perceived body points and the container's up axis: its centre line (a
-   circle fitted in the plane across the axis, :func:`fit_circle`), radius and axial extent (down to the
+   circle fitted in the plane across the axis, :func:`~llm_handover.core.geometry.robust_circle`), radius and axial extent (down to the
    table for a standing container);
 2. the part's template (:class:`RadialAppendage`) at each azimuth around the axis;
 3. free-space carving: a template point is contradicted when the camera sees something farther away
@@ -130,10 +130,6 @@ class HiddenPart:
                 "n_region_points": len(self.region_cam), "presented": self.present, "reason": self.reason}
 
 
-#: the robust circle fit across a body's axis (kept under its old name here)
-fit_circle = robust_circle
-
-
 def free_space_contradicted(points_cam: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
                             margin_m: float) -> np.ndarray:
     """(N,) True where the camera sees a surface more than ``margin_m`` behind the point along its pixel's
@@ -208,7 +204,7 @@ def _radial_appendage(object_name: str, part: str, layout: RadialAppendage, part
     if len(B) < cfg.min_body_points:
         return None, f"too few body points ({len(B)}) to place the {part}"
     e1, e2 = plane_basis(a)
-    c2, radius = fit_circle(np.column_stack([B @ e1, B @ e2]))
+    c2, radius, _ = robust_circle(np.column_stack([B @ e1, B @ e2]))
     if not cfg.radius_range_m[0] <= radius <= cfg.radius_range_m[1]:
         return None, f"the body's fitted radius {radius * 1000:.0f} mm is implausible"
     t = B @ a
@@ -267,7 +263,7 @@ def _radial_appendage(object_name: str, part: str, layout: RadialAppendage, part
 def _under_anchor(object_name: str, part: str, layout: UnderAnchor, part_points_cam: Mapping[str, np.ndarray],
                   cfg: HiddenPartConfig) -> tuple[HiddenPart | None, str]:
     """:class:`UnderAnchor`: the object's long axis (principal axis of all perceived points, signed
-    toward the anchor), its centre line across it (:func:`fit_circle` on the points that are not the
+    toward the anchor), its centre line across it (:func:`~llm_handover.core.geometry.robust_circle` on the points that are not the
     anchor), then the template below the anchor's centre, between it and the axis."""
     from llm_handover.core.geometry import pca_axes
 
@@ -283,7 +279,7 @@ def _under_anchor(object_name: str, part: str, layout: UnderAnchor, part_points_
     if float((A.mean(axis=0) - B.mean(axis=0)) @ a) < 0:
         a = -a  # toward the anchor (the top)
     e1, e2 = plane_basis(a)
-    c2, radius = fit_circle(np.column_stack([B @ e1, B @ e2]))
+    c2, radius, _ = robust_circle(np.column_stack([B @ e1, B @ e2]))
     base = c2[0] * e1 + c2[1] * e2
     n = A.mean(axis=0)
     t_n = float((n - base) @ a)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from llm_handover.core.geometry import backproject
+from llm_handover.core.geometry import backproject, voxel_index
+from llm_handover.core.geometry import estimate_normals as _estimate_normals
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Mask, RGBDFrame
 from llm_handover.errors import EmptyMaskError, InputError
@@ -63,41 +64,16 @@ def mask_from_pixels(pixels: np.ndarray, shape: tuple[int, int], name: str = "")
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """Voxel subsample by index: ``(rep, inverse)`` with ``points[rep]`` one point per occupied voxel
-    (the first seen) and ``inverse[i]`` the index into ``rep`` of point ``i``'s voxel."""
-    pts = np.asarray(points, np.float64)
-    if len(pts) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if not voxel > 0:
-        raise InputError(f"voxel size must be > 0 metres, got {voxel!r}")
-    keys = np.floor((pts - pts.min(axis=0)) / voxel).astype(np.int64)
-    dims = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, rep, inverse = np.unique(flat, return_index=True, return_inverse=True)
-    return rep, inverse.reshape(-1)
+    (the first seen) and ``inverse[i]`` the index into ``rep`` of point ``i``'s voxel
+    (:func:`~llm_handover.core.geometry.voxel_index`, grid at the points' minimum corner)."""
+    rep, inverse, _ = voxel_index(points, voxel, anchor="min")
+    return rep, inverse
 
 
 def estimate_normals(points_cam: np.ndarray, voxel: float = 0.003, knn: int = 16) -> np.ndarray:
-    """Unit normals of every point, oriented toward the camera (origin).
-
-    Normals come from open3d's legacy ``estimate_normals`` (k nearest neighbours) on a ``voxel`` subsample
-    and are copied to every point of the same voxel.
-    """
-    import open3d as o3d
-
-    pts = np.asarray(points_cam, np.float64)
-    if len(pts) == 0:
-        raise EmptyMaskError("cannot estimate normals of an empty cloud")
-    rep, inverse = voxel_downsample(pts, voxel) if voxel > 0 else (np.arange(len(pts)), np.arange(len(pts)))
-    sub = pts[rep]
-    if len(sub) < 3:
-        n = -sub / np.maximum(np.linalg.norm(sub, axis=1, keepdims=True), 1e-9)
-        return n[inverse]
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(int(min(knn, len(sub)))))
-    n = np.asarray(pc.normals)
-    flip = np.einsum("ij,ij->i", n, sub) > 0  # camera at origin: normals must point back toward it
-    n[flip] *= -1
-    return n[inverse]
+    """Unit normals of every point, oriented toward the camera (origin), estimated on a ``voxel``
+    subsample: :func:`~llm_handover.core.geometry.estimate_normals` (open3d)."""
+    return _estimate_normals(points_cam, knn=knn, voxel_m=voxel)
 
 
 def bbox_of(mask: np.ndarray) -> tuple[int, int, int, int]:

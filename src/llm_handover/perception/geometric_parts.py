@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from llm_handover.core.geometry import kasa_circle
+from llm_handover.core.geometry import pca, robust_circle
 from llm_handover.core.types import Mask, PartMask, RGBDFrame
 from llm_handover.errors import ConfigError
 from llm_handover.perception.cloud import bbox_of, voxel_downsample
@@ -206,10 +206,8 @@ def propose_parts(
     N = None if normals_cam is None or len(normals_cam) != len(points_cam) else np.asarray(normals_cam, float)[rep]
     h = P @ n + table_offset
     flat = P - np.outer(h, n)
-    c0 = flat.mean(axis=0)
+    c0, evals, evecs = pca(flat)
     q = flat - c0
-    cov = q.T @ q / max(len(q) - 1, 1)
-    evals, evecs = np.linalg.eigh(cov)
     e1 = evecs[:, np.argmax(evals)]
     e1 = e1 - n * (e1 @ n)
     e1 /= np.linalg.norm(e1)
@@ -428,19 +426,15 @@ def _fill_ratio(a: np.ndarray, b: np.ndarray, cell: float) -> float:
     return float(len(np.unique(ia * nb_ + ib)) / (na * nb_))
 
 
-def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    c, r = kasa_circle(np.column_stack([x, y]))
-    return float(c[0]), float(c[1]), r
-
-
 def _robust_circle(a: np.ndarray, b: np.ndarray, iters: int = 3):
-    """Circle fit in the (a, b) plane, re-fitted without outliers; returns centre, radius, inlier mask."""
-    keep = np.ones(len(a), bool)
-    for _ in range(iters):
-        ca, cb, r = _fit_circle(a[keep], b[keep])
-        res = np.abs(np.hypot(a - ca, b - cb) - r)
-        keep = res <= max(2.5 * np.median(res[keep]), 0.004)
-    return ca, cb, r, keep
+    """Circle fit in the (a, b) plane, re-fitted without outliers (farther off than 2.5 x the kept
+    points' median, at least 4 mm); returns centre, radius, inlier mask."""
+    c, r, keep = robust_circle(np.column_stack([a, b]), iterations=iters, cutoff=_circle_cutoff, until_settled=False)
+    return float(c[0]), float(c[1]), r, keep
+
+
+def _circle_cutoff(median_dev: float) -> float:
+    return max(2.5 * median_dev, 0.004)
 
 
 def _roundness(a: np.ndarray, b: np.ndarray) -> float:

@@ -12,6 +12,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from llm_handover.core.geometry import farthest_point_sampling
 from llm_handover.core.types import Grasp
 from llm_handover.errors import InputError, NoFeasibleGraspError
 
@@ -43,21 +44,9 @@ class DiverseSubset:
 
 def fps_indices(centers: np.ndarray, k: int, start: int = 0, chosen: Sequence[int] = ()) -> np.ndarray:
     """Greedy furthest point sampling of ``k`` of (N, 3) ``centers`` starting from index ``start``, or
-    continuing from the indices already ``chosen`` (they come first in the result and count toward k)."""
-    c = np.asarray(centers, float)
-    n = len(c)
-    k = min(int(k), n)
-    idx = np.empty(k, dtype=np.int64)
-    if k == 0:
-        return idx
-    first = [int(i) for i in chosen][:k] or [int(start)]
-    idx[: len(first)] = first
-    d = np.min(np.linalg.norm(c[:, None] - c[first][None], axis=-1), axis=1)
-    for i in range(len(first), k):
-        j = int(np.argmax(d))
-        idx[i] = j
-        d = np.minimum(d, np.linalg.norm(c - c[j], axis=1))
-    return idx
+    continuing from the indices already ``chosen``
+    (:func:`~llm_handover.core.geometry.farthest_point_sampling`)."""
+    return farthest_point_sampling(centers, k, start=start, chosen=chosen)
 
 
 def max_pair_distance(centers: np.ndarray) -> float:
