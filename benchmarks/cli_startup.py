@@ -27,19 +27,23 @@ def _time(cmd: list[str], src: Path | None) -> float:
     return time.perf_counter() - t0
 
 
-def _import_profile(src: Path, top: int) -> tuple[float, list[str]]:
-    """(total self+cumulative import time of the llm_handover entry point in s, the largest imports)."""
+def _import_profile(src: Path, top: int) -> tuple[float, int, list[str]]:
+    """(seconds spent importing for the command -- top-level imports other than the interpreter's own
+    start-up (site, encodings) --, how many modules, the largest top-level imports)."""
     code = "from llm_handover.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
     r = subprocess.run([sys.executable, "-X", "importtime", "-c", code], env=dict(os.environ, PYTHONPATH=str(src)),
                        capture_output=True, text=True, check=True)
     rows = []
     for line in r.stderr.splitlines():
         if line.startswith("import time:") and "|" in line and "cumulative" not in line:
-            self_us, cum_us, name = (x.strip() for x in line.split(":", 1)[1].split("|"))
-            rows.append((int(cum_us), int(self_us), name))
-    total_s = sum(s for _, s, _ in rows) / 1e6
-    top_rows = [f"{c / 1e3:8.1f} ms  {n}" for c, _, n in sorted(rows, reverse=True)[:top]]
-    return total_s, top_rows
+            self_us, cum_us, raw = line.split(":", 1)[1].split("|")
+            rows.append((int(cum_us), raw[1:], raw.strip()))
+    startup = {"site", "encodings", "_frozen_importlib_external", "zipimport", "codecs", "io", "abc"}
+    ours = [(c, n) for c, raw, n in rows if not raw.startswith(" ") and n not in startup]
+    total_s = sum(c for c, _ in ours) / 1e6
+    top_rows = [f"{c / 1e3:8.1f} ms  {n}" for c, n in sorted(ours, reverse=True)[:top]]
+    n_modules = sum(1 for _ in rows)
+    return total_s, n_modules, top_rows
 
 
 def main() -> None:
@@ -65,8 +69,9 @@ def main() -> None:
     for k, ts in times.items():
         print(f"{k:<22} {statistics.median(ts):9.3f} {min(ts):7.3f}")
     for v, src in variants.items():
-        total, rows = _import_profile(src, args.top)
-        print(f"\n{v}: imports of `--help` take {total * 1e3:.0f} ms (sum of self times); largest cumulative:")
+        total, n_mod, rows = _import_profile(src, args.top)
+        print(f"\n{v}: `--help` imports {n_mod} modules; {total * 1e3:.0f} ms beyond the interpreter's start-up; "
+              "largest top-level imports:")
         print("\n".join(rows))
 
 
