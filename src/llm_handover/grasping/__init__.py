@@ -1,7 +1,8 @@
 """Stage 4 -- grasp generation: candidate Franka Panda grasps from the object's point cloud.
 
 Backends by name (:data:`BACKENDS`): ``antipodal`` (embedded default, :mod:`.antipodal`) and
-``edgegrasp`` (optional, local checkpoint, :mod:`.edgegrasp`). Every grasp uses the project's gripper
+``vn-edgegrasp`` (alias ``edgegrasp``; optional: torch and the published VN-EdgeGrasp parameters in a
+local folder, :mod:`.vn_edgegrasp`). Every grasp uses the project's gripper
 frame (origin between the fingertip pads, +z approach, +y closing; docs/conventions.md).
 """
 
@@ -28,14 +29,17 @@ def _antipodal(points, normals, table, scene_points, seed, frame, **cfg):
                             config=AntipodalConfig.from_kwargs(**cfg))
 
 
-def _edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
-    from llm_handover.grasping.edgegrasp import sample_edgegrasp
+def _vn_edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
+    from llm_handover.grasping.vn_edgegrasp import sample_vn_edgegrasp
 
-    return sample_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
+    return sample_vn_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
 
 
-#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats)
-BACKENDS: dict[str, Callable[..., Any]] = {"antipodal": _antipodal, "edgegrasp": _edgegrasp}
+#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats).
+#: ``edgegrasp`` is the same network and procedure (the plain EdgeGrasp release's global embedding is not
+#: retrievable, so its name now runs the published VN-EdgeGrasp parameters).
+BACKENDS: dict[str, Callable[..., Any]] = {"antipodal": _antipodal, "vn-edgegrasp": _vn_edgegrasp,
+                                           "edgegrasp": _vn_edgegrasp}
 
 
 def generate_grasps(
