@@ -44,6 +44,8 @@ class PipelineConfig:
     parts_backend: str = "geometric"  # part segmentation stage (a)
     part_reasoning: bool = True  # stage 3(b)
     grasp_backend: str = "antipodal"
+    # vn-edgegrasp: the folder of its published parameters (None: $LLM_HANDOVER_EDGEGRASP_DIR)
+    edgegrasp_dir: str | None = None
     selector: str = "llm"
     k_diverse: int = 10
     seed: int = 0
@@ -263,6 +265,10 @@ def run_pipeline(
     if not task or not task.strip():
         raise InputError("the task text is empty; say what the person will do with the object")
     obj = (object_name or object_from_task(task)).strip().lower()
+    if config.grasp_backend in ("vn-edgegrasp", "edgegrasp"):  # fail before perception, not after it
+        from llm_handover.grasping.vn_edgegrasp import check_available
+
+        check_available(config.edgegrasp_dir)
     run_path = Path(run_dir) if run_dir is not None else None
     if run_path is not None:
         run_path.mkdir(parents=True, exist_ok=True)
@@ -351,6 +357,8 @@ def run_pipeline(
     grasp_points, grasp_normals, grasp_kw = (
         (completed.points_cam, completed.normals_cam, {"viewpoint": None}) if completed is not None
         else (objseg.points_cam, objseg.normals_cam, {}))
+    if config.grasp_backend in ("vn-edgegrasp", "edgegrasp") and config.edgegrasp_dir:
+        grasp_kw["checkpoint"] = config.edgegrasp_dir
 
     def _generate(seed: int):
         return grasping.generate_grasps(

@@ -285,3 +285,41 @@ def test_best_grasps_on_analytic_shapes_are_antipodal_and_collision_free(net, sh
             closest = c - (c - np.array([c[0], 0.0, 0.02])) @ y * y  # the closing line's point nearest the axis
             assert np.hypot(closest[1], closest[2] - 0.02) < 0.01 and abs(c[0]) < 0.08
             assert g.width >= 0.04
+
+
+# ------------------------------------------------------------------ the CLI
+@pytest.fixture(scope="module")
+def hammer_dir(tmp_path_factory):
+    from llm_handover.datasets import make_scene
+    from llm_handover.io import save_scene
+
+    d = tmp_path_factory.mktemp("scene") / "hammer"
+    save_scene(make_scene("hammer", instance=1, pose=0, seed=3).scene, d)
+    return d
+
+
+def test_cli_without_parameters_fails_with_one_line_before_perception(hammer_dir, tmp_path, capsys, monkeypatch):
+    from llm_handover.cli.main import main
+
+    monkeypatch.delenv(V.ENV_DIR, raising=False)
+    rc = main(["run", "--scene", str(hammer_dir), "--task", "hand me the hammer", "--grasp-backend", "vn-edgegrasp",
+               "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0 and len(err) == 1 and err[0].startswith("error: ") and V.ENV_DIR in err[0]
+    assert not (tmp_path / "run").exists()  # it stopped before the first stage
+
+
+@needs_weights
+def test_cli_run_with_vn_edgegrasp(hammer_dir, tmp_path, monkeypatch, capsys):
+    import json
+
+    from llm_handover.cli.main import main
+
+    monkeypatch.setenv(V.ENV_DIR, str(WEIGHTS))
+    rc = main(["run", "--scene", str(hammer_dir), "--task", "hand me the hammer, I want to hit a nail",
+               "--grasp-backend", "vn-edgegrasp", "--out", str(tmp_path / "run"), "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    doc = json.loads(out)
+    g = doc["grasp"]
+    assert np.asarray(g["pose"]).shape == (4, 4) and 0.0 < g["width"] <= 0.08 and 0.5 <= g["score"] <= 1.0

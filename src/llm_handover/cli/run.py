@@ -18,7 +18,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--segmenter", default="depth", help="object segmentation backend: depth | gt | langsam")
     p.add_argument("--parts-backend", default="geometric", help="part segmentation: geometric | gt | gt-degraded | vlpart")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
-    p.add_argument("--grasp-backend", default="antipodal", help="antipodal | edgegrasp")
+    p.add_argument("--grasp-backend", default="antipodal", help="antipodal | vn-edgegrasp (parameters from $LLM_HANDOVER_EDGEGRASP_DIR)")
     p.add_argument("--selector", default="llm", help="llm | llm-nG | llm-nH | heuristic | planner | random")
     p.add_argument("--k", type=int, default=10, help="diverse candidates given to the selector")
     p.add_argument("--seed", type=int, default=0)

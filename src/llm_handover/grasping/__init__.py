@@ -48,7 +48,7 @@ def generate_grasps(
     table: TablePlane | None,
     scene_points_cam: np.ndarray | None = None,
     backend: str = "antipodal",
-    n_samples: int = 64,
+    n_samples: int | None = None,
     seed: int = 0,
     frame: str = "cam",
     **cfg: Any,
@@ -58,7 +58,7 @@ def generate_grasps(
     ``table``: the supporting plane in the same frame (hand corners must stay above it), or None.
     ``scene_points_cam``: other points the hand must not hit (clutter); the object's own points are
     always checked. ``backend``: a name in :data:`BACKENDS`. ``n_samples``: seed points sampled on the
-    object. Extra ``cfg`` goes to the backend (antipodal: :class:`AntipodalConfig` fields).
+    object (None: the backend's default, antipodal 64, vn-edgegrasp 32 as upstream). Extra ``cfg`` goes to the backend (antipodal: :class:`AntipodalConfig` fields).
     Returns a :class:`GraspSet` sorted by score; raises :class:`NoFeasibleGraspError` (with ``reason``)
     when no grasp survives, :class:`BackendUnavailableError` when an optional backend cannot run.
     """
@@ -71,7 +71,9 @@ def generate_grasps(
     P, Nn = check_cloud(points_cam, normals_cam)
     S = None if scene_points_cam is None else check_points(scene_points_cam, "scene_points_cam")
     t0 = time.perf_counter()
-    grasps, stats = BACKENDS[backend](P, Nn, table, S, seed, frame, n_samples=n_samples, **cfg)
+    if n_samples is not None:
+        cfg["n_samples"] = int(n_samples)
+    grasps, stats = BACKENDS[backend](P, Nn, table, S, seed, frame, **cfg)
     stats = dict(stats, backend=backend, seed=seed, total_ms=round((time.perf_counter() - t0) * 1e3, 2))
     log.info("grasping[%s]: %d grasps in %.1f ms", backend, len(grasps), stats["total_ms"])
     return GraspSet(grasps=tuple(grasps), stats=stats, backend=backend)

@@ -132,9 +132,15 @@ def parameter_paths(folder: str | os.PathLike | None = None, epoch: int = EPOCH)
     missing = [p.name for p in paths.values() if not p.is_file()]
     if missing:
         raise BackendUnavailableError(
-            f"VN-EdgeGrasp parameters not found: {base} lacks {', '.join(missing)} (expected the four files "
-            f"{', '.join(p.name for p in paths.values())}); point ${ENV_DIR} at the folder that holds them")
+            f"VN-EdgeGrasp parameters not found: {base} lacks {', '.join(missing)} (the release's four "
+            f"*-ckpt-{epoch}.pt state_dicts); point ${ENV_DIR} at the folder that holds them")
     return paths
+
+
+def check_available(folder: str | os.PathLike | None = None) -> None:
+    """Raise :class:`BackendUnavailableError` now if torch or a parameter file is missing."""
+    parameter_paths(folder)
+    _torch()
 
 
 def load_network(folder: str | os.PathLike | None = None, epoch: int = EPOCH):
@@ -309,7 +315,7 @@ def sample_vn_edgegrasp(points: np.ndarray, normals: np.ndarray, table: TablePla
     """VN-EdgeGrasp grasps on the object cloud ``points``/``normals`` (N, 3) in ``frame``, best first."""
     cfg.pop("viewpoint", None)  # an antipodal option (the completed cloud); the network needs none
     c = VNEdgeGraspConfig.from_kwargs(**cfg)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     net = load_network(checkpoint)
     t_load = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -363,7 +369,8 @@ def sample_vn_edgegrasp(points: np.ndarray, normals: np.ndarray, table: TablePla
             break
     stats.update(rejected=rejected, n_feasible=len(grasps), load_ms=round((t_load - t0) * 1e3, 1),
                  edges_ms=round((t_edges - t_load) * 1e3, 1), network_ms=round((t_net - t_edges) * 1e3, 1),
-                 post_ms=round((time.perf_counter() - t_net) * 1e3, 1))
+                 post_ms=round((time.perf_counter() - t_net) * 1e3, 1),
+                 cpu_ms=round((time.process_time() - cpu0) * 1e3, 1))
     if not grasps:
         reason = "vn_edgegrasp_low_score" if stats["n_above_threshold"] == 0 else "all_in_collision"
         raise NoFeasibleGraspError(
