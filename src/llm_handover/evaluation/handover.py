@@ -37,6 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, TablePlane
@@ -530,7 +531,7 @@ def evaluate(
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
-        for i, case in enumerate(cases):
+        for i, case in enumerate(progress_bar(cases, total=len(cases), desc="eval handover", unit="case")):
             loaded = case.load()
             for on in constraints:
                 try:
@@ -700,7 +701,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-task", type=int, default=5, help="handovers per object-task pair (paper: 5)")
     p.add_argument("--constraints", choices=("both", "on", "off"), default="both",
                    help="with and/or without the task-aware orientation constraints (default both)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the generated scenes, the pipeline and the simulation")
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")

@@ -16,7 +16,8 @@ import numpy as np
 
 from llm_handover.core.transforms import check_points
 from llm_handover.core.types import TablePlane
-from llm_handover.errors import ConfigError, InputError
+from llm_handover.core.registry import Registry
+from llm_handover.errors import InputError
 from llm_handover.grasping.antipodal import AntipodalConfig, check_cloud, sample_antipodal
 from llm_handover.grasping.gripper import GRASP_IN_HAND_Z, PANDA, PandaHand, hand_collides, hand_min_height
 from llm_handover.grasping.types import GraspSet
@@ -24,6 +25,11 @@ from llm_handover.grasping.types import GraspSet
 log = logging.getLogger(__name__)
 
 
+#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats)
+BACKENDS: Registry[Callable[..., Any]] = Registry("grasp backend")
+
+
+@BACKENDS.register("antipodal")
 def _antipodal(points, normals, table, scene_points, seed, frame, **cfg):
     return sample_antipodal(points, normals, table, scene_points, seed=seed, frame=frame,
                             config=AntipodalConfig.from_kwargs(**cfg))
@@ -35,11 +41,10 @@ def _vn_edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
     return sample_vn_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
 
 
-#: backend name -> generator(points, normals, table, scene_points, seed, frame, **cfg) -> (grasps, stats).
-#: ``edgegrasp`` is the same network and procedure (the plain EdgeGrasp release's global embedding is not
-#: retrievable, so its name now runs the published VN-EdgeGrasp parameters).
-BACKENDS: dict[str, Callable[..., Any]] = {"antipodal": _antipodal, "vn-edgegrasp": _vn_edgegrasp,
-                                           "edgegrasp": _vn_edgegrasp}
+BACKENDS.register("vn-edgegrasp", _vn_edgegrasp)
+# ``edgegrasp`` runs the same network and procedure: the plain EdgeGrasp release's global embedding is
+# not retrievable, so the name now runs the published VN-EdgeGrasp parameters
+BACKENDS.register("edgegrasp", _vn_edgegrasp)
 
 
 def generate_grasps(
@@ -62,8 +67,7 @@ def generate_grasps(
     Returns a :class:`GraspSet` sorted by score; raises :class:`NoFeasibleGraspError` (with ``reason``)
     when no grasp survives, :class:`BackendUnavailableError` when an optional backend cannot run.
     """
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown grasp backend {backend!r}; available: {', '.join(BACKENDS)}")
+    generate = BACKENDS.get(backend)
     if table is not None and not isinstance(table, TablePlane):
         raise InputError(f"table must be a TablePlane or None, got {type(table).__name__}")
     if table is not None and table.frame != frame:
@@ -73,7 +77,7 @@ def generate_grasps(
     t0 = time.perf_counter()
     if n_samples is not None:
         cfg["n_samples"] = int(n_samples)
-    grasps, stats = BACKENDS[backend](P, Nn, table, S, seed, frame, **cfg)
+    grasps, stats = generate(P, Nn, table, S, seed, frame, **cfg)
     stats = dict(stats, backend=backend, seed=seed, total_ms=round((time.perf_counter() - t0) * 1e3, 2))
     log.info("grasping[%s]: %d grasps in %.1f ms", backend, len(grasps), stats["total_ms"])
     return GraspSet(grasps=tuple(grasps), stats=stats, backend=backend)
