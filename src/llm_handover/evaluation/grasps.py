@@ -47,7 +47,36 @@ GROUPS = ("conventional easy", "conventional complex", "unconventional")
 E2E_METHODS = ("llm", "heuristic", "planner", "random")
 GT_METHODS = ("llm", "llm-nG", "llm-nH", "heuristic", "planner", "random")
 LABELS = {"llm": "Ours (LLM)", "llm-nG": "LLM-nG", "llm-nH": "LLM-nH", "heuristic": "Heuristic",
-          "planner": "Grasp planner", "random": "Random"}
+          "planner": "Grasp planner", "random": "Random", "edgegrasp-only": "EdgeGrasp only (VN-EdgeGrasp's best)"}
+#: the paper's EdgeGrasp-only baseline: the network's best-scored grasp on the object cloud, no task
+#: reasoning, no diversity step (``--edgegrasp-only``; needs torch and the VN-EdgeGrasp parameters)
+EDGEGRASP_ONLY = "edgegrasp-only"
+
+
+_EDGEGRASP_CACHE: dict[tuple, Any] = {}
+
+
+def edgegrasp_best(points_cam, normals_cam, table, seed: int = 0, key: tuple | None = None):
+    """The VN-EdgeGrasp network's best-scored grasp on an object cloud (the EdgeGrasp-only baseline);
+    ``key`` (e.g. the scene and half) reuses the answer for the other tasks of the same cloud."""
+    from llm_handover import grasping
+
+    if key is not None and key in _EDGEGRASP_CACHE:
+        hit = _EDGEGRASP_CACHE[key]
+        if isinstance(hit, Exception):
+            raise hit
+        return hit
+    try:
+        g = grasping.generate_grasps(points_cam, normals_cam, table, backend="vn-edgegrasp", seed=seed).best
+    except NoFeasibleGraspError as e:
+        if key is not None:
+            _EDGEGRASP_CACHE.clear()
+            _EDGEGRASP_CACHE[key] = e
+        raise
+    if key is not None:
+        _EDGEGRASP_CACHE.clear()
+        _EDGEGRASP_CACHE[key] = g
+    return g
 
 #: Ground-truth human grasp part of the paper's 16 object-task pairs -- evaluation labels (the part the
 #: person takes for the post-handover use), used for scoring and as the "ground-truth human part" input
@@ -259,10 +288,23 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         )
         t_div = (time.perf_counter() - t2) * 1e3
     except NoFeasibleGraspError as e:
-        return [Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}") for m in methods]
+        div, no_grasp = None, e
     out = []
     for m in methods:
         t3 = time.perf_counter()
+        if m == EDGEGRASP_ONLY:
+            try:
+                g = edgegrasp_best(points_cam, normals_cam, table, seed=seed, key=(case.name, "gt", seed))
+            except NoFeasibleGraspError as e:
+                out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}"))
+                continue
+            ok, why = grasp_success(g, gt_points, human_part)
+            out.append(Outcome(**base, method=m, success=ok, reason=why,
+                               timings_ms={"generation": round((time.perf_counter() - t3) * 1e3, 2)}))
+            continue
+        if div is None:
+            out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {no_grasp.reason}"))
+            continue
         sel = selection.select_grasp(list(div.grasps), parts, part_points, obj_geom, human_part, selector=m,
                                      reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
         t_sel = (time.perf_counter() - t3) * 1e3
@@ -299,6 +341,16 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
     gt_points = split_human_region(pair.object, human_part, case.gt_points_cam, case.cam2object())
     out = []
     for m in methods:
+        if m == EDGEGRASP_ONLY:  # the network on the pipeline's perceived object cloud
+            try:
+                g = edgegrasp_best(objseg.points_cam, objseg.normals_cam, objseg.table, seed=seed, key=(case.name, "e2e", seed))
+            except NoFeasibleGraspError as e:
+                out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}",
+                                   predicted_human_part=pred_h))
+                continue
+            ok, why = grasp_success(g, gt_points, human_part)
+            out.append(Outcome(**base, method=m, success=ok, reason=why, predicted_human_part=pred_h))
+            continue
         if m == "llm":
             sel = res.selection
         else:
@@ -500,6 +552,9 @@ def add_arguments(p) -> None:
     p.add_argument("--reasoner", default=None, help="reasoner for the llm selectors (default: embedded offline)")
     p.add_argument("--human-parts", default=None, help="JSON {'object|task': part} overriding the human-part labels")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
+    p.add_argument("--edgegrasp-only", action="store_true",
+                   help="add the paper's EdgeGrasp-only baseline row (VN-EdgeGrasp's best grasp; needs torch and "
+                        "$LLM_HANDOVER_EDGEGRASP_DIR)")
 
 
 def run_cli(args) -> int:
@@ -514,6 +569,8 @@ def run_cli(args) -> int:
         end_to_end=bool(getattr(args, "end_to_end", True)),
         reasoner_name=getattr(args, "reasoner", None), human_parts_file=getattr(args, "human_parts", None),
         limit=getattr(args, "limit", None),
+        **({"gt_methods": (*GT_METHODS, EDGEGRASP_ONLY), "e2e_methods": (*E2E_METHODS, EDGEGRASP_ONLY)}
+           if getattr(args, "edgegrasp_only", False) else {}),
     )
     print(res["markdown"])
     print(f"wrote {Path(args.out) / 'grasps.md'}, grasps.json, grasps.png")
