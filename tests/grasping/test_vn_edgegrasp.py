@@ -14,10 +14,10 @@ from llm_handover.errors import BackendUnavailableError
 
 torch = pytest.importorskip("torch")
 
-from llm_handover.grasping import vn_edgegrasp as V  # noqa: E402
-from llm_handover.grasping import vn_edgegrasp_net as NN  # noqa: E402
-from llm_handover.grasping.analytic import box_scene, cylinder_scene, hammer_scene  # noqa: E402
-from llm_handover.grasping.gripper import PANDA, hand_collides, hand_min_height, to_grasp_frame  # noqa: E402
+from llm_handover.grasping import vn_edgegrasp as V
+from llm_handover.grasping import vn_edgegrasp_net as NN
+from llm_handover.grasping.analytic import box_scene, cylinder_scene, hammer_scene
+from llm_handover.grasping.gripper import PANDA, hand_collides, hand_min_height, to_grasp_frame
 
 WEIGHTS = Path(os.environ.get("LLM_HANDOVER_SHARED_EXT", Path(__file__).resolve().parents[2].parent / "shared" / "ext")
                ) / "weights" / "vn_edge_grasp"
@@ -121,7 +121,7 @@ def _small_batch(n_samples=3, seed=0):
 
 
 def _tensors(b):
-    f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+    f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
     rel = f(b.pos[b.member] - b.pos[b.sample[b.ball]])
     return rel, f(b.normals[b.member]), torch.as_tensor(b.ball), torch.as_tensor(b.nbr), \
         torch.as_tensor(b.edges), f(b.approaches)

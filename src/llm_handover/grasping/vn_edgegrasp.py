@@ -101,7 +101,7 @@ class VNEdgeGraspConfig:
     threads: int = 1
 
     @classmethod
-    def from_kwargs(cls, **cfg: Any) -> "VNEdgeGraspConfig":
+    def from_kwargs(cls, **cfg: Any) -> VNEdgeGraspConfig:
         names = {f.name for f in fields(cls)}
         bad = sorted(set(cfg) - names)
         if bad:
@@ -331,8 +331,8 @@ def sample_vn_edgegrasp(points: np.ndarray, normals: np.ndarray, table: TablePla
     t_edges = time.perf_counter()
     probs = score_edges(net, batch, c.threads)
     t_net = time.perf_counter()
-    stats: dict[str, Any] = {"n_points": len(P), "n_samples": len(sample), "n_edges": int(len(batch.member)),
-                             "n_candidate_edges": int(len(batch.edges)),
+    stats: dict[str, Any] = {"n_points": len(P), "n_samples": len(sample), "n_edges": len(batch.member),
+                             "n_candidate_edges": len(batch.edges),
                              "n_above_threshold": int((probs >= c.min_score).sum()),
                              "max_score": float(probs.max()) if len(probs) else None}
     if len(batch.edges) == 0:
