@@ -21,7 +21,8 @@ Per grasp backend and data set:
   holds, ``HSR`` = the whole handover succeeds;
 - real captures (no meshes, nothing to simulate): the pipeline runs and its grasp counts and times.
 
-Prints the machine load before and after (``os.getloadavg``).
+``--timing SET``: generation alone on the set's ground-truth object clouds, wall and CPU seconds per
+scene. Prints the machine load before and after (``os.getloadavg``).
 """
 
 from __future__ import annotations
@@ -148,6 +149,36 @@ def run_captures(root: Path, backend: str, seed: int) -> dict[str, Any]:
             "generation_s_per_scene": _median([r["gen_ms"] / 1e3 for r in ok]), "rows": rows}
 
 
+def run_timing(data: Path, backends, seed: int) -> dict[str, Any]:
+    """Generation alone on each scene's ground-truth object cloud: wall and CPU time, candidates."""
+    from llm_handover import grasping
+    from llm_handover.core.geometry import backproject
+    from llm_handover.errors import NoFeasibleGraspError
+    from llm_handover.evaluation.grasps import table_from_cam2world
+    from llm_handover.io.scene import dataset_scene_dirs, load_scene
+
+    clouds = []
+    for d in dataset_scene_dirs(data):
+        sc = load_scene(d)
+        P, _ = backproject(sc.frame.depth_m, sc.frame.intrinsics, sc.object_mask)
+        clouds.append((d.name, P, grasping.estimate_normals(P), table_from_cam2world(sc.frame.cam2world)))
+    out = {}
+    for b in backends:
+        rows = []
+        for name, P, N, table in clouds:
+            t, c = time.perf_counter(), time.process_time()
+            try:
+                n = len(grasping.generate_grasps(P, N, table, backend=b, seed=seed))
+            except NoFeasibleGraspError:
+                n = 0
+            rows.append({"scene": name, "n": n, "wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c})
+            print(f"  timing {b:12s} {name:28s} {rows[-1]}", flush=True)
+        out[b] = {"scenes": len(rows), "candidates_median": _median([r["n"] for r in rows]),
+                  "wall_s_median": _median([r["wall_s"] for r in rows]),
+                  "cpu_s_median": _median([r["cpu_s"] for r in rows]), "rows": rows}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim", type=Path, action="append", default=[], help="a generated data set (repeatable)")
@@ -158,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--backends", default=",".join(BACKENDS))
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--timing", type=Path, action="append", default=[],
+                    help="also time generation alone on this set's ground-truth object clouds (wall and CPU)")
     args = ap.parse_args(argv)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     print(f"load before: {os.getloadavg()}", flush=True)
@@ -172,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
         for b in backends:
             print(f"{args.captures} [{b}]", flush=True)
             out["sets"].setdefault(str(args.captures), {})[b] = run_captures(args.captures, b, args.seed)
+    for data in args.timing:
+        print(f"{data} [timing]", flush=True)
+        out.setdefault("timing", {})[str(data)] = run_timing(data, backends, args.seed)
     out["load_after"] = os.getloadavg()
     print(f"load after: {out['load_after']}")
     print("\n| set | generator | scenes | candidates/scene | generation s/scene | candidates hold | robot grasp | HSR |")
@@ -183,6 +219,10 @@ def main(argv: list[str] | None = None) -> int:
             hsr = f"{r['hsr']}/{r['cases']}" if "hsr" in r else f"{r.get('with_grasp')}/{r['cases']} with a grasp"
             print(f"| {Path(s).name} | {b} | {r['cases']} | {r['candidates_per_scene']} | {r['generation_s_per_scene']} "
                   f"| {hold} | {rg} | {hsr} |")
+    for s_, per in out.get("timing", {}).items():
+        print(f"\ngeneration alone on {Path(s_).name} (GT object clouds, median per scene):")
+        for b, r in per.items():
+            print(f"  {b:12s} candidates {r['candidates_median']}  wall {r['wall_s_median']} s  cpu {r['cpu_s_median']} s")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1, default=float))
     return 0
