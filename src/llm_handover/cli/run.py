@@ -25,7 +25,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
                    help="part segmentation: geometric | gt | gt-degraded | vlpart (default: geometric)")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
     # defaults None: a flag given on the command line goes over --config; the defaults are the config's
-    p.add_argument("--grasp-backend", default=None, help="antipodal | edgegrasp (default: antipodal)")
+    p.add_argument("--grasp-backend", default=None, help="antipodal | vn-edgegrasp (parameters from $LLM_HANDOVER_EDGEGRASP_DIR; default: antipodal)")
     p.add_argument("--selector", default=None,
                    help="llm | llm-nG | llm-nH | heuristic | planner | random (default: llm)")
     p.add_argument("--k", type=int, default=None, help="diverse candidates given to the selector (default: 10)")
