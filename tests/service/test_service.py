@@ -14,6 +14,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import httpx
@@ -64,9 +65,13 @@ def server(tmp_path_factory):
         proc = subprocess.Popen([sys.executable, "-m", "llm_handover.cli.main", "serve", "--port", str(port),
                                  "--config", str(cfg)], env=env, stdout=fh, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
-    client = HandoverClient(url, token=TOKEN, timeout_s=60)
+    client = _StartingClient(url, token=TOKEN, timeout_s=60)
     try:
-        client.wait_ready(timeout_s=120)
+        end = time.monotonic() + 180
+        while not client.ready():
+            if proc.poll() is not None or time.monotonic() > end:
+                pytest.fail(f"the service did not start; its log:\n{log.read_text()[-3000:]}")
+            time.sleep(0.25)
         yield {"url": url, "client": client, "log": log, "proc": proc}
     finally:
         client.close()
@@ -75,6 +80,14 @@ def server(tmp_path_factory):
             proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+class _StartingClient(HandoverClient):
+    def ready(self) -> bool:  # connection refused while the server process starts
+        try:
+            return super().ready()
+        except httpx.TransportError:
+            return False
 
 
 def _form(scene: Path, task: str, **extra):
@@ -226,9 +239,16 @@ def test_crash_and_504_deadline_then_still_healthy(server, scenes):
     assert r.status_code == 500 and r.json()["error"]["type"] == "WorkerCrashed"
     assert httpx.get(url + "/healthz").status_code == 200
     c.wait_ready(timeout_s=120)
-    with pytest.raises(ServiceRequestError) as e:  # busy past its deadline: stopped, replaced
-        c.handover_scene(scenes["hammer"], TASKS["hammer"], "hammer", deadline_s=0.05)
-    assert e.value.status == 504 and e.value.type == "DeadlineExceeded"
+    with cf.ThreadPoolExecutor(1) as ex:  # a handover with a tiny deadline while the worker is busy
+        busy = ex.submit(httpx.post, url + "/v1/_sleep?seconds=2", headers=_auth(), timeout=60)
+        time.sleep(0.3)
+        with pytest.raises(ServiceRequestError) as e:
+            c.handover_scene(scenes["hammer"], TASKS["hammer"], "hammer", deadline_s=0.2)
+        assert e.value.status == 504 and e.value.type == "DeadlineExceeded"
+        assert busy.result(timeout=60).status_code == 200
+    t0 = time.monotonic()  # a worker busy past the deadline is stopped at the deadline, then replaced
+    r = httpx.post(url + "/v1/_sleep?seconds=20", headers={**_auth(), "X-Deadline-S": "1"}, timeout=60)
+    assert r.status_code == 504 and "stopped" in r.json()["error"]["message"] and time.monotonic() - t0 < 10
     c.wait_ready(timeout_s=120)
     ready = httpx.get(url + "/readyz").json()
     assert ready["status"] == "ready" and ready["restarts"] >= 2

@@ -33,7 +33,7 @@ from llm_handover.service.models import (
     ReasonRequest,
     ReasonResult,
 )
-from llm_handover.service.settings import TOKEN_ENV, ServiceSettings
+from llm_handover.service.settings import TOKEN_ENV, ServiceSettings, threads_per_worker
 from llm_handover.service.workers import DeadlineExceeded, WorkerCrashed, WorkerPool
 
 #: Routes open without a token: the probes of an orchestrator and the API docs.
@@ -224,7 +224,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     settings = settings or ServiceSettings()
     token = os.environ.get(TOKEN_ENV) or None
     pool = WorkerPool(settings.workers, {"pipeline": settings.pipeline, "warmup": settings.warmup,
-                                         "warmup_simulate": settings.warmup_simulate},
+                                         "warmup_simulate": settings.warmup_simulate,
+                                         "threads": threads_per_worker(settings)},
                       start_timeout_s=settings.worker_start_timeout_s)
     state: dict[str, Any] = {"admitted": 0, "pool": pool}
 
@@ -316,6 +317,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise ServiceError(503, "NotReady", "no worker is warm yet; see GET /readyz", {"Retry-After": "2"})
         limits = settings.model_dump(include={"max_body_bytes", "max_image_side_px", "max_image_pixels",
                                               "deadline_s", "max_queue"})
+        limits["threads_per_worker"] = threads_per_worker(settings)
         return {**pool.info, "limits": {**limits, "auth": token is not None}, "workers": pool.n}
 
     @app.post("/v1/handover", response_model=HandoverResult, responses={**_ERRORS}, tags=["pipeline"],
@@ -364,6 +366,10 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         @app.post("/v1/_crash", include_in_schema=False)
         async def crash(request: Request):  # tests only: a request whose worker process dies
             return await run_job(request, {"kind": "crash"})
+
+        @app.post("/v1/_sleep", include_in_schema=False)
+        async def sleep(request: Request, seconds: float = 1.0):  # tests only: a request that keeps its worker busy
+            return await run_job(request, {"kind": "sleep", "seconds": min(seconds, 30.0)})
 
     return app
 

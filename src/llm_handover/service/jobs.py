@@ -25,8 +25,9 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-#: The embedded scene of the warm-up run and the task asked of it.
-WARMUP_CLASS, WARMUP_TASK = "hammer", "Hand me the hammer, I want to hit a nail"
+#: The embedded scenes of the warm-up runs and the tasks asked of them: a tool and a container (whose
+#: up axis and hidden handle take code paths of their own).
+WARMUP = (("hammer", "Hand me the hammer, I want to hit a nail"), ("mug", "Hand me the mug, I want to drink"))
 
 
 def error_status(exc: BaseException) -> int:
@@ -66,20 +67,57 @@ class Worker:
 
     # ------------------------------------------------------------------------------------------- warm-up
     def _warm_up(self, simulate: bool) -> None:
-        """One whole run on an embedded generated scene: imports, first-call costs, the Panda IK model
+        """Whole runs on embedded generated scenes: imports, first-call costs, the Panda IK model
         (reachability), the hold model and, with ``simulate``, the simulator's robot and world."""
         from llm_handover.datasets import make_scene
         from llm_handover.pipeline import run_pipeline, simulate_result
 
-        t0 = time.perf_counter()
-        scene = make_scene(WARMUP_CLASS, instance=0, pose=0, seed=0).scene
-        t1 = time.perf_counter()
-        result = run_pipeline(scene.frame, WARMUP_TASK, WARMUP_CLASS, self.base_config, reasoner=self.reasoner)
-        t2 = time.perf_counter()
-        self.timings_ms.update(warmup_scene=(t1 - t0) * 1e3, warmup_run=(t2 - t1) * 1e3)
-        if simulate:
-            simulate_result(result, scene.frame, None, max_reselections=0)
-            self.timings_ms["warmup_simulation"] = (time.perf_counter() - t2) * 1e3
+        for cls, task in WARMUP:
+            t0 = time.perf_counter()
+            frame = self._cached_frame(cls)
+            if frame is None:
+                frame = make_scene(cls, instance=0, pose=0, seed=0).scene.frame
+                self._cache_frame(cls, frame)
+            t1 = time.perf_counter()
+            result = run_pipeline(frame, task, cls, self.base_config, reasoner=self.reasoner)
+            t2 = time.perf_counter()
+            self.timings_ms.update({f"warmup_scene_{cls}": (t1 - t0) * 1e3, f"warmup_run_{cls}": (t2 - t1) * 1e3})
+            if simulate and cls == WARMUP[0][0]:
+                simulate_result(result, frame, None, max_reselections=0)
+                self.timings_ms["warmup_simulation"] = (time.perf_counter() - t2) * 1e3
+
+    # the warm-up scenes are generated once per service: a replacement worker reads them from the
+    # pool's cache folder (LLM_HANDOVER_WARMUP_CACHE, removed when the service stops)
+    def _cache_path(self, cls: str) -> Path | None:
+        import os
+
+        d = os.environ.get("LLM_HANDOVER_WARMUP_CACHE")
+        return Path(d) / f"{cls}.npz" if d and Path(d).is_dir() else None
+
+    def _cached_frame(self, cls: str):
+        from llm_handover.core.types import CameraIntrinsics, RGBDFrame
+
+        p = self._cache_path(cls)
+        if p is None or not p.exists():
+            return None
+        try:
+            with np_load(p) as z:
+                intr = CameraIntrinsics.from_dict({k: z[k].item() for k in ("fx", "fy", "cx", "cy", "width",
+                                                                             "height", "depth_scale")})
+                return RGBDFrame(color=z["color"], depth_m=z["depth_m"], intrinsics=intr, cam2world=z["cam2world"])
+        except Exception:  # noqa: BLE001 - a half-written cache file: generate the scene again
+            return None
+
+    def _cache_frame(self, cls: str, frame) -> None:
+        import numpy as np
+
+        p = self._cache_path(cls)
+        if p is None or frame.cam2world is None:
+            return
+        tmp = p.with_name(f"{p.stem}.{id(self)}.tmp.npz")
+        np.savez(tmp, color=frame.color, depth_m=frame.depth_m, cam2world=frame.cam2world,
+                 **frame.intrinsics.to_dict())
+        tmp.replace(p)
 
     def _info(self) -> dict[str, Any]:
         import importlib.metadata as md
@@ -134,6 +172,9 @@ class Worker:
                 import os
 
                 os._exit(70)
+            elif kind == "sleep":  # tests: a request that keeps its worker busy
+                time.sleep(float(job.get("seconds", 1.0)))
+                body, timings = "{}", {}
             else:
                 raise ValueError(f"unknown job kind {kind!r}")
         except HandoverError as e:
@@ -221,6 +262,12 @@ class Worker:
 
     def close(self) -> None:
         shutil.rmtree(self.tmp_root, ignore_errors=True)
+
+
+def np_load(path: Path):
+    import numpy as np
+
+    return np.load(path, allow_pickle=False)
 
 
 def _png_b64(arr) -> str:

@@ -12,7 +12,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -39,10 +39,16 @@ class ServiceSettings(BaseModel):
     max_image_side_px: int = Field(4096, ge=16, description="largest image width or height accepted -> 422")
     max_image_pixels: int = Field(4096 * 4096, ge=256, description="largest width x height accepted -> 422")
     deadline_s: float = Field(30.0, gt=0, description="per-request deadline, queue wait included -> 504")
+    threads_per_worker: Optional[int] = Field(
+        None, ge=1, le=256, description="BLAS/OpenMP threads per worker (default: CPU cores // workers, at least 1)")
     warmup: bool = Field(True, description="run the pipeline once on an embedded generated scene at start")
     warmup_simulate: bool = Field(True, description="the warm-up also loads the simulator's robot and world")
     worker_start_timeout_s: float = Field(300.0, gt=0, description="a worker that is not warm by then is restarted")
     pipeline: dict[str, Any] = Field(default_factory=dict, description="PipelineConfig overrides: every request's defaults")
+
+
+def threads_per_worker(settings: ServiceSettings) -> int:
+    return settings.threads_per_worker or max(1, (os.cpu_count() or 1) // settings.workers)
 
 
 def pipeline_defaults() -> dict[str, Any]:

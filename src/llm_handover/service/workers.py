@@ -20,6 +20,7 @@ import asyncio
 import logging
 import math
 import multiprocessing as mp
+import os
 import signal
 import threading
 import time
@@ -46,6 +47,11 @@ class WorkerCrashed(Exception):
 def worker_main(conn: Any, payload: Mapping[str, Any]) -> None:  # pragma: no cover - runs in the child
     """Entry point of a worker process: warm up, report ready, answer jobs until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops its workers
+    if payload.get("warmup_cache"):
+        os.environ["LLM_HANDOVER_WARMUP_CACHE"] = payload["warmup_cache"]
+    if payload.get("threads"):  # BLAS / OpenMP (open3d) threads, read when those libraries load: set first
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, str(int(payload["threads"])))
     logging.basicConfig(level=payload.get("log_level", logging.WARNING),
                         format=f"worker {payload.get('index', '?')}: %(levelname)s %(name)s: %(message)s")
     try:
@@ -130,8 +136,11 @@ class WorkerPool:
     """``n`` warm worker processes behind an asyncio queue of idle ones."""
 
     def __init__(self, n: int, payload: Mapping[str, Any], start_timeout_s: float = 300.0):
+        import tempfile
+
         self.n = n
         self.payload = dict(payload)
+        self._cache_dir = tempfile.mkdtemp(prefix="llm-handover-warmup-")  # warm-up scenes, made once
         self.start_timeout_s = start_timeout_s
         self._idle: asyncio.Queue[WorkerProcess] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -158,7 +167,7 @@ class WorkerPool:
         while not self._closed:
             t0 = time.perf_counter()
             try:
-                w = WorkerProcess(index, self.payload)
+                w = WorkerProcess(index, {**self.payload, "warmup_cache": self._cache_dir})
                 with self._lock:
                     self._all[index] = w
                 w.wait_ready(self.start_timeout_s)
@@ -188,6 +197,9 @@ class WorkerPool:
         for w in workers:
             w.kill()
         self._threads.shutdown(wait=False, cancel_futures=True)
+        import shutil
+
+        shutil.rmtree(self._cache_dir, ignore_errors=True)
 
     # ------------------------------------------------------------------------------------------- jobs
     def retry_after_s(self, waiting: int) -> int:
