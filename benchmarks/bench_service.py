@@ -3,7 +3,7 @@ concurrent clients, on freshly generated scenes and on the real captures (``../s
 ``$LLM_HANDOVER_SHARED_EXT/real_rgbd``),
 for each worker count asked for, side by side in one run, with the machine load printed.
 
-    PYTHONPATH=$PWD/src python3 benchmarks/bench_service.py                    # workers 1 and 2
+    PYTHONPATH=$PWD/src python3 benchmarks/bench_service.py                    # in-process, workers 1 and 2
     PYTHONPATH=$PWD/src python3 benchmarks/bench_service.py --workers 1 --clients 1 --requests 12
 
 Each variant starts its own service on 127.0.0.1 (a free port, embedded defaults, warm-up on), waits
@@ -169,9 +169,49 @@ class RawClient:
         return r
 
 
+def run_inprocess(sets: dict[str, list[dict]], n_requests: int, max_s: float) -> list[dict]:
+    """Variant ``workers 0``: each request is ``load_frame`` + ``run_pipeline`` in this process (warm, one
+    client): what the service adds is the difference."""
+    from llm_handover.io import load_frame
+    from llm_handover.llm import make_reasoner
+    from llm_handover.pipeline import PipelineConfig, run_pipeline
+
+    cfg, reasoner = PipelineConfig(write_artifacts=False), make_reasoner(None)
+
+    def one(s: dict) -> tuple[float, float]:
+        d = Path(s["dir"])
+        t0, c0 = time.perf_counter(), time.process_time()
+        frame = load_frame(d / "color.png", d / "depth.png", d / "intrinsics.json",
+                           d / "camera_pose.json" if (d / "camera_pose.json").exists() else None)
+        run_pipeline(frame, s["task"], s["object"], cfg, reasoner=reasoner)
+        return (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
+
+    rows = []
+    for scenes in sets.values():  # first-call costs, not counted
+        for s in scenes:
+            one(s)
+    for name, scenes in sets.items():
+        end, lat, cpu, t_start = time.monotonic() + max_s, [], [], time.perf_counter()
+        for i in range(n_requests):
+            if time.monotonic() > end:
+                break
+            a, b = one(scenes[i % len(scenes)])
+            lat.append(a)
+            cpu.append(b)
+        wall = time.perf_counter() - t_start
+        r = {"workers": 0, "set": name, "clients": 1, "n": len(lat), "errors": [], "p50": percentile(lat, 0.5),
+             "p95": percentile(lat, 0.95), "p99": percentile(lat, 0.99), "throughput": len(lat) / wall,
+             "pipeline_p50": float("nan"), "cpu_p50": statistics.median(cpu), "load": load_avg()}
+        rows.append(r)
+        print(f"in-process {name:9s} n {r['n']:3d}  p50 {r['p50']:6.0f}  p95 {r['p95']:6.0f}  p99 {r['p99']:6.0f} ms  "
+              f"cpu p50 {r['cpu_p50']:5.0f} ms  ({r['load']})", flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--workers", default="1,2", help="worker counts to compare (default 1,2)")
+    ap.add_argument("--workers", default="0,1,2",
+                    help="worker counts to compare; 0 = the same requests in this process, no HTTP (default 0,1,2)")
     ap.add_argument("--clients", default="1,2,4", help="concurrent clients (default 1,2,4)")
     ap.add_argument("--requests", type=int, default=18, help="requests per level (default 18)")
     ap.add_argument("--max-s", type=float, default=180.0, help="time bound per level in seconds (default 180)")
@@ -188,7 +228,9 @@ def main(argv: list[str] | None = None) -> int:
           f"workers {workers}; clients {clients}; {args.requests} requests per level")
     print(f"# start: {load_avg()}")
     rows = []
-    for w in workers:
+    if 0 in workers:  # the same work without HTTP: load the files, run the warm pipeline, in this process
+        rows += run_inprocess(sets, args.requests, args.max_s)
+    for w in [w for w in workers if w > 0]:
         proc, url = start_service(w, tmp, tmp / f"serve_w{w}.log")
         try:
             from llm_handover.client import HandoverClient
