@@ -219,17 +219,19 @@ def test_concurrent_requests_each_get_their_own_answer(server, scenes):
 
 
 def test_503_with_retry_after_under_a_burst(server):
-    url, n = server["url"] + "/v1/reason", 12
+    url, n = server["url"], 6
 
     def one(i):
-        return httpx.post(url, json={"object": "knife", "task": "cut bread"}, headers=_auth(), timeout=60)
+        return httpx.post(url + "/v1/reason", json={"object": "knife", "task": "cut bread"}, headers=_auth(), timeout=60)
 
-    with cf.ThreadPoolExecutor(n) as ex:
+    with cf.ThreadPoolExecutor(n + 1) as ex:  # the one worker busy for 2 s, then a burst: one fits the queue
+        running = ex.submit(httpx.post, url + "/v1/_sleep?seconds=2", headers=_auth(), timeout=60)
+        time.sleep(0.5)
         rs = [f.result(timeout=120) for f in [ex.submit(one, i) for i in range(n)]]
-    codes = [r.status_code for r in rs]
-    assert set(codes) <= {200, 503}, codes
+        assert running.result(timeout=60).status_code == 200
+    codes = sorted(r.status_code for r in rs)
+    assert codes == [200] + [503] * (n - 1), codes
     busy = [r for r in rs if r.status_code == 503]
-    assert busy and any(r.status_code == 200 for r in rs), codes
     assert all(int(r.headers["Retry-After"]) >= 1 and r.json()["error"]["type"] == "Overloaded" for r in busy)
 
 
