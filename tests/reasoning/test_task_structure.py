@@ -164,3 +164,10 @@ def test_read_task_reports_the_structure():
     ts = read_task("mug", "the handle is cracked, so I'd like to glue it", ["body", "handle", "rim"],
                    {"body": "body", "handle": "handle", "rim": "rim"})
     assert ts.conditions == {"handle": "damaged"} and ts.target == "handle" and ts.instrument is None
+
+
+def test_the_part_the_object_is_held_by_goes_to_the_hand():
+    h, r, tr = _hr("mug", "carry it over by the body")
+    assert h == "body" and r != "body" and tr.understood
+    # "by" after a verb that does not hold the object names the instrument
+    assert _hr("ladle", "hang the ladle up by its handle", ["handle", "bowl"])[:2] == ("bowl", "handle")

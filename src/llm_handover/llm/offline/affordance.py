@@ -448,8 +448,10 @@ CONDITION_PENALTY = 2.5
 UNKNOWN_SHARP_PENALTY = 1.0
 #: robot-part penalties: the part the task works on, a detached part, a damaged one
 ROBOT_TARGET_PENALTY = 1.0
+#: human-part bonus for the part the task says the object is held by ("carry it by the handle")
+HELD_BONUS = 3.0
 ROBOT_CONDITION_PENALTY = {"detached": 1.5, "damaged": 0.3}
-_COND_WORD = {"hot": "hot", "damaged": "damaged", "detached": "loose", "dirty": "dirty"}
+_COND_WORD = {"hot": "hot", "damaged": "damaged", "detached": "loose", "dirty": "dirty", "sharp": "sharp"}
 
 
 def _rank_key(score: float, v: PartView) -> tuple:
@@ -502,16 +504,19 @@ def reason(
     elif ts.instrument:
         instrument = by_name[ts.instrument]
     target = by_name[ts.target] if ts.target else (_main_part(views) if ts.target_is_object else None)
+    held = by_name[ts.held] if ts.held and ts.readable else None
+    if held is not None and held is (instrument or target):
+        held = None
     conditions = dict(ts.conditions) if ts.readable else {}
     understood, understanding = True, ""
     if not ts.readable:
         understood, understanding = False, ts.notes[-1] if ts.notes else "the task could not be read"
         matched, instrument, target = [], None, None
-    elif ts.no_use and instrument is None:
+    elif ts.no_use and instrument is None and ts.held is None:
         understood = False
         understanding = f"the task ({ts.verb!r} the {object_name}) moves or stores the object and does not need its use"
         matched, target = [], None
-    elif not matched and instrument is None and target is None:
+    elif not matched and instrument is None and target is None and ts.held is None:
         understood = False
         understanding = f"no known task verb in {task_clause!r}" if task_clause else "the task names no action"
     undecided = None
@@ -524,6 +529,8 @@ def reason(
         why.append(f"the task names the {instrument.name} as the part that does the work")
     if target is not None:
         why.append(f"the task works on the {object_name}'s {target.name}: it is the work site, not the tool")
+    if held is not None:
+        why.append(f"the task says the {object_name} is held by the {held.name}")
     for p, c in sorted(conditions.items()):
         why.append(f"the {p} is {ts.condition_words.get(p, c)} ({c}): the hand does not take it")
     # 1. the part that touches the environment (or that the task works on)
@@ -576,6 +583,8 @@ def reason(
         s -= UNKNOWN_SHARP_PENALTY * v.props.get("maybe_sharp", 0.0)
         if v.name in conditions:
             s -= CONDITION_PENALTY
+        if held is not None and v is held:
+            s += HELD_BONUS
         hscore[v.name] = s + (human_bonus or {}).get(v.name, 0.0)
     human = _best(views, hscore)
     tied = [v for v in views if v is not human and abs(hscore[v.name] - hscore[human.name]) < 1e-9]

@@ -202,6 +202,13 @@ GLOSS: dict[str, dict[str, str]] = {
     },
 }
 
+#: multi-word instrument phrases, rewritten before word-by-word glossing
+_PHRASES: dict[str, tuple[tuple[str, str], ...]] = {
+    "fr": ((r"\bà l'aide (?:de la|du|de l'|des|de)\s*", "avec le "), (r"\ben (?:utilisant|se servant de)\b", "avec")),
+    "de": ((r"\bmithilfe (?:des|der|von)\b", "mit dem"), (r"\bmit hilfe (?:des|der|von)\b", "mit dem")),
+    "es": ((r"\b(?:usando|utilizando|empleando)\b", "con"), (r"\bpor medio (?:del|de la)\b", "con el")),
+}
+
 #: condition words (English) → condition class
 CONDITIONS: dict[str, str] = {}
 for _cls, _words in {
@@ -210,6 +217,7 @@ for _cls, _words in {
     "detached": "loose wobbly wobbles wobble wobbling detached missing",
     "dirty": "sticky greasy oily slippery slimy wet dirty filthy muddy dusty bloody rusty covered coated "
     "smeared soaked buttery",
+    "sharp": "sharp jagged razor",
 }.items():
     for _w in _words.split():
         CONDITIONS[_w] = _cls
@@ -221,6 +229,8 @@ MAINTAIN = frozenset(
     "lubricate clean wash rinse wipe dry dust paint repaint varnish stain carve engrave decorate label peel tighten "
     "adjust replace disinfect sterilize sterilise descale restore refinish scrub inspect".split()
 )
+#: verbs that hold the object: "<verb> it by/at the <part>" names the part the hand takes
+HOLD = frozenset("hold holding grab grasp take carry lift pick pass hand give grip keep bring".split())
 #: verbs that move or store the object without using it
 NO_USE = frozenset("put place take bring carry move store stow pass give hand return keep leave tidy pack set".split())
 _LOCATIVE = frozenset("end back flat side bottom top front underside base tip edge heel butt".split())
@@ -248,6 +258,7 @@ class TaskStructure:
     task_clause: str = ""  # the clause carrying the action (preambles removed)
     verb: str = ""  # the task clause's first word (its verb, for an imperative)
     instrument: str | None = None  # a listed part named as what does the work
+    held: str | None = None  # a listed part named as where the hand holds it ("carry it by the handle")
     target: str | None = None  # a listed part the task works on
     target_is_object: bool = False  # the object itself is what the task works on
     conditions: dict[str, str] = field(default_factory=dict)  # part -> hot | damaged | detached | dirty
@@ -309,7 +320,10 @@ def gloss(text: str, lang: str) -> tuple[str, int, int]:
     table = GLOSS[lang]
     out = []
     n_content = n_known = 0
-    toks = re.findall(r"[^\W\d_]+|[.,;:!?]", text.lower().replace("’", "'"))
+    low = text.lower().replace("’", "'")
+    for pat, rep in _PHRASES.get(lang, ()):
+        low = re.sub(pat, rep, low)
+    toks = re.findall(r"[^\W\d_]+|[.,;:!?]", low)
     pending_it = False
     for i, tok in enumerate(toks):
         if not tok.isalpha():
@@ -485,11 +499,16 @@ def _find_parts(
             is_inst = False
             if post[:1] == ["end"]:
                 is_inst = True
-            elif any(w in ("with", "using", "by") for w in window):
-                j = max(i for i, w in enumerate(window) if w in ("with", "using", "by"))
+            elif any(w in ("with", "using", "by", "at") for w in window):
+                j = max(i for i, w in enumerate(window) if w in ("with", "using", "by", "at"))
                 between = window[j + 1 :]
-                if all(w in _DETS or w in _LOCATIVE or w == "of" or w in obj_forms for w in between):
-                    is_inst = True
+                free = [w for w in between if not (w in _DETS or w in _LOCATIVE or w == "of" or w in obj_forms)]
+                if len(free) <= 2 and not any(w in ("and", "or", "then") for w in free):
+                    if window[j] in ("by", "at") and any(w in HOLD for w in words[: max(1, len(pre) - len(window) + j)]):
+                        if p not in ts.conditions:  # "lift the pan by its handle": the hand's part
+                            ts.held = p
+                    elif window[j] != "at":
+                        is_inst = True
             elif "use" in window and (post[:1] == ["to"] or post[:2] == ["end", "to"] or post[:1] == ["for"]):
                 is_inst = True
             if is_inst and p not in ts.conditions:
