@@ -98,6 +98,7 @@ def test_not_understood_is_flagged_with_the_reason_and_gives_the_default():
     ],
 )
 def test_french_german_spanish_tasks_are_read(obj, task, lang, human, robot):
+    pytest.importorskip("simplemma")  # the nlp extra (installed by scripts/bootstrap.sh)
     assert detect_language(task)[0] == lang
     h, r, tr = _hr(obj, task)
     assert (h, r) == (human, robot) and tr.understood
@@ -171,3 +172,22 @@ def test_the_part_the_object_is_held_by_goes_to_the_hand():
     assert h == "body" and r != "body" and tr.understood
     # "by" after a verb that does not hold the object names the instrument
     assert _hr("ladle", "hang the ladle up by its handle", ["handle", "bowl"])[:2] == ("bowl", "handle")
+
+
+def test_the_run_summary_says_when_the_task_was_not_understood():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from llm_handover.pipeline import summary_lines
+
+    def result(tr):
+        return SimpleNamespace(
+            object_name="hammer", task=tr.task, reasoning=tr, parts=[], extras={}, selection=None, candidates=[],
+            n_generated=0, grasp=SimpleNamespace(width=0.04, center=np.zeros(3)), handover=None, simulation=None,
+            timings_ms={}, llm_calls=0, artifacts={},
+        )
+
+    lines = summary_lines(result(reason_about_task("hammer", "frobnicate the flange")))
+    assert any(line.startswith("task not understood: no known task verb") for line in lines)
+    assert not any("not understood" in line for line in summary_lines(result(reason_about_task("hammer", "drive a nail"))))
