@@ -530,10 +530,11 @@ def _find_parts(
                 continue
             pre = clause[:s].split()
             post = clause[e:].split()
-            possessive = post[:2] in (["of", "the"], ["of", "my"], ["of", "this"]) and any(
-                " ".join(post[2:4]).startswith(f) for f in obj_forms
-            ) or (pre[-2:-1] and pre[-1:] == ["s"]) or (len(pre) >= 2 and pre[-1] == "s" and pre[-2] in obj_forms)
-            if work_on or possessive and p not in ts.conditions and not inst_here:
+            # "the handle of the hammer", "the hammer's handle" (normalised to "hammer s handle")
+            of_object = post[:1] == ["of"] and len(post) > 2 and post[1] in _DETS and any(
+                " ".join(post[2:4]).startswith(f) for f in obj_forms)
+            object_s = len(pre) >= 2 and pre[-1] == "s" and pre[-2] in obj_forms
+            if work_on or ((of_object or object_s) and p not in ts.conditions and not inst_here):
                 target_votes.append(p)
         if work_on and not [p for _, _, p in found if p not in inst_here]:
             if obj_spans or re.search(r"\b(it|them)\b", clause):
