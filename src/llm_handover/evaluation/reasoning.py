@@ -30,6 +30,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover import __version__
 from llm_handover.errors import ConfigError, HandoverError
 
@@ -182,7 +183,7 @@ def run_benchmark(
         records = []
         control: dict[str, bool] = {}
         t_start = time.perf_counter()
-        for p in pairs:
+        for p in progress_bar(pairs, total=len(pairs), desc=f"eval reasoning {name}", unit="pair"):
             for k in range(runs):
                 if hasattr(reasoner, "seed"):
                     reasoner.seed = k
