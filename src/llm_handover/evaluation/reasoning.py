@@ -54,6 +54,7 @@ SPLIT_GROUPS = {
     "heldout3": "held-out batch 3 (any group; blind)",
     "taskdev": "task-reading dev batch (looked at while building)",
     "taskblind": "task-reading blind batch (scored once)",
+    "taskblind2": "task-reading blind batch 2 (written after the last change; scored once)",
 }
 TASK_GROUPS = tuple(
     f"task: {c}"
