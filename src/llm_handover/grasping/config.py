@@ -9,6 +9,14 @@ from llm_handover.grasping.refine import RefineConfig
 
 
 @dataclass(frozen=True)
+class VNEdgeGraspOptions:
+    """Options of the ``vn-edgegrasp`` backend. ``checkpoint``: the folder of its published parameters
+    (``checkpoints/*-ckpt-105.pt``); None: ``$LLM_HANDOVER_EDGEGRASP_DIR``."""
+
+    checkpoint: str | None = None
+
+
+@dataclass(frozen=True)
 class GraspingConfig:
     """Which generator (its options: the field named after it), then the per-candidate refinements.
 
@@ -23,8 +31,9 @@ class GraspingConfig:
     simulated trials), a path to another hold-model JSON, or "" (off).
     """
 
-    backend: str = "antipodal"  # antipodal | edgegrasp
+    backend: str = "antipodal"  # antipodal | vn-edgegrasp (alias edgegrasp)
     antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
+    vn_edgegrasp: VNEdgeGraspOptions = field(default_factory=VNEdgeGraspOptions)
     refine: RefineConfig = field(default_factory=RefineConfig)
     relaxed_overlap_m: float = 0.002
     success_clearance_m: float = 0.02

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from llm_handover.core.geometry import kasa_circle
+from llm_handover.core.geometry import pca, robust_circle
 from llm_handover.core.types import Mask, PartMask, RGBDFrame
 from llm_handover.errors import ConfigError
 from llm_handover.perception.cloud import bbox_of, voxel_downsample
@@ -254,10 +254,8 @@ def propose_parts(
     N = None if normals_cam is None or len(normals_cam) != len(points_cam) else np.asarray(normals_cam, float)[rep]
     h = P @ n + table_offset
     flat = P - np.outer(h, n)
-    c0 = flat.mean(axis=0)
+    c0, evals, evecs = pca(flat)
     q = flat - c0
-    cov = q.T @ q / max(len(q) - 1, 1)
-    evals, evecs = np.linalg.eigh(cov)
     e1 = evecs[:, np.argmax(evals)]
     e1 = e1 - n * (e1 @ n)
     e1 /= np.linalg.norm(e1)
@@ -479,19 +477,14 @@ def _fill_ratio(a: np.ndarray, b: np.ndarray, cell: float, percentiles: tuple[fl
     return float(len(np.unique(ia * nb_ + ib)) / (na * nb_))
 
 
-def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    c, r = kasa_circle(np.column_stack([x, y]))
-    return float(c[0]), float(c[1]), r
-
-
 def _robust_circle(a: np.ndarray, b: np.ndarray, cfg: GeometricConfig, iters: int = 3):
-    """Circle fit in the (a, b) plane, re-fitted without outliers; returns centre, radius, inlier mask."""
-    keep = np.ones(len(a), bool)
-    for _ in range(iters):
-        ca, cb, r = _fit_circle(a[keep], b[keep])
-        res = np.abs(np.hypot(a - ca, b - cb) - r)
-        keep = res <= max(cfg.circle_inlier_factor * np.median(res[keep]), cfg.circle_inlier_floor_m)
-    return ca, cb, r, keep
+    """Circle fit in the (a, b) plane, re-fitted without outliers (farther off than
+    ``circle_inlier_factor`` x the kept points' median, at least ``circle_inlier_floor_m``); returns
+    centre, radius, inlier mask."""
+    c, r, keep = robust_circle(
+        np.column_stack([a, b]), iterations=iters, until_settled=False,
+        cutoff=lambda median_dev: max(cfg.circle_inlier_factor * median_dev, cfg.circle_inlier_floor_m))
+    return float(c[0]), float(c[1]), r, keep
 
 
 def _on_circle(res: np.ndarray, r: float, cfg: GeometricConfig) -> np.ndarray:

@@ -87,6 +87,10 @@ def run_pipeline(
     if not task or not task.strip():
         raise InputError("the task text is empty; say what the person will do with the object")
     obj = (object_name or object_from_task(task)).strip().lower()
+    if config.grasping.backend in ("vn-edgegrasp", "edgegrasp"):  # fail before perception, not after it
+        from llm_handover.grasping import check_vn_edgegrasp_available
+
+        check_vn_edgegrasp_available(config.grasping.vn_edgegrasp.checkpoint)
     run_path = Path(run_dir) if run_dir is not None else None
     if run_path is not None:
         run_path.mkdir(parents=True, exist_ok=True)
@@ -255,8 +259,8 @@ def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Ti
     cloud = (_GraspCloud(done.points_cam, done.normals_cam, {"viewpoint": None}) if done is not None
              else _GraspCloud(objseg.points_cam, objseg.normals_cam, {}))
     g_cfg = config.grasping
-    opts = backend_options(g_cfg, g_cfg.backend)
-    n_samples = opts.pop("n_samples", 64)
+    opts = backend_options(g_cfg, "vn-edgegrasp" if g_cfg.backend == "edgegrasp" else g_cfg.backend)
+    n_samples = opts.pop("n_samples", None)  # None: the backend's default
 
     def generate(seed: int):
         return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table,
