@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -46,11 +45,14 @@ class ServiceSettings(BaseModel):
 
 
 def pipeline_defaults() -> dict[str, Any]:
-    """Every :class:`~llm_handover.pipeline.PipelineConfig` field and its default."""
-    from llm_handover.pipeline import PipelineConfig
+    """The :class:`~llm_handover.pipeline.PipelineConfig` settings a server or a request may set (its flat
+    aliases, ``part_reasoning`` on/off, ``seed``, ``write_artifacts``) and their defaults."""
+    from llm_handover.pipeline import FLAT_ALIASES, PipelineConfig
 
     default = PipelineConfig()
-    return {f.name: getattr(default, f.name) for f in fields(PipelineConfig)}
+    out = {name: getattr(default, name) for name in FLAT_ALIASES}
+    out.update(part_reasoning=default.part_reasoning.enabled, seed=default.seed, write_artifacts=default.write_artifacts)
+    return out
 
 
 def _type_ok(value: Any, default: Any) -> bool:
