@@ -192,3 +192,29 @@ def test_the_run_summary_says_when_the_task_was_not_understood():
     lines = summary_lines(result(reason_about_task("hammer", "frobnicate the flange")))
     assert any(line.startswith("task not understood: no known task verb") for line in lines)
     assert not any("not understood" in line for line in summary_lines(result(reason_about_task("hammer", "drive a nail"))))
+
+
+def test_without_the_nlp_extra_english_is_read_and_other_languages_are_flagged():
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    code = textwrap.dedent("""
+        import sys
+        class Hide:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] == "simplemma":
+                    raise ImportError("blocked")
+                return None
+        sys.meta_path.insert(0, Hide())
+        from llm_handover.reasoning.task import reason_about_task
+        en = reason_about_task("screwdriver", "knock the peg in with the handle")
+        fr = reason_about_task("knife", "Je dois couper le pain")
+        print(en.human_grasp_part, en.understood, fr.understood, "nlp" in fr.understanding)
+    """)
+    src = Path(__file__).resolve().parents[2] / "src"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["shaft", "True", "False", "True"]

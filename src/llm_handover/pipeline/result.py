@@ -111,6 +111,8 @@ class ReasoningDoc(_Doc):
     object_parts: list[str]
     human_grasp_part: str
     robot_grasp_part: str
+    understood: bool = True  # False: the reasoner did not understand the task and answered with the default
+    understanding: str = ""  # why not
 
 
 class GeometryDoc(_Doc):
@@ -234,7 +236,8 @@ def result_document(r: PipelineResult) -> RunDocument:
         reasoning=ReasoningDoc(post_handover_task=reasoning.post_handover_task,
                                object_parts=list(reasoning.object_parts),
                                human_grasp_part=reasoning.human_grasp_part,
-                               robot_grasp_part=reasoning.robot_grasp_part),
+                               robot_grasp_part=reasoning.robot_grasp_part,
+                               understood=reasoning.understood, understanding=reasoning.understanding),
         parts=[GeometryDoc(**g.to_dict()) for name, g in r.geometries.items() if name != "object"],
         object_geometry=GeometryDoc(**r.geometries["object"].to_dict()) if "object" in r.geometries else None,
         grasp=GraspDoc(
