@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import CLASS_PARTS
 from llm_handover.datasets.shapes import Material, ObjectModel, Piece
 from llm_handover.errors import InputError, SceneIOError
@@ -262,7 +263,7 @@ def generate_from_mesh(mesh_path: str | os.PathLike, object_class: str | None, o
     out = Path(out_dir)
     stem = Path(mesh_path).stem
     rels = []
-    for k in range(poses):
+    for k in progress_bar(range(poses), total=poses, desc="dataset generate --mesh", unit="pose"):
         rel = f"{object_class.replace(' ', '_')}_{stem}_p{k}"
         gs = render_model(model, pose=k, seed=seed, instance=stem, scene_name=rel)
         write_generated_scene(gs, out / rel)

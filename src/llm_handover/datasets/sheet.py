@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.errors import InputError
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
 
@@ -62,7 +63,7 @@ def contact_sheet(dataset_dir: str | os.PathLike, out_png: str | os.PathLike, ma
     sheet = Image.new("RGB", (cols * tw, rows * (th + cap)), (30, 30, 30))
     draw = ImageDraw.Draw(sheet)
     font = ImageFont.load_default()
-    for i, d in enumerate(dirs):
+    for i, d in enumerate(progress_bar(dirs, total=len(dirs), desc="dataset show", unit="scene")):
         sc = load_scene(d)
         parts = list(sc.meta.get("parts", sc.part_masks.keys()))
         masks = [sc.part_masks[p].data if p in sc.part_masks else None for p in parts]

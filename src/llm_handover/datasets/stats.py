@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.io.scene import dataset_scene_dirs
 
 
@@ -20,7 +21,7 @@ def dataset_stats(dataset_dir: str | os.PathLike, check_masks: bool = True) -> d
                                                            "dist": []})
     consistent = 0
     dirs = dataset_scene_dirs(dataset_dir)
-    for d in dirs:
+    for d in progress_bar(dirs, total=len(dirs), desc="dataset stats", unit="scene"):
         m = json.loads((d / "meta.json").read_text())
         c = per[m["object"]]
         c["scenes"] += 1
