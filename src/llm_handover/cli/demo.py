@@ -22,6 +22,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     p.add_argument("--simulate", action="store_true", help="also execute the handover in PyBullet")
     p.add_argument("--json", action="store_true", help="print the result JSON instead of the summary")
+    p.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd",
+                   help="also write a Rerun recording of the run (FILE defaults to OUT/run/run.rrd; open it with "
+                        "`rerun FILE.rrd`); needs the [rerun] extra")
     p.set_defaults(func=cmd_demo)
 
 
@@ -43,6 +46,7 @@ _DEFAULT_TASKS = {
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from llm_handover.cli.common import print_json
+    from llm_handover.cli.run import rerun_target
     from llm_handover.datasets import make_scene, write_generated_scene
     from llm_handover.errors import InputError
     from llm_handover.io import load_scene
@@ -56,9 +60,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     write_generated_scene(gen, scene_dir)  # with meshes/ and gt_points.npz, so --simulate has the object
     scene = load_scene(scene_dir)  # run on what is on disk, as a user would
     run_dir = args.out / "run"
+    rerun_path = rerun_target(args, run_dir)
     result = run_pipeline(scene, task, args.object_class, PipelineConfig(seed=args.seed), run_dir=run_dir)
     if args.simulate:
         result = simulate_result(result, scene, run_dir)
+    if rerun_path is not None:
+        from llm_handover.viz.rerun_log import write_rerun
+
+        write_rerun(result, scene, rerun_path)
     if args.json:
         print_json(result.to_json())
         return 0
