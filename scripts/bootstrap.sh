@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up llm-handover on a fresh Debian machine (Python 3.10+, root or sudo): system libraries, the
-# package with its test extras (dev; rerun: the ~190 MB rerun-sdk wheel, for the .rrd test), and the
+# package with its test extras (dev; rerun: the 187 MB rerun-sdk wheel, for the .rrd tests), and the
 # embedded small GGUF model. Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
