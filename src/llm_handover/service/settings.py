@@ -10,9 +10,8 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping
-from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -39,18 +38,27 @@ class ServiceSettings(BaseModel):
     max_image_side_px: int = Field(4096, ge=16, description="largest image width or height accepted -> 422")
     max_image_pixels: int = Field(4096 * 4096, ge=256, description="largest width x height accepted -> 422")
     deadline_s: float = Field(30.0, gt=0, description="per-request deadline, queue wait included -> 504")
+    threads_per_worker: Optional[int] = Field(
+        None, ge=1, le=256, description="BLAS/OpenMP threads per worker (default: CPU cores // workers, at least 1)")
     warmup: bool = Field(True, description="run the pipeline once on an embedded generated scene at start")
     warmup_simulate: bool = Field(True, description="the warm-up also loads the simulator's robot and world")
     worker_start_timeout_s: float = Field(300.0, gt=0, description="a worker that is not warm by then is restarted")
     pipeline: dict[str, Any] = Field(default_factory=dict, description="PipelineConfig overrides: every request's defaults")
 
 
+def threads_per_worker(settings: ServiceSettings) -> int:
+    return settings.threads_per_worker or max(1, (os.cpu_count() or 1) // settings.workers)
+
+
 def pipeline_defaults() -> dict[str, Any]:
-    """Every :class:`~llm_handover.pipeline.PipelineConfig` field and its default."""
-    from llm_handover.pipeline import PipelineConfig
+    """The :class:`~llm_handover.pipeline.PipelineConfig` settings a server or a request may set (its flat
+    aliases, ``part_reasoning`` on/off, ``seed``, ``write_artifacts``) and their defaults."""
+    from llm_handover.pipeline import FLAT_ALIASES, PipelineConfig
 
     default = PipelineConfig()
-    return {f.name: getattr(default, f.name) for f in fields(PipelineConfig)}
+    out = {name: getattr(default, name) for name in FLAT_ALIASES}
+    out.update(part_reasoning=default.part_reasoning.enabled, seed=default.seed, write_artifacts=default.write_artifacts)
+    return out
 
 
 def _type_ok(value: Any, default: Any) -> bool:
