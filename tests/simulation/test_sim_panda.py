@@ -144,10 +144,11 @@ def test_concave_part_is_decomposed():
     """A mug-like cylinder shell is split into several hulls so a finger fits inside its wall."""
     from llm_handover.simulation.world import _convex_pieces
 
-    outer = trimesh.creation.cylinder(radius=0.04, height=0.09, sections=32)
-    inner = trimesh.creation.cylinder(radius=0.035, height=0.09, sections=32)
-    inner.apply_translation([0, 0, 0.006])
-    shell = outer.difference(inner)
+    from llm_handover.datasets import meshkit
+
+    # a cup: a 5 mm wall and a 6 mm bottom, lathed (no mesh booleans: manifold3d is not a dependency)
+    profile_rz = [(0.0, -0.045), (0.04, -0.045), (0.04, 0.045), (0.035, 0.045), (0.035, -0.039), (0.0, -0.039)]
+    shell = meshkit.lathe(np.array(profile_rz), sections=32)
     assert len(_convex_pieces(shell)) > 4
     assert len(_convex_pieces(trimesh.creation.box([0.05, 0.03, 0.02]))) == 1
 
