@@ -1,7 +1,10 @@
 """The project's typed error hierarchy.
 
 Every user-facing failure raises a subclass of :class:`HandoverError`. Messages name the input, the
-value found and what to do about it; the CLI prints ``error: <message>`` on one line and exits non-zero.
+value found and what to do about it; the CLI prints ``error: <message>`` on one line and exits with the
+class's ``exit_code``: 2 for usage and input errors (:class:`InputError` and its subclasses, a backend
+that cannot run here), 1 for a runtime failure of the pipeline (perception, reasoning, grasping,
+simulation, a deadline). A new class slots in by deriving from the family it belongs to.
 """
 
 from __future__ import annotations
@@ -12,12 +15,19 @@ from typing import Any
 class HandoverError(Exception):
     """Base class of every error this package raises on purpose."""
 
-    exit_code: int = 2
+    #: process exit code of the CLI for this class (README, "Exit codes"): 1 runtime failure, 2 usage/input
+    exit_code: int = 1
 
 
 # --- input and data -------------------------------------------------------------------------------
 class InputError(HandoverError, ValueError):
     """An argument or value has the wrong shape, dtype, unit or range."""
+
+    exit_code = 2
+
+
+class OutputPathError(InputError):
+    """An output folder cannot be used: it is a file, an input folder, unwritable, or held by another run."""
 
 
 class SceneIOError(InputError):
@@ -35,12 +45,18 @@ class ConfigError(InputError):
 class BackendUnavailableError(HandoverError):
     """An optional backend cannot run here: an extra is not installed or weights are missing."""
 
-    exit_code = 3
+    exit_code = 2
 
 
 # --- perception -----------------------------------------------------------------------------------
 class PerceptionError(HandoverError):
     """Object or part segmentation failed on this input."""
+
+    exit_code = 1
+
+
+class ImplausibleObjectError(PerceptionError):
+    """The segmented object cannot be the named one: its size or shape is outside what its class allows."""
 
 
 class NoTableError(PerceptionError):
@@ -58,6 +74,8 @@ class EmptyMaskError(PerceptionError, InputError):
 # --- reasoning ------------------------------------------------------------------------------------
 class ReasoningError(HandoverError):
     """A reasoner could not produce a valid answer."""
+
+    exit_code = 1
 
 
 class LLMTimeoutError(ReasoningError):
@@ -83,6 +101,8 @@ class ModelRequestsBlockedError(ReasoningError):
 class GraspError(HandoverError):
     """Grasp generation or selection failed."""
 
+    exit_code = 1
+
 
 class NoFeasibleGraspError(GraspError):
     """No collision-free grasp satisfies the constraints; ``reason`` says which constraint failed."""
@@ -94,6 +114,18 @@ class NoFeasibleGraspError(GraspError):
 
 class SimulationError(HandoverError):
     """Simulated execution could not be set up or run."""
+
+    exit_code = 1
+
+
+class DeadlineExceededError(HandoverError):
+    """The run's deadline passed (``--deadline`` / ``LLM_HANDOVER_DEADLINE_S``); ``stage`` says where."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, stage: str = ""):
+        super().__init__(message)
+        self.stage = stage
 
 
 class MotionPlanningError(SimulationError):

@@ -8,6 +8,7 @@ folder (result JSON, resolved config, transcript, overlay PNG, 3D HTML).
 
 from __future__ import annotations
 
+import contextvars
 import json
 import logging
 import platform
@@ -27,6 +28,9 @@ from llm_handover.core.geometry import backproject, extrude_along_view, geometry
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, HandoverPlan, Mask, PartGeometry, PartMask, RGBDFrame
 from llm_handover.errors import InputError
+from llm_handover.core.text import check_object_name, check_task_text
+from llm_handover.io.outputs import prepare_output_dir
+from llm_handover.llm.chat import ENV_DEADLINE, check_deadline, check_seconds, deadline_scope, env_seconds, redact, redact_obj
 from llm_handover.io.scene import Scene
 from llm_handover.part_reasoning.arms import extend_arms
 from llm_handover.part_reasoning.report import ReasoningStep
@@ -76,6 +80,11 @@ class PipelineConfig:
     # candidate's (benchmarks/replay_selection.py's oracle) 254 -> 255 (docs/simulation.md, session 9)
     complete_back: bool = False
     write_artifacts: bool = True
+    # the whole run's deadline in seconds (None: LLM_HANDOVER_DEADLINE_S, else none): every model call ends
+    # by then (a failed call falls back to the offline reasoner) and stages after it are not started
+    deadline_s: float | None = None
+    # one model call's budget, retries included (None: LLM_HANDOVER_LLM_TIMEOUT_S, else 60 s)
+    llm_timeout_s: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -114,6 +123,8 @@ class PipelineResult:
                 "object_parts": list(r.object_parts),
                 "human_grasp_part": r.human_grasp_part,
                 "robot_grasp_part": r.robot_grasp_part,
+                # the model failed and the embedded offline reasoner answered (why), else None
+                "fallback": getattr(r, "fallback", None),
             },
             "parts": [g.to_dict() for name, g in self.geometries.items() if name != "object"],
             "object_geometry": self.geometries["object"].to_dict() if "object" in self.geometries else None,
@@ -127,6 +138,7 @@ class PipelineResult:
                 "n_candidates": len(self.candidates),
                 "n_generated": self.n_generated,
                 "selector": getattr(self.selection, "selector", None),
+                "fallback": (getattr(self.selection, "details", None) or {}).get("fallback"),
                 "clearance_refinement": list(self.extras.get("clearance_refinement") or []),
                 # the mirrored back the generator used (perception.completion), or why there was none
                 "completion": self.extras.get("completion"),
@@ -143,6 +155,8 @@ class PipelineResult:
             # a human part the camera did not see, placed from its layout (its "parts" entry is this hypothesis)
             "hidden_part": self.extras.get("hidden_part"),
             "arms": self.extras.get("arms"),
+            # the segmented object's size against its class's range (pipeline.check_object_plausible)
+            "object_check": self.extras.get("object_check"),
             "timings_ms": {k: round(v, 2) for k, v in self.timings_ms.items()},
             "llm_calls": self.llm_calls,
             "artifacts": dict(self.artifacts),
@@ -159,6 +173,80 @@ def _step_json(step: Any) -> Any:
         return {k: (v if isinstance(v, (str, int, float, bool, type(None), list, dict)) else str(v))
                 for k, v in asdict(step).items()}
     return str(step)
+
+
+def check_run_config(config: PipelineConfig) -> None:
+    """The numeric settings of a run in range, or :class:`InputError` naming the setting."""
+    if isinstance(config.seed, bool) or not isinstance(config.seed, int) or not 0 <= config.seed < 2**32:
+        raise InputError(f"seed = {config.seed!r}; it must be an integer from 0 to 2**32 - 1 (e.g. --seed 0)")
+    if isinstance(config.k_diverse, bool) or not isinstance(config.k_diverse, int) or not 1 <= config.k_diverse <= 100:
+        raise InputError(f"k_diverse = {config.k_diverse!r}; give 1..100 diverse candidates (e.g. --k 10)")
+    # backend names before anything runs or is written (each stage's registry, so new backends slot in)
+    from llm_handover import grasping
+    from llm_handover.errors import ConfigError
+    from llm_handover.llm.chat import ENV_LLM_TIMEOUT
+    from llm_handover.perception.object_segmentation import OBJECT_SEGMENTERS
+    from llm_handover.perception.parts import PART_SEGMENTERS
+    from llm_handover.selection.selectors import SELECTORS
+
+    for what, value, known in (("segmenter", config.segmenter, OBJECT_SEGMENTERS),
+                               ("parts_backend", config.parts_backend, PART_SEGMENTERS),
+                               ("grasp_backend", config.grasp_backend, getattr(grasping, "BACKENDS", {config.grasp_backend: 1})),
+                               ("selector", config.selector, SELECTORS)):
+        if value not in known:
+            raise ConfigError(f"unknown {what} {value!r}; available: {', '.join(sorted(known))}")
+    check_seconds(config.deadline_s, "deadline_s")
+    check_seconds(config.llm_timeout_s, "llm_timeout_s")
+    env_seconds(ENV_DEADLINE, None)
+    env_seconds(ENV_LLM_TIMEOUT, None)
+
+
+def _import_heavy_modules() -> None:
+    """Import what the stages import lazily, in the caller's thread, before the task-reasoning worker
+    starts: open3d's import racing the OpenAI SDK's in the worker thread raised "dictionary changed size
+    during iteration"."""
+    import importlib
+
+    for name in ("open3d", "openai"):
+        try:
+            importlib.import_module(name)
+        except ImportError:  # an optional backend's dependency: its stage says what to install
+            continue
+
+
+def check_object_plausible(obj: str, objseg: Any, frame: RGBDFrame) -> dict[str, Any]:
+    """The segmented object can be ``obj``: its largest extent within the class's size range
+    (:data:`llm_handover.core.catalog.CLASS_SIZE_M`; any handheld object for other names), and, with a
+    camera pose, the table it rests on facing up in the world. Raises
+    :class:`~llm_handover.errors.ImplausibleObjectError` (the object) or
+    :class:`~llm_handover.errors.SceneIOError` (the pose) saying which check failed; a depth image in the
+    wrong unit (x10) shows up here as a ten-times-too-large object."""
+    from llm_handover.core.catalog import plausible_size_m
+    from llm_handover.errors import ImplausibleObjectError, SceneIOError
+
+    pts = np.asarray(getattr(objseg, "points_cam", np.zeros((0, 3))))
+    lo, hi, known = plausible_size_m(obj)
+    check: dict[str, Any] = {"known_class": known, "size_m": None, "expected_size_m": [round(lo, 3), round(hi, 3)],
+                             "note": "" if known else (f"{obj!r} is not one of the known classes: only the size of "
+                                                       "a handheld object was checked (no class-specific shape prior)")}
+    if len(pts) >= 10:
+        ext = float(np.max(geometry_in_frame(pts, "object", None).obb_extent))
+        check["size_m"] = round(ext, 4)
+        if ext > hi or ext < lo:
+            what = f"a {obj} is {lo:.2g}-{hi:.2g} m" if known else f"a handheld object is {lo:.2g}-{hi:.2g} m"
+            raise ImplausibleObjectError(
+                f"the segmented object is {ext:.3g} m across, but {what} across (size check): the scene shows "
+                f"another object, or the depth is in the wrong unit (depth_scale), or the focal length is wrong")
+    table = getattr(objseg, "table", None)
+    if frame.cam2world is not None and table is not None:
+        n_cam = np.asarray(table.normal, float)  # oriented toward the camera (perception.table)
+        up = float((np.asarray(frame.cam2world)[:3, :3] @ n_cam)[2])
+        if up < 0.5:
+            raise SceneIOError(
+                f"camera_pose.json: cam2world turns the table's upward normal to world z = {up:.2f} (camera-pose "
+                "check: world z must point up out of the table, z > 0.5); the pose is upside down, or it is "
+                "world2cam -- invert it")
+    return check
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -248,7 +336,29 @@ def run_pipeline(
 ) -> PipelineResult:
     """Run the whole pipeline on one RGB-D frame (or a loaded scene, whose ground truth the ``gt``
     backends may use). ``run_dir``: where the run folder is written (nothing is written when None).
-    ``reasoner``: an already-built reasoner (else built from ``config.reasoner``)."""
+    ``reasoner``: an already-built reasoner (else built from ``config.reasoner``).
+
+    Inputs are checked first (task text and object name bounded and printable, settings in range), the
+    run folder is claimed with :func:`llm_handover.io.outputs.prepare_output_dir` (never an input folder,
+    never another run's files), and the whole run runs inside ``config.deadline_s``."""
+    t_start = time.perf_counter()
+    sc = scene if isinstance(scene, Scene) else Scene(frame=scene)
+    if not isinstance(task, str) or not task.strip():
+        raise InputError("the task text is empty; say what the person will do with the object")
+    task = check_task_text(task, "the task text")
+    obj = check_object_name(object_name if object_name is not None else object_from_task(task),
+                            "--object" if object_name is not None else "the object named in the task")
+    check_run_config(config)
+    run_path = None
+    if run_dir is not None:  # never an input folder, never over another run's files (io.outputs)
+        run_path = prepare_output_dir(run_dir, inputs=[sc.path]).path
+    deadline_s = check_seconds(config.deadline_s, "deadline_s") or env_seconds(ENV_DEADLINE, None)
+    with deadline_scope(deadline_s):
+        return _run_pipeline(sc, task, obj, config, run_path, reasoner, t_start)
+
+
+def _run_pipeline(sc: Scene, task: str, obj: str, config: PipelineConfig, run_path: Path | None, reasoner: Any,
+                  t_start: float) -> PipelineResult:
     from llm_handover import grasping, selection
     from llm_handover.llm import make_reasoner
     from llm_handover.part_reasoning import refine_parts
@@ -256,18 +366,11 @@ def run_pipeline(
     from llm_handover.perception import parts as perception_parts
     from llm_handover.reasoning.task import reason_about_task, task_from_utterance
 
-    t_start = time.perf_counter()
     timer = _Timer()
-    sc = scene if isinstance(scene, Scene) else Scene(frame=scene)
     frame = sc.frame
-    if not task or not task.strip():
-        raise InputError("the task text is empty; say what the person will do with the object")
-    obj = (object_name or object_from_task(task)).strip().lower()
-    run_path = Path(run_dir) if run_dir is not None else None
-    if run_path is not None:
-        run_path.mkdir(parents=True, exist_ok=True)
     if reasoner is None:
-        reasoner = make_reasoner(config.reasoner, run_dir=run_path)
+        llm_opts = {} if config.llm_timeout_s is None else {"timeout_s": check_seconds(config.llm_timeout_s, "llm_timeout_s")}
+        reasoner = make_reasoner(config.reasoner, run_dir=run_path, **llm_opts)
     calls_before = int(getattr(reasoner, "n_calls", 0))
     part_names = list(CLASS_PARTS.get(obj, ()))
 
@@ -277,10 +380,13 @@ def run_pipeline(
         r = reason_about_task(obj, task_from_utterance(task), part_names or None, reasoner)
         return r, (time.perf_counter() - t0) * 1e3
 
+    _import_heavy_modules()  # before the worker thread imports anything (imports racing across threads)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-reasoning") as pool:
-        fut = pool.submit(_reason)
+        fut = pool.submit(contextvars.copy_context().run, _reason)  # the run's deadline goes along
         with timer("object_segmentation"):
             objseg = object_segmentation.segment_object(frame, object_name=obj, backend=config.segmenter, scene=sc)
+        check_deadline("object segmentation")
+        object_check = check_object_plausible(obj, objseg, frame)
         reasoning_parts = part_names
         if not reasoning_parts:  # unknown class: the part list comes from task reasoning
             reasoning, timer.ms["task_reasoning"] = fut.result()
@@ -291,6 +397,7 @@ def run_pipeline(
                 frame, objseg, obj, reasoning_parts, backend=config.parts_backend, scene=sc, seed=config.seed
             )
         reasoning, timer.ms["task_reasoning"] = fut.result()
+    check_deadline("part segmentation and task reasoning")
 
     # --- stage 3(b)
     with timer("part_reasoning"):
@@ -300,6 +407,7 @@ def run_pipeline(
         else:
             parts, geometries, report = tuple(p for p in proposals if p.name and not p.mask.empty), {}, ()
 
+    check_deadline("part reasoning")
     # per-part points in the camera frame (selection and metrics work in the grasp frame = cam)
     part_points_cam: dict[str, np.ndarray] = {}
     for p in parts:
@@ -361,6 +469,7 @@ def run_pipeline(
 
     with timer("grasp_generation"):
         gset = _generate(config.seed)
+    check_deadline("grasp generation")
     with timer("grasp_selection"):
         diverse = selection.diverse_subset(
             gset.grasps, k=config.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
@@ -383,6 +492,7 @@ def run_pipeline(
             hand_clearances=clearances, hold_probabilities=holds,
         )
 
+    check_deadline("grasp selection")
     # --- stage 6: handover pose in the world frame (needs cam2world)
     plan = None
     container = None
@@ -405,7 +515,7 @@ def run_pipeline(
                 "completion": None if completion is None else completion.to_dict(),
                 "completion_cloud_cam": None if completed is None else (completed.points_cam, completed.normals_cam),
                 "clearance_refinement": refined, "hand_clearances": clearances,
-                "hold_probabilities": holds,
+                "hold_probabilities": holds, "object_check": object_check,
                 "container_axis": None if container is None else container.to_dict(),
                 "up_axis_world": None if up_world is None else [float(v) for v in up_world],
                 "human_region": None if region is None else region.reason,
@@ -703,12 +813,17 @@ def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, co
         artifacts["transcript"] = str(transcript)
     cfg = {"config": config.to_dict(), "versions": _versions(), "prompt_hashes": _prompt_hashes(),
            "seed": config.seed, "object": result.object_name, "task": result.task}
-    (run_dir / "config.json").write_text(json.dumps(cfg, indent=1))
+    write_json_redacted(run_dir / "config.json", cfg)
     artifacts["config"] = str(run_dir / "config.json")
     artifacts["result_json"] = str(run_dir / "result.json")
     result = replace(result, artifacts=artifacts)
-    (run_dir / "result.json").write_text(json.dumps(result.to_json(), indent=1))
+    write_json_redacted(run_dir / "result.json", result.to_json())
     return result
+
+
+def write_json_redacted(path: Path, obj: Any) -> None:
+    """``obj`` as JSON at ``path`` with every secret redacted (a model may echo a key into its answer)."""
+    path.write_text(redact(json.dumps(redact_obj(obj), indent=1, default=str)))
 
 
 def summary_lines(result: PipelineResult) -> list[str]:
@@ -722,6 +837,14 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    oc = result.extras.get("object_check") or {}
+    if oc.get("note"):
+        lines.append(f"note: {oc['note']}")
+    if getattr(r, "fallback", None):
+        lines.append(f"task reasoning: {r.fallback}")
+    sel_fallback = (getattr(result.selection, "details", None) or {}).get("fallback")
+    if sel_fallback:
+        lines.append(f"grasp selection: {sel_fallback}")
     hidden = result.extras.get("hidden_part")
     if hidden:
         where = (f" in the {hidden['sector_deg']:.0f} deg around the body hidden from the camera"
@@ -790,5 +913,5 @@ def simulate_result(result: PipelineResult, scene: Scene | RGBDFrame, run_dir: s
         for k, v in (sim.get("artifacts", {}) if isinstance(sim, dict) else {}).items():
             arts[k] = v
         out = replace(out, artifacts=arts)
-        (Path(run_dir) / "result.json").write_text(json.dumps(out.to_json(), indent=1))
+        write_json_redacted(Path(run_dir) / "result.json", out.to_json())
     return out

@@ -17,6 +17,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from llm_handover.cli.common import out_path
+
 
 def _classes(text: str | None) -> list[str] | None:
     if text is None:
@@ -70,7 +72,7 @@ def register(sub) -> None:
     p = sub.add_parser("dataset", help="generate or inspect the synthetic RGB-D part dataset")
     dsub = p.add_subparsers(dest="dataset_cmd", metavar="ACTION", required=True)
     g = dsub.add_parser("generate", help="render scenes + ground truth into --out (default 180 scenes)")
-    g.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    g.add_argument("--out", type=out_path, required=True, help="dataset folder to write")
     g.add_argument("--classes", default=None,
                    help="comma-separated classes (default: all 12), e.g. hammer,mug; with --real-scans: scan names")
     g.add_argument("--instances", type=int, default=5, help="instances per class (default 5)")

@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+from llm_handover.cli.common import out_path, print_json
 
 log = logging.getLogger(__name__)
 
@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("--scene", type=Path, required=True, help="scene folder (color.png, depth.png, intrinsics.json)")
     p.add_argument("--object", required=True, help="object name, e.g. hammer")
     p.add_argument("--parts", default=None, help="comma-separated part names (default: the class's parts)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (scene layout)")
+    p.add_argument("--out", type=out_path, required=True, help="output folder (scene layout)")
     p.add_argument("--json", action="store_true", help="print object and part geometry as JSON")
     p.add_argument("--segmenter", default="depth", choices=sorted(OBJECT_SEGMENTERS), help="object segmenter")
     p.add_argument("--parts-backend", default="geometric", choices=sorted(PART_SEGMENTERS), help="stage-(a) part segmenter")
@@ -31,13 +31,22 @@ def run(args: argparse.Namespace) -> int:
     from llm_handover.io.scene import load_scene
     from llm_handover.perception.perceive import perceive, write_perception
 
+    from llm_handover.core.text import check_object_name, check_part_names
+    from llm_handover.errors import InputError
+    from llm_handover.io.outputs import prepare_output_dir
+
+    obj = check_object_name(args.object)
+    names = check_part_names(n.strip() for n in args.parts.split(",")) if args.parts else None
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"--seed {args.seed}: give an integer from 0 to 2**32 - 1")
     needs_gt = args.segmenter == "gt" or args.parts_backend in ("gt", "gt-degraded")
     scene = load_scene(args.scene, load_ground_truth=needs_gt)
-    names = [n for n in args.parts.split(",")] if args.parts else None
+    # never the scene folder (or another scene / an earlier output): io.outputs
+    out = prepare_output_dir(args.out, inputs=[args.scene])
     res = perceive(
-        scene.frame, args.object, names, segmenter=args.segmenter, parts_backend=args.parts_backend, scene=scene, seed=args.seed
+        scene.frame, obj, names, segmenter=args.segmenter, parts_backend=args.parts_backend, scene=scene, seed=args.seed
     )
-    paths = write_perception(res, scene.frame, args.out)
+    paths = write_perception(res, scene.frame, out)
     if args.json:
         d = res.to_dict()
         d["artifacts"] = paths

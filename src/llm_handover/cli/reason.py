@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+from llm_handover.cli.common import add_llm_arguments, llm_options_from_args, out_path, print_json, print_lines
 
 
 def register(sub) -> None:
@@ -14,25 +14,40 @@ def register(sub) -> None:
     p.add_argument("--task", required=True, help="post-handover task, e.g. 'tighten a screw' or the full request")
     p.add_argument("--parts", default=None, help="comma-separated candidate parts (default: the class's parts)")
     p.add_argument("--reasoner", default=None, help="reasoner name (default: offline); e.g. openai:gpt-4o, llamacpp, offline+smollm2")
-    p.add_argument("--run-dir", type=Path, default=None, help="write transcript.jsonl of the reasoning here")
+    p.add_argument("--run-dir", type=out_path, default=None, help="write transcript.jsonl of the reasoning here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_llm_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from llm_handover.core.text import check_object_name, check_part_names, check_task_text
     from llm_handover.llm.reasoner import make_reasoner
     from llm_handover.reasoning.task import reason_about_task, task_from_utterance
 
-    parts = [s.strip() for s in args.parts.split(",")] if args.parts else None
-    reasoner = make_reasoner(args.reasoner, run_dir=args.run_dir)
-    result = reason_about_task(args.object, task_from_utterance(args.task), parts, reasoner)
+    obj = check_object_name(args.object)
+    task = check_task_text(args.task)
+    parts = check_part_names(s.strip() for s in args.parts.split(",")) if args.parts else None
+    run_dir = None
+    if args.run_dir is not None:
+        from llm_handover.io.outputs import prepare_output_dir
+
+        run_dir = prepare_output_dir(args.run_dir, what="--run-dir").path
+    from llm_handover.llm.chat import ENV_DEADLINE, check_seconds, deadline_scope, env_seconds
+
+    reasoner = make_reasoner(args.reasoner, run_dir=run_dir, **llm_options_from_args(args))
+    with deadline_scope(check_seconds(args.deadline, "--deadline") or env_seconds(ENV_DEADLINE, None)):
+        result = reason_about_task(obj, task_from_utterance(task), parts, reasoner)
     if args.json:
         print_json(result.to_dict())
     else:
-        print(result.post_handover_task)
-        print(f"functional parts : {', '.join(result.object_parts)}")
-        print(f"human grasp part : {result.human_grasp_part}")
-        print(f"robot grasp part : {result.robot_grasp_part}")
-        print(f"(parts {', '.join(result.parts)} [{result.parts_source}]; reasoner {result.reasoner}; "
-              f"{result.latency_s * 1000:.1f} ms; {result.n_calls} model calls)")
+        lines = [result.post_handover_task,
+                 f"functional parts : {', '.join(result.object_parts)}",
+                 f"human grasp part : {result.human_grasp_part}",
+                 f"robot grasp part : {result.robot_grasp_part}",
+                 f"(parts {', '.join(result.parts)} [{result.parts_source}]; reasoner {result.reasoner}; "
+                 f"{result.latency_s * 1000:.1f} ms; {result.n_calls} model calls)"]
+        if getattr(result, "fallback", None):
+            lines.append(f"note: {result.fallback}")
+        print_lines(lines)
     return 0

@@ -6,13 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from llm_handover.cli.common import print_json
+from llm_handover.cli.common import add_llm_arguments, out_path, print_json, print_lines
 
 
 def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", required=True, help='task text, e.g. "hand me the hammer, I want to hit a nail"')
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
-    p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>)")
+    p.add_argument("--out", type=out_path, help="run folder (default: runs/<timestamp>)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
     p.add_argument("--reasoner", help="reasoner backend (default: the embedded offline reasoner)")
     p.add_argument("--segmenter", default="depth", help="object segmentation backend: depth | gt | langsam")
@@ -24,6 +24,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
+    add_llm_arguments(p)
     p.add_argument("--complete-back", action="store_true",
                    help="grasp on the object's unseen back mirrored from its front (perception.completion; off by default)")
 
@@ -48,29 +49,38 @@ def config_from_args(args: argparse.Namespace):
         part_reasoning=not args.no_part_reasoning, grasp_backend=args.grasp_backend, selector=args.selector,
         k_diverse=args.k, seed=args.seed, constraints=not args.no_constraints,
         complete_back=bool(getattr(args, "complete_back", False)),
+        deadline_s=getattr(args, "deadline", None), llm_timeout_s=getattr(args, "llm_timeout", None),
     )
 
 
 def default_run_dir() -> Path:
+    """``runs/<timestamp>``; two runs in the same second get ``-2``, ``-3`` ... (io.outputs)."""
     import time
 
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
 
 
+def _inputs(args: argparse.Namespace) -> list:
+    return [getattr(args, k, None) for k in ("scene", "color", "depth", "intrinsics", "camera_pose")]
+
+
 def execute(scene, args: argparse.Namespace) -> int:
+    from llm_handover.io.outputs import prepare_output_dir
     from llm_handover.pipeline import run_pipeline, summary_lines
 
-    out = args.out or default_run_dir()
+    if args.out is not None:  # a folder the user named: refused when taken
+        out = prepare_output_dir(args.out, inputs=_inputs(args))
+    else:  # the default runs/<timestamp>: a new numbered folder when taken (same second)
+        out = prepare_output_dir(default_run_dir(), inputs=_inputs(args), on_taken="new")
     result = run_pipeline(scene, args.task, args.object_name, config_from_args(args), run_dir=out)
     if args.simulate:
         from llm_handover.pipeline import simulate_result
 
-        result = simulate_result(result, scene, out)
+        result = simulate_result(result, scene, out.path)
     if args.json:
         print_json(result.to_json())
     else:
-        for line in summary_lines(result):
-            print(line)
+        print_lines(summary_lines(result))
     return 0
 
 

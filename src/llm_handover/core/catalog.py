@@ -22,6 +22,35 @@ CLASS_PARTS: dict[str, tuple[str, ...]] = {
 
 CLASSES: tuple[str, ...] = tuple(CLASS_PARTS)
 
+#: class -> (min, max) largest extent of real objects of the class, metres (household ranges; the
+#: synthetic generator's instances lie inside them: e.g. mug 0.09-0.12, hammer 0.26-0.35, pan 0.33-0.45)
+CLASS_SIZE_M: dict[str, tuple[float, float]] = {
+    "bottle": (0.10, 0.45),
+    "hammer": (0.18, 0.50),
+    "knife": (0.12, 0.45),
+    "mug": (0.06, 0.18),
+    "pan": (0.20, 0.70),
+    "plier": (0.10, 0.35),
+    "scissor": (0.08, 0.35),
+    "screwdriver": (0.08, 0.45),
+    "spoon": (0.10, 0.35),
+    "spraying bottle": (0.12, 0.40),
+    "stapler": (0.08, 0.35),
+    "toothbrush": (0.12, 0.25),
+}
+#: any object a person takes from a robot's hand
+HANDHELD_SIZE_M = (0.02, 1.0)
+#: the perceived extent may fall short (one view, occlusion) or exceed (table or neighbour pixels) the
+#: object's; only a size outside [min x lower, max x upper] is an error
+SIZE_MARGIN = (0.5, 1.3)
+
+
+def plausible_size_m(object_name: str) -> tuple[float, float, bool]:
+    """(lowest, highest) perceived largest extent for ``object_name``, metres, margins included, and
+    whether the class is known (else the bounds are those of any handheld object)."""
+    lo, hi = CLASS_SIZE_M.get(object_name, HANDHELD_SIZE_M)
+    return lo * SIZE_MARGIN[0], hi * SIZE_MARGIN[1], object_name in CLASS_SIZE_M
+
 
 @dataclass(frozen=True)
 class ObjectTask:

@@ -23,11 +23,20 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
+from llm_handover.core.text import safe_filename
 from llm_handover.core.transforms import check_transform
 from llm_handover.core.types import CameraIntrinsics, Mask, RGBDFrame
 from llm_handover.errors import InputError, SceneIOError
+from llm_handover.io import safe_read
+from llm_handover.io.schemas import (
+    CameraPoseFile,
+    IntrinsicsFile,
+    MetaFile,
+    check_camera_pose,
+    validate_file,
+)
 
 #: Plausible tabletop depth range, metres. Values outside it indicate a unit mistake.
 MIN_PLAUSIBLE_DEPTH_M = 0.05
@@ -54,24 +63,14 @@ class Scene:
 
 
 # ------------------------------------------------------------------------------------------------ reading
+# every read goes through io.safe_read (regular files only, bounded, never blocking) and every JSON file
+# through its schema in io.schemas (strict types, plausibility)
 def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneIOError("file not found", path) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SceneIOError(f"is not valid JSON ({e}); rewrite it", path) from None
+    return safe_read.read_json(path)
 
 
 def _read_image(path: Path) -> np.ndarray:
-    try:
-        with Image.open(path) as im:
-            im.load()
-            return np.array(im)
-    except FileNotFoundError:
-        raise SceneIOError("file not found", path) from None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
-        raise SceneIOError(f"is not a readable image ({type(e).__name__}: {e}); the file may be corrupt", path) from None
+    return safe_read.read_image(path)
 
 
 def read_color(path: Path) -> np.ndarray:
@@ -88,20 +87,17 @@ def read_color(path: Path) -> np.ndarray:
 def read_depth_m(scene_dir: Path, depth_scale: float) -> np.ndarray:
     """Depth in metres of a scene folder: ``depth.npy`` (float32 m) if present, else ``depth.png``."""
     png, npy = scene_dir / "depth.png", scene_dir / "depth.npy"
-    if not npy.exists() and not png.exists():
+    if not safe_read.exists(npy) and not safe_read.exists(png):
         raise SceneIOError(f"no depth.png or depth.npy in {scene_dir}; add one (uint16 mm or float32 m)")
-    return read_depth_file(npy if npy.exists() else png, depth_scale)
+    return read_depth_file(npy if safe_read.exists(npy) else png, depth_scale)
 
 
 def read_depth_file(path: Path, depth_scale: float) -> np.ndarray:
     """Depth in metres from a .png (uint16, times ``depth_scale``) or a .npy (float32 metres)."""
-    if not path.exists():
-        raise SceneIOError("file not found", path)
     if path.suffix == ".npy":
-        try:
-            raw = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise SceneIOError(f"is not a readable .npy array ({e})", path) from None
+        raw = safe_read.read_npy(path)
+        if raw.ndim == 2 and raw.size > safe_read.MAX_IMAGE_PIXELS:
+            raise SceneIOError(f"depth is {raw.shape[1]}x{raw.shape[0]}, more pixels than allowed", path)
         if not np.issubdtype(raw.dtype, np.floating):
             raise SceneIOError(f"depth .npy must be float metres, got {raw.dtype}; save uint16 mm as .png", path)
         if raw.ndim != 2:
@@ -137,21 +133,35 @@ def read_intrinsics(path: Path) -> CameraIntrinsics:
     d = _read_json(path)
     if not isinstance(d, dict):
         raise SceneIOError("must be a JSON object with fx, fy, cx, cy, width, height", path)
+    m = validate_file(IntrinsicsFile, d, path, "expected numbers fx, fy, cx, cy (pixels), integers width, height, "
+                      "optional depth_scale (metres per unit)")
+    m.check_plausible(path)
     try:
-        return CameraIntrinsics.from_dict(d)
+        return CameraIntrinsics.from_dict(m.model_dump())
     except InputError as e:
         raise SceneIOError(str(e), path) from None
 
 
 def read_cam2world(path: Path) -> np.ndarray:
     d = _read_json(path)
-    mat = d.get("cam2world") if isinstance(d, dict) else None
-    if mat is None:
+    if not isinstance(d, dict) or "cam2world" not in d:
         raise SceneIOError('must be {"cam2world": 4x4 matrix}', path)
+    m = validate_file(CameraPoseFile, d, path, 'expected {"cam2world": a 4x4 matrix, 4 rows of 4 numbers, metres}')
     try:
-        return np.array(check_transform(mat, "cam2world"))
+        mat = np.array(check_transform(m.cam2world, "cam2world"))
     except InputError as e:
         raise SceneIOError(str(e), path) from None
+    check_camera_pose(mat, path)
+    return mat
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """``meta.json``: a JSON object whose known fields (object, parts, instance, pose, object2world) are typed."""
+    d = _read_json(path)
+    if not isinstance(d, dict):
+        raise SceneIOError("must be a JSON object", path)
+    validate_file(MetaFile, d, path, 'expected e.g. {"object": "hammer", "parts": ["handle", "head"]}')
+    return d
 
 
 def read_mask(path: Path, shape: tuple[int, int], name: str = "") -> Mask:
@@ -202,21 +212,19 @@ def load_scene(scene_dir: str | os.PathLike, load_ground_truth: bool = True) -> 
     color = read_color(d / "color.png")
     depth = read_depth_m(d, intr.depth_scale)
     pose_p = d / "camera_pose.json"
-    cam2world = read_cam2world(pose_p) if pose_p.exists() else None
+    cam2world = read_cam2world(pose_p) if safe_read.exists(pose_p) else None
     frame = _make_frame(color, depth, intr, cam2world, d)
     meta_p = d / "meta.json"
-    meta = _read_json(meta_p) if meta_p.exists() else {}
-    if not isinstance(meta, dict):
-        raise SceneIOError("must be a JSON object", meta_p)
+    meta = read_meta(meta_p) if safe_read.exists(meta_p) else {}
     object_mask = None
     part_masks: dict[str, Mask] = {}
     if load_ground_truth:
         om = d / "object_mask.png"
-        if om.exists():
+        if safe_read.exists(om):
             object_mask = read_mask(om, frame.shape, "object")
         parts_dir = d / "parts"
         if parts_dir.is_dir():
-            for p in sorted(parts_dir.glob("*.png")):
+            for p in sorted(parts_dir.glob("*.png"))[:64]:
                 part_masks[p.stem] = read_mask(p, frame.shape, p.stem)
     return Scene(frame=frame, meta=meta, object_mask=object_mask, part_masks=part_masks, path=d)
 
@@ -257,8 +265,8 @@ def save_scene(scene: Scene, scene_dir: str | os.PathLike, depth_format: str = "
         _write_json(d / "camera_pose.json", {"cam2world": np.asarray(f.cam2world).tolist()})
     if scene.object_mask is not None:
         _write_png(d / "object_mask.png", scene.object_mask.to_uint8())
-    for name, m in scene.part_masks.items():
-        _write_png(d / "parts" / f"{name}.png", m.to_uint8())
+    for name, m in scene.part_masks.items():  # a part's name becomes a file name: one safe path component
+        _write_png(d / "parts" / f"{safe_filename(name, 'part name')}.png", m.to_uint8())
     if scene.meta:
         _write_json(d / "meta.json", dict(scene.meta))
     return d
@@ -283,8 +291,11 @@ def dataset_scene_dirs(dataset_dir: str | os.PathLike) -> list[Path]:
     if idx.exists():
         obj = _read_json(idx)
         scenes = obj.get("scenes") if isinstance(obj, dict) else obj
-        if not isinstance(scenes, list):
+        if not isinstance(scenes, list) or not all(isinstance(s, str) and s.strip() for s in scenes):
             raise SceneIOError('must be {"scenes": [relative scene dirs]}', idx)
+        outside = [s for s in scenes if Path(s).is_absolute() or ".." in Path(s).parts]
+        if outside:
+            raise SceneIOError(f"lists scene folders outside the dataset folder: {outside[:3]}; list relative paths", idx)
         out = [d / s for s in scenes]
         missing = [str(p) for p in out if not p.is_dir()]
         if missing:

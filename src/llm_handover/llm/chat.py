@@ -19,6 +19,7 @@ opt in explicitly with ``with allow_model_requests(): ...``.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import hashlib
 import importlib.util
 import json
@@ -32,9 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from pydantic import BaseModel, ConfigDict, ValidationError
+
 from llm_handover.errors import (
     BackendUnavailableError,
     ConfigError,
+    DeadlineExceededError,
     LLMTimeoutError,
     ModelRequestsBlockedError,
     ReasoningError,
@@ -45,6 +49,13 @@ log = logging.getLogger(__name__)
 ENV_ALLOW = "LLM_HANDOVER_ALLOW_MODEL_REQUESTS"
 ENV_BASE_URL = "OPENAI_BASE_URL"
 ENV_API_KEY = "OPENAI_API_KEY"
+#: seconds one model call may take in all, its retries and backoff included (default 60)
+ENV_LLM_TIMEOUT = "LLM_HANDOVER_LLM_TIMEOUT_S"
+#: seconds a whole run may take (default: none); every model call ends by then
+ENV_DEADLINE = "LLM_HANDOVER_DEADLINE_S"
+DEFAULT_LLM_TIMEOUT_S = 60.0
+#: largest response body read from an OpenAI-compatible server
+MAX_RESPONSE_BYTES = 4 * 1024 * 1024
 
 
 # ------------------------------------------------------------------------------------------------
@@ -177,6 +188,22 @@ def redact(text: str) -> str:
     return text
 
 
+class RedactingFilter(logging.Filter):
+    """A logging filter that redacts secrets and removes terminal escapes from every record it passes
+    (the CLI installs it on its handlers: a model's answer echoed into a warning cannot leak a key)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        from llm_handover.core.text import printable
+
+        try:
+            msg = record.getMessage()
+        except Exception:  # noqa: BLE001 - a bad format string is logged as it is
+            msg = str(record.msg)
+        record.msg = printable(redact(msg), keep_newlines=True)
+        record.args = None
+        return True
+
+
 def redact_obj(obj: Any) -> Any:
     if isinstance(obj, str):
         return redact(obj)
@@ -185,6 +212,64 @@ def redact_obj(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [redact_obj(v) for v in obj]
     return obj
+
+
+# ------------------------------------------------------------------------------------------------
+# deadlines: one for the whole run (a context variable, copied into worker threads by the pipeline) and
+# one per model call (ChatRequest.timeout_s, the retries and their backoff inside it)
+_RUN_DEADLINE: contextvars.ContextVar[float | None] = contextvars.ContextVar("llm_handover_run_deadline", default=None)
+
+
+def env_seconds(name: str, default: float | None) -> float | None:
+    """A positive number of seconds from the environment variable ``name`` (``default`` when unset)."""
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return default
+    try:
+        v = float(raw)
+    except ValueError:
+        raise ConfigError(f"{name}={raw[:20]!r} is not a number of seconds; e.g. {name}=30") from None
+    if not (v > 0 and v < 1e7):
+        raise ConfigError(f"{name}={raw[:20]!r} must be a positive number of seconds; e.g. {name}=30")
+    return v
+
+
+def check_seconds(value: float | None, what: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < float(value) < 1e7):
+        raise ConfigError(f"{what} = {value!r}; give a positive number of seconds, e.g. {what} 30")
+    return float(value)
+
+
+@contextlib.contextmanager
+def deadline_scope(seconds: float | None) -> Iterator[float | None]:
+    """Within the block, every model call ends ``seconds`` from now at the latest (None: no new limit;
+    an enclosing earlier deadline stays). Yields the absolute deadline (``time.monotonic()`` scale)."""
+    outer = _RUN_DEADLINE.get()
+    new = outer if seconds is None else time.monotonic() + float(seconds)
+    if outer is not None and new is not None:
+        new = min(outer, new)
+    token = _RUN_DEADLINE.set(new)
+    try:
+        yield new
+    finally:
+        _RUN_DEADLINE.reset(token)
+
+
+def remaining_s() -> float | None:
+    """Seconds left until the run's deadline (None: no deadline)."""
+    d = _RUN_DEADLINE.get()
+    return None if d is None else d - time.monotonic()
+
+
+def check_deadline(stage: str) -> None:
+    """:class:`DeadlineExceededError` when the run's deadline has passed (checked between stages)."""
+    left = remaining_s()
+    if left is not None and left <= 0:
+        raise DeadlineExceededError(
+            f"the run's deadline passed {-left:.1f} s ago, after {stage}; raise --deadline "
+            f"({ENV_DEADLINE}) or use faster backends", stage=stage)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -198,26 +283,75 @@ def complete_with_retries(
 ) -> ChatResponse:
     """Call ``model.complete`` retrying :class:`TransientModelError` with exponential backoff.
 
-    After the last attempt a timeout becomes :class:`LLMTimeoutError`; other transient errors are
-    re-raised as :class:`ReasoningError`.
+    ``request.timeout_s`` is the budget of the whole call: every attempt and every backoff fits inside
+    it (and inside the run's deadline, :func:`deadline_scope`); each attempt gets what is left. After the
+    last attempt, or when the budget is spent, a timeout becomes :class:`LLMTimeoutError`; other
+    transient errors are re-raised as :class:`ReasoningError`.
     """
+    t0 = time.monotonic()
+    end = t0 + request.timeout_s
+    run_end = _RUN_DEADLINE.get()
+    if run_end is not None:
+        end = min(end, run_end)
     last: Exception | None = None
+    n = 0
     for attempt in range(retries + 1):
+        left = end - time.monotonic()
+        if attempt > 0 and left <= 0.01:
+            break
+        n += 1
         try:
-            return model.complete(request)
+            req = request if left >= request.timeout_s else _with_timeout(request, left)
+            return model.complete(req)
         except (TransientModelError, LLMTimeoutError) as e:
             last = e
             if attempt < retries:
                 delay = backoff_s * (2**attempt)
-                log.warning("%s: transient error (%s); retry %d/%d in %.2fs", model.name, e, attempt + 1, retries, delay)
+                if time.monotonic() + delay >= end - 0.01:
+                    break
+                log.warning("%s: transient error (%s); retry %d/%d in %.2fs", model.name, redact(str(e)), attempt + 1,
+                            retries, delay)
                 sleep(delay)
-    assert last is not None
-    if isinstance(last, LLMTimeoutError) or "timed out" in str(last).lower() or "timeout" in str(last).lower():
+    spent = time.monotonic() - t0
+    if last is None or isinstance(last, LLMTimeoutError) or "timed out" in str(last).lower() or "timeout" in str(last).lower():
+        why = "the run's deadline" if run_end is not None and run_end <= t0 + request.timeout_s else "the call's time budget"
         raise LLMTimeoutError(
-            f"{model.name}: no answer within {request.timeout_s:g} s after {retries + 1} attempts ({last}); "
-            "raise the timeout or use a smaller model"
+            f"{model.name}: no answer within {end - t0:.3g} s ({why}, {n} attempt{'s' if n != 1 else ''}{'; ' + str(last) if last else ''}); "
+            f"raise --llm-timeout ({ENV_LLM_TIMEOUT}) or use a faster model"
         ) from last
-    raise ReasoningError(f"{model.name}: failed after {retries + 1} attempts: {last}") from last
+    raise ReasoningError(f"{model.name}: failed after {n} attempt{'s' if n != 1 else ''}: {last}") from last
+
+
+def _with_timeout(request: ChatRequest, timeout_s: float) -> ChatRequest:
+    import dataclasses
+
+    return dataclasses.replace(request, timeout_s=max(float(timeout_s), 0.01))
+
+
+def call_with_timeout(fn: Callable[[], Any], timeout_s: float, name: str, on_timeout: Callable[[], None] | None = None) -> Any:
+    """``fn()`` in a worker thread, abandoned after ``timeout_s`` (wall clock: a server that sends one byte
+    every few seconds cannot stretch it) with :class:`LLMTimeoutError`; ``on_timeout`` may close sockets."""
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            box["out"] = fn()
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            box["err"] = e
+
+    th = threading.Thread(target=work, name=f"{name}-call", daemon=True)
+    th.start()
+    th.join(timeout_s)
+    if th.is_alive():
+        if on_timeout is not None:
+            try:
+                on_timeout()
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+        raise LLMTimeoutError(f"{name}: no answer within {timeout_s:.3g} s")
+    if "err" in box:
+        raise box["err"]
+    return box.get("out")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -329,13 +463,17 @@ class OpenAIChatModel:
         self._schema_supported: bool | None = None if structured == "auto" else structured == "json_schema"
         self._client = None
         self._client_timeout: float | None = None
+        try:  # imported here, in the caller's thread: importing it first inside a worker thread raced
+            import openai  # noqa: F401  # other imports (open3d) in the main thread
+        except ImportError:  # pragma: no cover - openai is a core dependency
+            pass
 
     @property
     def base_url(self) -> str | None:
         return os.environ.get(ENV_BASE_URL) or None
 
     def _get_client(self, timeout_s: float):
-        if self._client is not None and self._client_timeout == timeout_s:
+        if self._client is not None:  # the timeout is passed with every request
             return self._client
         try:
             import openai
@@ -386,37 +524,104 @@ class OpenAIChatModel:
 
         client = self._get_client(request.timeout_s)
         use_schema = self._schema_supported is not False and self.structured in ("auto", "json_schema")
+
+        def close() -> None:  # the abandoned call's sockets: a server that drips bytes cannot hold them
+            self._client = None
+            client.close()
+
         try:
-            resp = client.chat.completions.create(**self._kwargs(request, use_schema))
+            raw = call_with_timeout(
+                lambda: client.chat.completions.with_raw_response.create(
+                    **self._kwargs(request, use_schema), timeout=request.timeout_s),
+                request.timeout_s, self.name, on_timeout=close)
+            body = raw.http_response.content
+        except LLMTimeoutError:
+            raise LLMTimeoutError(f"{self.name}: timed out after {request.timeout_s:.3g} s") from None
         except openai.APITimeoutError as e:
-            raise LLMTimeoutError(f"{self.name}: timed out after {request.timeout_s:g} s") from e
+            raise LLMTimeoutError(f"{self.name}: timed out after {request.timeout_s:.3g} s") from e
         except (openai.APIConnectionError, openai.RateLimitError, openai.InternalServerError) as e:
-            raise TransientModelError(f"{self.name}: {type(e).__name__}: {redact(str(e))}") from e
+            raise TransientModelError(f"{self.name}: {type(e).__name__}: {redact(str(e))[:300]}") from e
         except openai.AuthenticationError as e:
-            raise BackendUnavailableError(f"{self.name}: the server rejected {ENV_API_KEY} ({redact(str(e))})") from e
+            raise BackendUnavailableError(f"{self.name}: the server rejected {ENV_API_KEY} ({redact(str(e))[:300]})") from e
         except openai.BadRequestError as e:
             msg = str(e).lower()
             if use_schema and self.structured == "auto" and any(k in msg for k in ("response_format", "schema")):
                 log.info("%s: server rejected json_schema output; falling back to JSON-in-text", self.name)
                 self._schema_supported = False
                 return self.complete(request)
-            raise ReasoningError(f"{self.name}: bad request: {redact(str(e))}") from e
+            raise ReasoningError(f"{self.name}: bad request: {redact(str(e))[:300]}") from e
         except openai.APIStatusError as e:
             if e.status_code >= 500 or e.status_code == 429:
                 raise TransientModelError(f"{self.name}: HTTP {e.status_code}") from e
-            raise ReasoningError(f"{self.name}: HTTP {e.status_code}: {redact(str(e))}") from e
+            raise ReasoningError(f"{self.name}: HTTP {e.status_code}: {redact(str(e))[:300]}") from e
+        except openai.OpenAIError as e:  # anything else the SDK raises (a body it cannot read ...)
+            raise ReasoningError(f"{self.name}: {type(e).__name__}: {redact(str(e))[:300]}") from e
         if use_schema and request.json_schema is not None:
             self._schema_supported = True
-        if not getattr(resp, "choices", None):
-            raise TransientModelError(f"{self.name}: the server returned no choices")
-        choice = resp.choices[0]
-        text = choice.message.content or ""
-        top = None
-        lp = getattr(choice, "logprobs", None)
-        if lp is not None and getattr(lp, "content", None):
-            top = [{t.token: float(t.logprob) for t in (c.top_logprobs or [])} for c in lp.content]
-        usage = resp.usage.model_dump() if getattr(resp, "usage", None) is not None else {}
-        return ChatResponse(text=text, model=resp.model or self.model, usage=usage, top_logprobs=top)
+        return parse_completion_body(body, self.name, self.model)
+
+
+class _CompletionMessage(BaseModel):
+    model_config = ConfigDict(extra="ignore", strict=True)
+    content: str | None = None
+
+
+class _CompletionChoice(BaseModel):
+    model_config = ConfigDict(extra="ignore", strict=True)
+    message: _CompletionMessage
+    logprobs: Any = None
+
+
+class _Completion(BaseModel):
+    model_config = ConfigDict(extra="ignore", strict=True)
+    choices: list[_CompletionChoice]
+    model: Any = None  # informational: a wrong type here does not spoil the answer
+    usage: Any = None
+
+
+def parse_completion_body(body: bytes, name: str, model: str = "") -> ChatResponse:
+    """A chat-completion response body, validated: invalid JSON, wrong or null types, no choices are a
+    :class:`ReasoningError` (no choices: :class:`TransientModelError`) that says what the server sent."""
+    if len(body) > MAX_RESPONSE_BYTES:
+        raise ReasoningError(f"{name}: the server's answer is {len(body) / 1e6:.1f} MB, more than allowed")
+    snippet = redact(body[:80].decode("utf-8", "replace")).replace("\n", " ")
+    try:
+        obj = json.loads(body.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise ReasoningError(f"{name}: the server's answer is not JSON (starts {snippet!r}); is "
+                             f"{ENV_BASE_URL} an OpenAI-compatible /v1 endpoint?") from None
+    if not isinstance(obj, dict):
+        raise ReasoningError(f"{name}: the server's answer is JSON but not an object (starts {snippet!r})")
+    if obj.get("choices") == [] or obj.get("choices") is None and "choices" in obj:
+        raise TransientModelError(f"{name}: the server returned no choices")
+    try:
+        c = _Completion.model_validate(obj)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(x) for x in err.get("loc", ()))
+        raise ReasoningError(f"{name}: the server's answer has {loc or 'a field'} of the wrong type "
+                             f"({err.get('msg')}); it is not a chat completion") from None
+    except RecursionError:
+        raise ReasoningError(f"{name}: the server's answer nests too deeply to read") from None
+    if not c.choices:
+        raise TransientModelError(f"{name}: the server returned no choices")
+    choice = c.choices[0]
+    top = None
+    lp = choice.logprobs
+    if isinstance(lp, dict) and isinstance(lp.get("content"), list):
+        top = []
+        for tok in lp["content"]:
+            alts = tok.get("top_logprobs") if isinstance(tok, dict) else None
+            row: dict[str, float] = {}
+            for t in alts if isinstance(alts, list) else ():
+                if isinstance(t, dict) and isinstance(t.get("token"), str) and isinstance(t.get("logprob"), (int, float)) \
+                        and not isinstance(t.get("logprob"), bool):
+                    row[t["token"]] = float(t["logprob"])
+            top.append(row)
+    usage = ({k: v for k, v in c.usage.items() if isinstance(k, str) and isinstance(v, (int, float, str))
+              and not isinstance(v, bool)} if isinstance(c.usage, dict) else {})
+    return ChatResponse(text=choice.message.content or "", model=c.model if isinstance(c.model, str) and c.model else model,
+                        usage=usage, top_logprobs=top)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -579,18 +784,9 @@ class LlamaCppChatModel:
         if "err" in result:
             raise ReasoningError(f"{self.name}: inference failed: {result['err']}") from result["err"]
         out = result["out"]
-        if "error" in out and "choices" not in out:
+        if isinstance(out, dict) and "error" in out and "choices" not in out:
             raise ReasoningError(f"{self.name}: {out['error']}")
-        choice = out["choices"][0]
-        text = (choice.get("message") or {}).get("content") or ""
-        top = None
-        lp = choice.get("logprobs") or {}
-        if lp.get("content"):
-            top = [
-                {t.get("token", ""): float(t.get("logprob", -1e9)) for t in (c.get("top_logprobs") or [])}
-                for c in lp["content"]
-            ]
-        return ChatResponse(text=text, model=self.name, usage=out.get("usage") or {}, top_logprobs=top)
+        return parse_completion_body(json.dumps(out).encode(), self.name, self.name)
 
     def close(self) -> None:
         self._impl = None

@@ -26,12 +26,22 @@ from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
 from pydantic import BaseModel
 
-from llm_handover.errors import BackendUnavailableError, ConfigError, LLMAnswerError
+from llm_handover.errors import (
+    BackendUnavailableError,
+    ConfigError,
+    LLMAnswerError,
+    ModelRequestsBlockedError,
+    ReasoningError,
+)
 from llm_handover.llm.chat import (
+    DEFAULT_LLM_TIMEOUT_S,
+    ENV_LLM_TIMEOUT,
     ChatMessage,
     ChatModel,
     ChatRequest,
+    check_seconds,
     complete_with_retries,
+    env_seconds,
     make_chat_model,
     redact,
     redact_obj,
@@ -112,7 +122,7 @@ class LLMReasoner(_TranscriptMixin):
         max_reprompts: int = 2,
         retries: int = 2,
         backoff_s: float = 0.5,
-        timeout_s: float = 60.0,
+        timeout_s: float | None = None,
         max_tokens: int | None = None,
         temperature: float = 0.0,
         cache: bool = True,
@@ -125,7 +135,9 @@ class LLMReasoner(_TranscriptMixin):
         self.max_reprompts = int(max_reprompts)
         self.retries = int(retries)
         self.backoff_s = float(backoff_s)
-        self.timeout_s = float(timeout_s)
+        # one model call's whole budget, retries included: the argument, else LLM_HANDOVER_LLM_TIMEOUT_S, else 60 s
+        self.timeout_s = float(check_seconds(timeout_s, "timeout_s")
+                               or env_seconds(ENV_LLM_TIMEOUT, DEFAULT_LLM_TIMEOUT_S))
         self.max_tokens = max_tokens
         self.temperature = float(temperature)
         self.structured = bool(structured)
@@ -192,7 +204,8 @@ class LLMReasoner(_TranscriptMixin):
             else:
                 self.n_calls += 1
                 try:
-                    text = complete_with_retries(self.chat_model, request, self.retries, self.backoff_s).text
+                    # the model's text is untrusted: a secret it echoes never reaches an answer or a result
+                    text = redact(complete_with_retries(self.chat_model, request, self.retries, self.backoff_s).text)
                 except Exception as e:
                     self._record(self._rec(query, request, attempt, None, time.perf_counter() - t_call, False, str(e)))
                     raise
@@ -216,7 +229,7 @@ class LLMReasoner(_TranscriptMixin):
                     request_hash=first_hash,
                     raw_texts=tuple(raw),
                 )
-            log.info("%s: %s answer rejected (attempt %d): %s", self.name, query.kind, attempt, error)
+            log.info("%s: %s answer rejected (attempt %d): %s", self.name, query.kind, attempt, redact(str(error)))
             messages = messages + [
                 ChatMessage("assistant", text),
                 ChatMessage(
@@ -338,6 +351,34 @@ class OfflineReasoner(_TranscriptMixin):
             raw_texts=(value.model_dump_json(),),
             meta=dict(ctx.notes),
         )
+
+
+# ------------------------------------------------------------------------------------------------
+def ask_with_fallback(reasoner: Reasoner, query: Query, fallback: bool = True) -> tuple[Answer, str | None]:
+    """``reasoner.ask(query)``; when a model-backed reasoner fails (timeout, the run's deadline, a server
+    error after its retries, a malformed response, no valid answer after the re-prompts), the embedded
+    offline reasoner answers instead -- the documented fallback of task reasoning and grasp selection.
+    Returns the answer and a note saying that it is a fallback and why (None when it is not).
+
+    Not a fallback: requests blocked on purpose (tests), and an offline reasoner's own errors."""
+    try:
+        return reasoner.ask(query), None
+    except ModelRequestsBlockedError:
+        raise
+    except ReasoningError as e:
+        if not fallback or (isinstance(reasoner, OfflineReasoner) and reasoner.chat_model is None):
+            raise
+        why = " ".join(redact(str(e)).split())[:240]
+        note = f"offline fallback: {getattr(reasoner, 'name', 'the reasoner')} failed on {query.kind} ({why})"
+        log.warning("%s", note)
+        ans = OfflineReasoner().ask(query)
+        if hasattr(reasoner, "_record"):
+            reasoner._record({"kind": query.kind, "backend": "offline", "fallback": note,
+                              "text": ans.raw_texts[0] if ans.raw_texts else None, "error": None})
+        return Answer(value=ans.value, kind=ans.kind, backend=f"offline (fallback from {reasoner.name})",
+                      attempts=ans.attempts, latency_s=ans.latency_s, prompt_hash=ans.prompt_hash,
+                      request_hash=ans.request_hash, raw_texts=ans.raw_texts,
+                      meta={**ans.meta, "fallback": note}), note
 
 
 # ------------------------------------------------------------------------------------------------

@@ -112,10 +112,13 @@ def part_mask_images(result: PerceptionResult) -> dict[str, Mask]:
 
 def write_perception(result: PerceptionResult, frame: RGBDFrame, out_dir: str | Path) -> dict[str, str]:
     """Write ``object_mask.png`` and ``parts/<part>.png`` (0/255) plus the frame, in the scene layout."""
-    out = Path(out_dir)
+    from llm_handover.core.text import safe_filename
+    from llm_handover.io.outputs import prepare_output_dir
+
+    out = prepare_output_dir(out_dir).path  # the CLI claimed it already (then this returns it unchanged)
     meta = {"object": result.object_name, "parts": list(result.part_names), "perception": result.to_dict()}
     parts = part_mask_images(result)
     save_scene(Scene(frame=frame, meta=meta, object_mask=result.objseg.mask, part_masks=parts), out)
     paths = {"object_mask": str(out / "object_mask.png")}
-    paths.update({f"part:{n}": str(out / "parts" / f"{n}.png") for n in parts})
+    paths.update({f"part:{n}": str(out / "parts" / f"{safe_filename(n, 'part name')}.png") for n in parts})
     return paths

@@ -12,7 +12,7 @@ from typing import Any
 from llm_handover.core.catalog import CLASS_PARTS
 from llm_handover.errors import InputError
 from llm_handover.llm.queries.task_reasoning import TaskReasoningQuery
-from llm_handover.llm.reasoner import Reasoner, make_reasoner
+from llm_handover.llm.reasoner import Reasoner, ask_with_fallback, make_reasoner
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +40,8 @@ class TaskReasoning:
     prompt_hash: str = ""
     attempts: int = 1
     cached: bool = False
+    #: set when the model failed and the embedded offline reasoner answered instead (why), else None
+    fallback: str | None = None
 
     def __post_init__(self) -> None:
         if self.human_grasp_part == self.robot_grasp_part:
@@ -106,7 +108,7 @@ def reason_about_task(
     cand, source = candidate_parts(object_name, parts)
     query = TaskReasoningQuery(object_name=object_name.strip(), task=task_text.strip(), parts=list(cand))
     before = reasoner.n_calls
-    ans = reasoner.ask(query)
+    ans, fallback = ask_with_fallback(reasoner, query)  # a failed model: the offline reasoner, and it says so
     v = ans.value
     return TaskReasoning(
         object_name=object_name.strip(),
@@ -123,4 +125,5 @@ def reason_about_task(
         prompt_hash=ans.prompt_hash,
         attempts=ans.attempts,
         cached=ans.cached,
+        fallback=fallback,
     )

@@ -167,12 +167,16 @@ def select_grasp(
         q = build_query(feats, parts, object_geometry, hp, object_name, task,
                         robot_part=None if selector == "llm-nH" else robot_part, detail=detail,
                         hand_clearances=hand_clearances if known_human else None, hold_probabilities=hold_probabilities)
+        from llm_handover.llm.reasoner import ask_with_fallback
+
         before = int(getattr(reasoner, "n_calls", 0))
-        ans = reasoner.ask(q)
+        ans, fallback = ask_with_fallback(reasoner, q)  # a failed model: the offline selector, and it says so
         calls = int(getattr(reasoner, "n_calls", 0)) - before
         i = int(ans.value.index)
         reason = ans.value.reasoning
         details = {"backend": getattr(ans, "backend", ""), "prompt_hash": getattr(ans, "prompt_hash", "")}
+        if fallback:
+            details["fallback"] = fallback
     f = feats[i]
     details.setdefault("distances", {k: round(v, 4) for k, v in f.distances.items()})
     return Selection(grasp=cands[i], index=i, part=f.nearest_part, selector=selector, reason=reason,

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from typing import ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from llm_handover.llm.queries._common import describe_all
 from llm_handover.llm.queries.part_refinement import (
@@ -35,7 +35,7 @@ class ClusterLabellingInput(BaseModel):
 class ClusterLabel(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    cluster: int
+    cluster: StrictInt  # `true` is not a cluster index
     decision: Literal["existing", "new"]
     part: str  # the existing part it belongs to, or the new part's name
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
 from llm_handover.llm.queries._common import GeometryInfo, GraspCandidate, describe_all
 from llm_handover.llm.query import Query, check_index
@@ -35,7 +35,7 @@ class GraspSelectionAnswer(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     reasoning: str = Field(min_length=1)
-    index: int
+    index: StrictInt  # `true` or "2" is not an index
 
 
 class GraspSelectionQuery(Query[GraspSelectionInput, GraspSelectionAnswer]):

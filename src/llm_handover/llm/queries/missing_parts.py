@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from typing import ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from llm_handover.llm.queries._common import describe_all
 from llm_handover.llm.queries.part_refinement import (
@@ -37,7 +37,7 @@ class MissingPartsInput(BaseModel):
 class ClusterAssignment(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    cluster: int
+    cluster: StrictInt  # `true` is not a cluster index
     part: str  # a missing part name, or "a+b" for a cluster that covers two missing parts
 
 

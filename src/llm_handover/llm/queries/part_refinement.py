@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from typing import ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from llm_handover.llm.queries._common import GeometryInfo, describe_all
 from llm_handover.llm.query import ModelRetry, Query, check_part_name
@@ -98,7 +98,7 @@ class PartRefinementAnswer(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     reasoning: str = Field(min_length=1)
-    contradiction: bool  # overlap: the two parts cannot overlap; duplicate: the label cannot hold for all
+    contradiction: StrictBool  # overlap: the two parts cannot overlap; duplicate: the label cannot hold for all
     labels: list[str]  # per mask, in order: the part it most likely is ("" = none of the parts)
 
 

@@ -1,0 +1,275 @@
+"""The fuzz and fault suites' shared parts: outcome tally (printed at the end of the session), a bounded
+runner that turns hangs into a failure, write-safety snapshots, and the fake OpenAI-compatible server.
+
+``LLM_HANDOVER_FUZZ_VARIANT`` (default 0) picks the corpus draw (tests/fuzz/corpus.py); a variant not
+used while developing is the "fresh corpus" check.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import shutil
+import sys
+import threading
+import time
+from collections import Counter
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any, Callable
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+VARIANT = int(os.environ.get("LLM_HANDOVER_FUZZ_VARIANT", "0"))
+#: seconds any single case may take before it counts as a hang
+CASE_TIMEOUT_S = 30.0
+FAILURE_CLASSES = ("traceback", "hang", "overwrite", "write_outside", "leak", "wrong_outcome")
+
+TALLY: Counter = Counter()
+
+
+def tally(kind: str, outcome: str) -> None:
+    """Count one case: ``kind`` (input:library / input:cli / input:subprocess / fault:...) and its outcome."""
+    TALLY[("tried", kind.split(":")[0])] += 1
+    TALLY[("via", kind)] += 1
+    TALLY[("outcome", outcome)] += 1
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):  # noqa: ARG001
+    if not TALLY:
+        return
+    tr = terminalreporter
+    tr.section(f"fuzz and fault suites (corpus variant {VARIANT})")
+    tr.write_line(f"inputs tried: {TALLY[('tried', 'input')]}   LLM faults tried: {TALLY[('tried', 'fault')]}   "
+                  f"property examples: {TALLY[('tried', 'property')]}")
+    tr.write_line("by entry point: " + ", ".join(f"{k[1]} {v}" for k, v in sorted(TALLY.items()) if k[0] == "via"))
+    tr.write_line("outcomes: " + ", ".join(f"{k[1]} {v}" for k, v in sorted(TALLY.items()) if k[0] == "outcome"
+                                           and k[1] not in FAILURE_CLASSES))
+    tr.write_line("failures: " + ", ".join(f"{c} {TALLY[('outcome', c)]}" for c in FAILURE_CLASSES))
+
+
+# ------------------------------------------------------------------------------------------------ running
+def bounded(fn: Callable[[], Any], timeout_s: float = CASE_TIMEOUT_S) -> tuple[str, Any]:
+    """Run ``fn`` in a daemon thread: ("ok", value) | ("error", exception) | ("hang", None)."""
+    box: dict[str, Any] = {}
+
+    def work():
+        try:
+            box["v"] = fn()
+        except BaseException as e:  # noqa: BLE001
+            box["e"] = e
+
+    th = threading.Thread(target=work, daemon=True)
+    th.start()
+    th.join(timeout_s)
+    if th.is_alive():
+        return "hang", None
+    if "e" in box:
+        return "error", box["e"]
+    return "ok", box.get("v")
+
+
+def classify_exception(e: BaseException) -> str:
+    from llm_handover.errors import HandoverError
+
+    if isinstance(e, HandoverError):
+        msg = str(e)
+        if not msg.strip():
+            return "traceback"
+        return "input_error" if e.exit_code == 2 else "runtime_error"
+    return "traceback"
+
+
+def run_cli(argv: list[str], env: dict[str, str] | None = None, timeout_s: float = CASE_TIMEOUT_S) -> dict[str, Any]:
+    """``llm_handover.cli.main.main(argv)`` in this process (stdout/stderr captured, bounded in time)."""
+    from llm_handover.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    old = {k: os.environ.get(k) for k in (env or {})}
+    os.environ.update(env or {})
+    try:
+        def call():
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    return main(argv)
+                except SystemExit as e:  # argparse
+                    return int(e.code or 0)
+        status, rc = bounded(call, timeout_s)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return {"status": status, "rc": rc, "stdout": out.getvalue(), "stderr": err.getvalue()}
+
+
+def cli_outcome(res: dict[str, Any]) -> str:
+    """The outcome class of a CLI run: ok / input_error / runtime_error, or a failure class."""
+    if res["status"] == "hang":
+        return "hang"
+    if res["status"] == "error":
+        return "traceback"
+    err = res["stderr"]
+    if "Traceback" in err or "internal error" in err:
+        return "traceback"
+    rc = res["rc"]
+    if rc == 0:
+        return "ok"
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    errs = [ln for ln in lines if ln.startswith("error: ") or ": error: " in ln]
+    if len(errs) != 1 or not lines[-1] == errs[0]:
+        return "traceback"  # not one error line
+    return {2: "input_error", 1: "runtime_error"}.get(rc, "wrong_outcome")
+
+
+# ------------------------------------------------------------------------------------------------ write safety
+def snapshot(root: Path) -> dict[str, str]:
+    """Every entry under ``root`` (not following symlinks) with a content hash for regular files."""
+    out: dict[str, str] = {}
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        for n in dirnames + filenames:
+            p = Path(dirpath) / n
+            rel = str(p.relative_to(root))
+            try:
+                st = os.lstat(p)
+            except OSError:
+                continue
+            import stat as _st
+
+            if _st.S_ISREG(st.st_mode):
+                out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+            elif _st.S_ISDIR(st.st_mode):
+                out[rel] = "dir"
+            else:
+                out[rel] = f"special:{_st.S_IFMT(st.st_mode)}"
+    return out
+
+
+def write_violations(before: dict[str, str], after: dict[str, str], allowed_prefixes: tuple[str, ...]) -> list[str]:
+    """Entries that existed before and changed or vanished (overwrite), and new entries outside
+    ``allowed_prefixes`` (write_outside)."""
+    def allowed(k: str) -> bool:
+        return any(k == a or k.startswith(a + "/") for a in allowed_prefixes)
+
+    bad = [f"overwrite:{k}" for k, v in before.items() if after.get(k) != v]
+    bad += [f"write_outside:{k}" for k in after if k not in before and not allowed(k)]
+    return bad
+
+
+# ------------------------------------------------------------------------------------------------ the fake server
+class FakeOpenAI:
+    """An OpenAI-compatible /v1/chat/completions server on 127.0.0.1 with injectable faults.
+
+    ``behave(handler, body)`` (set per case) writes the response. Bounded: at most ``max_requests``
+    requests in all (then 503), each connection with a socket timeout; stopped by the fixture."""
+
+    def __init__(self, max_requests: int = 3000):
+        self.max_requests = max_requests
+        self.n_requests = 0
+        self.behave: Callable[[BaseHTTPRequestHandler, dict], None] | None = None
+        self.bodies: list[dict] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            timeout = 20
+
+            def log_message(self, *a):
+                pass
+
+            def do_POST(self):
+                outer.n_requests += 1
+                try:
+                    n = int(self.headers.get("Content-Length", "0"))
+                    body = json.loads(self.rfile.read(n) or b"{}")
+                except Exception:  # noqa: BLE001
+                    body = {}
+                outer.bodies.append(body)
+                if outer.n_requests > outer.max_requests or outer.behave is None:
+                    return send(self, 503, b'{"error": {"message": "request budget spent"}}')
+                try:
+                    outer.behave(self, body)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.server.daemon_threads = True
+        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def send(h: BaseHTTPRequestHandler, code: int, data: bytes, ctype: str = "application/json",
+         headers: dict[str, str] | None = None) -> None:
+    h.send_response(code)
+    h.send_header("Content-Type", ctype)
+    h.send_header("Content-Length", str(len(data)))
+    for k, v in (headers or {}).items():
+        h.send_header(k, v)
+    h.end_headers()
+    h.wfile.write(data)
+
+
+def completion(content: Any, model: str = "fake", **extra: Any) -> bytes:
+    msg = {"role": "assistant", "content": content}
+    body = {"id": "x", "object": "chat.completion", "created": 0, "model": model,
+            "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+    body.update(extra)
+    return json.dumps(body).encode()
+
+
+FAKE_KEY = "sk-fuzz-SECRET-0123456789abcdef"
+
+
+@pytest.fixture(scope="module")
+def fake_openai(monkeypatch_module):
+    with FakeOpenAI() as srv:
+        monkeypatch_module.setenv("OPENAI_BASE_URL", srv.url)
+        monkeypatch_module.setenv("OPENAI_API_KEY", FAKE_KEY)
+        t0 = time.monotonic()
+        yield srv
+        assert time.monotonic() - t0 < 600, "the fault suite ran past its time bound"
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    mp = pytest.MonkeyPatch()
+    yield mp
+    mp.undo()
+
+
+@pytest.fixture
+def case_dir(tmp_path_factory):
+    """A fresh folder per case: ``scene/`` (a copy of the base scene) and the path ``out`` (absent)."""
+    from corpus import write_base_scene
+
+    d = tmp_path_factory.mktemp("case")
+    write_base_scene(d / "scene")
+    return d
+
+
+def fresh_case(root: Path, i: int) -> Path:
+    from corpus import write_base_scene
+
+    d = root / f"c{i:04d}"
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir()
+    write_base_scene(d / "scene")
+    return d
