@@ -14,24 +14,33 @@ import logging
 import platform
 import re
 import time
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from llm_handover import __version__
 from llm_handover.core.catalog import CLASS_PARTS, CLASSES
 from llm_handover.core.geometry import backproject, extrude_along_view, geometry_in_frame
+from llm_handover.core.text import check_object_name, check_task_text
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, HandoverPlan, Mask, PartGeometry, PartMask, RGBDFrame
 from llm_handover.errors import InputError
-from llm_handover.core.text import check_object_name, check_task_text
 from llm_handover.io.outputs import prepare_output_dir
-from llm_handover.llm.chat import ENV_DEADLINE, check_deadline, check_seconds, deadline_scope, env_seconds, redact, redact_obj
 from llm_handover.io.scene import Scene
+from llm_handover.llm.chat import (
+    ENV_DEADLINE,
+    check_deadline,
+    check_seconds,
+    deadline_scope,
+    env_seconds,
+    redact,
+    redact_obj,
+)
 from llm_handover.part_reasoning.arms import extend_arms
 from llm_handover.part_reasoning.report import ReasoningStep
 
@@ -837,6 +846,8 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    if not getattr(r, "understood", True):  # the reasoner answered with the object's default
+        lines.append(f"task not understood: {r.understanding}; the parts are the object's default")
     oc = result.extras.get("object_check") or {}
     if oc.get("note"):
         lines.append(f"note: {oc['note']}")

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import (
+from fuzz_corpus import cli_cases, png_with_header, scene_cases, write_base_scene
+from fuzzkit import (
     VARIANT,
     bounded,
     classify_exception,
@@ -22,7 +23,6 @@ from conftest import (
     tally,
     write_violations,
 )
-from corpus import cli_cases, png_with_header, scene_cases, write_base_scene
 
 REPO = Path(__file__).resolve().parents[2]
 EXPECT = {"input": {"input_error"}, "ok": {"ok"}, "any": {"ok", "input_error"}, "runtime": {"runtime_error"}}

@@ -12,34 +12,10 @@ import time
 
 import numpy as np
 import pytest
-from conftest import FAKE_KEY, cli_outcome, completion, run_cli, send, tally
+from fuzzkit import FAKE_KEY, VARIANT, _grasp_inputs, _kind, _valid_text, cli_outcome, completion, run_cli, send, tally
 
 T_S = 1.5  # each model call's budget in these tests (retries included)
 SLACK_S = 3.0  # thread joins, fallback, Python
-
-
-def _kind(body: dict) -> str:
-    name = ((body.get("response_format") or {}).get("json_schema") or {}).get("name")
-    if name:
-        return name
-    text = " ".join(str(m.get("content", "")) for m in body.get("messages") or [])
-    if "letter only" in text:
-        return "mc"
-    return "grasp_selection" if '"index"' in text else "task_reasoning"
-
-
-VALID = {
-    "task_reasoning": {"post_handover_task": "cut the bread with the blade", "object_parts": ["blade"],
-                       "human_grasp_part": "handle", "robot_grasp_part": "blade"},
-    "grasp_selection": {"reasoning": "far from the handle", "index": 1},
-}
-
-
-def _valid_text(body: dict, **override) -> str:
-    k = _kind(body)
-    if k == "mc":
-        return "A"
-    return json.dumps({**VALID.get(k, VALID["task_reasoning"]), **override})
 
 
 def ok(h, b):
@@ -192,25 +168,62 @@ FAULTS = {
 }
 
 
+def random_faults(variant: int, n: int = 16) -> dict:
+    """Seeded faults (``LLM_HANDOVER_FUZZ_VARIANT`` picks the draw): a valid body truncated or with bytes
+    flipped at random places, a random HTTP status, a random JSON value at a random place of the body, a
+    delay around the budget. Expected: anything but a failure (valid, fallback or a typed error)."""
+    rng = np.random.default_rng(5000 + variant)
+    out = {}
+    values = [None, True, 0, -1, 1e308, "", "x" * 50, [], {}, [None], {"a": [1]}]
+    for i in range(n):
+        kind = rng.choice(["truncate", "flip", "status", "replace", "delay"])
+        seed = int(rng.integers(2**31))
+        if kind == "truncate":
+            frac = float(rng.uniform(0.0, 1.0))
+            f = (lambda fr: lambda h, b: send(h, 200, completion(_valid_text(b))[: int(len(completion(_valid_text(b))) * fr)]))(frac)
+        elif kind == "flip":
+            def f(h, b, seed=seed):
+                data = bytearray(completion(_valid_text(b)))
+                r = np.random.default_rng(seed)
+                for j in r.integers(0, len(data), int(r.integers(1, 8))):
+                    data[int(j)] ^= 1 << int(r.integers(8))
+                send(h, 200, bytes(data))
+        elif kind == "status":
+            code = int(rng.choice([400, 403, 404, 408, 409, 413, 418, 422, 429, 500, 502, 503, 504]))
+            f = (lambda c: lambda h, b: send(h, c, b'{"error": {"message": "injected"}}'))(code)
+        elif kind == "replace":
+            where = str(rng.choice(["choices", "message", "content", "usage", "model", "index"]))
+            val = values[int(rng.integers(len(values)))]
+
+            def f(h, b, where=where, val=val):
+                d = json.loads(completion(_valid_text(b)))
+                if where in ("choices", "usage", "model"):
+                    d[where] = val
+                elif where == "message":
+                    d["choices"][0]["message"] = val
+                elif where == "content":
+                    d["choices"][0]["message"]["content"] = val
+                else:
+                    d["choices"] = [d["choices"][0], val]
+                send(h, 200, json.dumps(d).encode())
+        else:
+            delay = float(rng.uniform(0.2, T_S + 1.0))
+
+            def f(h, b, delay=delay):
+                time.sleep(delay)
+                try:
+                    ok(h, b)
+                except OSError:
+                    pass
+        out[f"random_{i}_{kind}"] = (f, "any")
+    return out
+
+
+FAULTS.update(random_faults(VARIANT))
+
+
 def _leaks(*texts: str) -> bool:
     return any(FAKE_KEY in t or FAKE_KEY[8:] in t for t in texts)
-
-
-def _grasp_inputs():
-    from llm_handover.core.geometry import geometry_in_frame
-    from llm_handover.core.types import Grasp
-
-    rng = np.random.default_rng(3)
-    handle = rng.normal([0.0, 0.0, 0.6], [0.05, 0.01, 0.01], (200, 3))
-    blade = rng.normal([0.12, 0.0, 0.6], [0.05, 0.01, 0.003], (200, 3))
-    parts = {"handle": geometry_in_frame(handle, "handle", None), "blade": geometry_in_frame(blade, "blade", None)}
-    obj = geometry_in_frame(np.vstack([handle, blade]), "object", None)
-    cands = []
-    for x in (-0.04, 0.0, 0.08, 0.12, 0.16):
-        pose = np.eye(4)
-        pose[:3, 3] = [x, 0.0, 0.6]
-        cands.append(Grasp(pose=pose, width=0.03, score=0.5))
-    return cands, parts, {"handle": handle, "blade": blade}, obj
 
 
 def _outcome(fn, expect_fallback_field):
@@ -253,11 +266,11 @@ def test_faults_at_library_entry_points(entry, fake_openai, tmp_path, caplog):
             def call():
                 return select_grasp(cands, parts, points, obj, "handle", selector="llm", reasoner=reasoner,
                                     object_name="knife", task="cut bread", robot_part="blade")
-            has_fallback = lambda s: bool(s.details.get("fallback"))  # noqa: E731
+            has_fallback = lambda s: bool(s.details.get("fallback"))
         else:
             def call():
                 return reason_about_task("knife", "cut bread", None, reasoner)
-            has_fallback = lambda r: bool(r.fallback)  # noqa: E731
+            has_fallback = lambda r: bool(r.fallback)
         caplog.clear()
         with allow_model_requests():
             outcome, msg, dt, res = _outcome(call, has_fallback)
@@ -273,7 +286,7 @@ def test_faults_at_library_entry_points(entry, fake_openai, tmp_path, caplog):
         if outcome == "typed_error" and "\n" in msg:
             outcome = "traceback"
         tally(f"fault:{entry}", outcome)
-        if outcome != expect:
+        if outcome != expect and not (expect == "any" and outcome in ("valid", "fallback", "typed_error")):
             failures.append(f"{name}: expected {expect}, got {outcome} in {dt:.1f} s {msg[:200]}")
     assert fake_openai.n_requests < fake_openai.max_requests
     assert not failures, "\n".join(failures)
@@ -306,7 +319,7 @@ def test_faults_through_the_reason_command(fake_openai, tmp_path):
         elif printable(res["stdout"], keep_newlines=True) != res["stdout"] or "\x1b" in res["stderr"]:
             outcome = "wrong_outcome"
         tally("fault:cli_reason", outcome)
-        if outcome != expect:
+        if outcome != expect and not (expect == "any" and outcome in ("valid", "fallback", "typed_error")):
             failures.append(f"{name}: expected {expect}, got {outcome} in {dt:.1f} s: {res['stderr'][-300:]!r}")
     assert not failures, "\n".join(failures)
 

@@ -1,4 +1,5 @@
-"""Helpers shared by CLI verbs: JSON and text output, secrets redacted and terminal escapes removed."""
+"""Helpers shared by CLI verbs: JSON and text output (secrets redacted, terminal escapes removed), argument
+types. Imports nothing heavy at module level (``--help`` stays fast)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,13 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from llm_handover.io.jsonio import dumps
+#: Help text of ``--seed`` wherever a verb takes it.
+SEED_HELP = "random seed: the same seed and inputs give the same result"
 
 
 def print_json(obj: Any) -> None:
     """One JSON document on stdout, with secrets redacted (non-ASCII and control characters are escaped)."""
+    from llm_handover.io.jsonio import dumps
     from llm_handover.llm.chat import redact, redact_obj
 
     sys.stdout.write(redact(dumps(redact_obj(obj))) + "\n")

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from llm_handover.cli.common import add_llm_arguments, llm_options_from_args, out_path, print_json, print_lines
+from llm_handover.cli.common import (
+    add_llm_arguments,
+    llm_options_from_args,
+    out_path,
+    print_lines,
+)
+
+HELP = "Task Reasoning alone: functional, human and robot grasp parts"
 
 
 def register(sub) -> None:
-    p = sub.add_parser("reason", help="Task Reasoning alone: functional, human and robot grasp parts")
+    p = sub.add_parser("reason", help=HELP, description=(
+        "Task Reasoning alone (no image): from the object and the task text, the parts the task uses, the "
+        "part the person should receive and the part the robot should hold."))
     p.add_argument("--object", required=True, help="object name, e.g. screwdriver (any object; unknown ones get inferred parts)")
     p.add_argument("--task", required=True, help="post-handover task, e.g. 'tighten a screw' or the full request")
     p.add_argument("--parts", default=None, help="comma-separated candidate parts (default: the class's parts)")
@@ -39,14 +47,18 @@ def run(args: argparse.Namespace) -> int:
     with deadline_scope(check_seconds(args.deadline, "--deadline") or env_seconds(ENV_DEADLINE, None)):
         result = reason_about_task(obj, task_from_utterance(task), parts, reasoner)
     if args.json:
+        from llm_handover.cli.common import print_json
+
         print_json(result.to_dict())
     else:
         lines = [result.post_handover_task,
                  f"functional parts : {', '.join(result.object_parts)}",
                  f"human grasp part : {result.human_grasp_part}",
-                 f"robot grasp part : {result.robot_grasp_part}",
-                 f"(parts {', '.join(result.parts)} [{result.parts_source}]; reasoner {result.reasoner}; "
-                 f"{result.latency_s * 1000:.1f} ms; {result.n_calls} model calls)"]
+                 f"robot grasp part : {result.robot_grasp_part}"]
+        if not result.understood:
+            lines.append(f"not understood   : {result.understanding} (the object's default)")
+        lines.append(f"(parts {', '.join(result.parts)} [{result.parts_source}]; reasoner {result.reasoner}; "
+                     f"{result.latency_s * 1000:.1f} ms; {result.n_calls} model calls)")
         if getattr(result, "fallback", None):
             lines.append(f"note: {result.fallback}")
         print_lines(lines)

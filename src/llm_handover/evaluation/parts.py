@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.errors import ConfigError, HandoverError, InputError
 from llm_handover.evaluation.metrics_parts import IOU_THRESHOLD, SceneScore, TableRow, aggregate, score_scene
 
@@ -62,8 +63,7 @@ def evaluate_parts(
     from llm_handover.perception.parts import PART_SEGMENTERS, make_part_segmenter, resolve_part_names
 
     for b in backends:
-        if b not in PART_SEGMENTERS:
-            raise ConfigError(f"unknown part backend {b!r}; available: {', '.join(PART_SEGMENTERS)}")
+        PART_SEGMENTERS.get(b)  # UnknownNameError listing the known names
     segs = {b: make_part_segmenter(b, **dict((backend_cfg or {}).get(b, {}))) for b in backends}
     post_steps = dict(post_steps or {})
     dirs = dataset_scene_dirs(data)
@@ -74,7 +74,7 @@ def evaluate_parts(
     failures: list[dict[str, str]] = []
     times: dict[str, list[float]] = {v: [] for v in variants}
     n = 0
-    for d in dirs:
+    for d in progress_bar(dirs, total=len(dirs), desc="eval parts", unit="scene"):
         scene = load_scene(d)
         cls = scene.object_name or "unknown"
         if want and cls not in want:

@@ -34,6 +34,7 @@ from llm_handover.core.transforms import (
     matrix_from_axis_angle,
     rotation_between,
 )
+from llm_handover.core.registry import Registry
 from llm_handover.core.types import Grasp, HandoverPlan
 from llm_handover.errors import ConfigError, InputError
 
@@ -83,16 +84,19 @@ class HandoverContext:
             raise InputError("the human's hand coincides with the handover location; move one of them")
         centers = {k: np.asarray(v, float).reshape(3) for k, v in self.part_centers_world.items()}
         object.__setattr__(self, "part_centers_world", centers)
-        if self.human_center() is None:
+        # computed once: the orientation search asks for them a few thousand times per handover
+        names = [n for n in self.human_part.split("+") if n in centers]
+        hc = np.mean([centers[n] for n in names], axis=0) if names else centers.get(self.human_part)
+        if hc is None:
             raise InputError(
                 f"human part {self.human_part!r} has no center; known parts: {sorted(centers)}"
             )
+        d = self.receive_world - self.location_world
+        object.__setattr__(self, "_human_center", np.asarray(hc, float))
+        object.__setattr__(self, "_to_human", d / np.linalg.norm(d))
 
     def human_center(self) -> np.ndarray | None:
-        names = [n for n in self.human_part.split("+") if n in self.part_centers_world]
-        if not names:
-            return self.part_centers_world.get(self.human_part)
-        return np.mean([self.part_centers_world[n] for n in names], axis=0)
+        return self._human_center.copy()
 
     @property
     def grasp_center(self) -> np.ndarray:
@@ -100,8 +104,7 @@ class HandoverContext:
 
     @property
     def to_human(self) -> np.ndarray:
-        d = self.receive_world - self.location_world
-        return d / np.linalg.norm(d)
+        return self._to_human.copy()
 
 
 # ------------------------------------------------------------------------------------------ constraints
@@ -179,7 +182,10 @@ class HumanPartFacing:
 Constraint = Upright | SharpAway | HumanPartFacing
 
 #: Name -> constraint class, for configuration by name (``make_constraints("upright,sharp_away")``).
-CONSTRAINTS: dict[str, type] = {"upright": Upright, "sharp_away": SharpAway, "human_part_facing": HumanPartFacing}
+CONSTRAINTS: Registry[type] = Registry("handover constraint")
+CONSTRAINTS.register("upright", Upright)
+CONSTRAINTS.register("sharp_away", SharpAway)
+CONSTRAINTS.register("human_part_facing", HumanPartFacing)
 DEFAULT_CONSTRAINTS: tuple[Any, ...] = (Upright(), SharpAway(), HumanPartFacing())
 
 
@@ -194,10 +200,9 @@ def make_constraints(spec: str | Sequence[str] | None = "default", **params: Map
         names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     out = []
     for n in names:
-        if n not in CONSTRAINTS:
-            raise ConfigError(f"unknown handover constraint {n!r}; known: {', '.join(CONSTRAINTS)}")
+        cls = CONSTRAINTS.get(n)
         try:
-            out.append(CONSTRAINTS[n](**dict(params.get(n, {}))))
+            out.append(cls(**dict(params.get(n, {}))))
         except TypeError as e:
             raise ConfigError(f"bad settings for constraint {n!r}: {e}") from None
     return tuple(out)

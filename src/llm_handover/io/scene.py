@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -133,6 +134,9 @@ def read_intrinsics(path: Path) -> CameraIntrinsics:
     d = _read_json(path)
     if not isinstance(d, dict):
         raise SceneIOError("must be a JSON object with fx, fy, cx, cy, width, height", path)
+    missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if k not in d]
+    if missing:
+        raise SceneIOError(f"is missing keys {missing}; expected fx, fy, cx, cy, width, height", path)
     m = validate_file(IntrinsicsFile, d, path, "expected numbers fx, fy, cx, cy (pixels), integers width, height, "
                       "optional depth_scale (metres per unit)")
     m.check_plausible(path)

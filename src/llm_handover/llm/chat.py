@@ -312,7 +312,6 @@ def complete_with_retries(
                 log.warning("%s: transient error (%s); retry %d/%d in %.2fs", model.name, redact(str(e)), attempt + 1,
                             retries, delay)
                 sleep(delay)
-    spent = time.monotonic() - t0
     if last is None or isinstance(last, LLMTimeoutError) or "timed out" in str(last).lower() or "timeout" in str(last).lower():
         why = "the run's deadline" if run_end is not None and run_end <= t0 + request.timeout_s else "the call's time budget"
         raise LLMTimeoutError(

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from llm_handover.core.catalog import CLASS_PARTS
+from llm_handover.core.text import printable
 from llm_handover.errors import InputError
 from llm_handover.llm.queries.task_reasoning import TaskReasoningQuery
 from llm_handover.llm.reasoner import Reasoner, ask_with_fallback, make_reasoner
@@ -40,6 +41,10 @@ class TaskReasoning:
     prompt_hash: str = ""
     attempts: int = 1
     cached: bool = False
+    #: False when the reasoner did not understand the task (unknown verb, unreadable language, a task that
+    #: does not need the object's use) and answered with the object's default; ``understanding`` says why
+    understood: bool = True
+    understanding: str = ""
     #: set when the model failed and the embedded offline reasoner answered instead (why), else None
     fallback: str | None = None
 
@@ -69,9 +74,17 @@ def task_from_utterance(text: str) -> str:
     """The post-handover task inside a request: 'Hand me the screwdriver, I need to tighten a screw' ->
     'tighten a screw'. A text without such a clause is returned unchanged (stripped)."""
     m = _UTTERANCE_TASK.search(text)
+    if m and _states_condition(text[: m.start()]):  # "the handle is hot, I need to ..." : the condition matters
+        return text.strip()
     task = m.group(1).strip().rstrip(".!") if m else text.strip()
     # "hammer a nail with it" -> "hammer a nail": the object is named separately
     return re.sub(r"\s+(?:with|using)\s+(?:it|this|that|them)$", "", task, flags=re.IGNORECASE)
+
+
+def _states_condition(text: str) -> bool:
+    from llm_handover.llm.offline.task_structure import CONDITIONS
+
+    return any(w in CONDITIONS for w in re.findall(r"[a-z]+", text.lower()))
 
 
 def candidate_parts(object_name: str, parts: list[str] | tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:
@@ -113,7 +126,7 @@ def reason_about_task(
     return TaskReasoning(
         object_name=object_name.strip(),
         task=task_text.strip(),
-        post_handover_task=v.post_handover_task,
+        post_handover_task=printable(v.post_handover_task),  # model text: no terminal escapes
         object_parts=tuple(v.object_parts),
         human_grasp_part=v.human_grasp_part,
         robot_grasp_part=v.robot_grasp_part,
@@ -125,5 +138,7 @@ def reason_about_task(
         prompt_hash=ans.prompt_hash,
         attempts=ans.attempts,
         cached=ans.cached,
+        understood=bool(ans.meta.get("understood", True)),
+        understanding=str(ans.meta.get("understanding", "")),
         fallback=fallback,
     )

@@ -24,7 +24,7 @@ class GraspSelectionInput(BaseModel):
     geometry_detail: Literal["full", "centers"] = "full"  # "centers": the LLM-nG ablation
 
     @model_validator(mode="after")
-    def _indices(self) -> "GraspSelectionInput":
+    def _indices(self) -> GraspSelectionInput:
         idx = [c.index for c in self.candidates]
         if idx != list(range(len(idx))):
             raise ValueError(f"candidate indices must be 0..{len(idx) - 1} in order, got {idx}")

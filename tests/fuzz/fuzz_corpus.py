@@ -383,6 +383,17 @@ def cli_cases(variant: int = 0) -> list[Case]:
     add("dataset_classes_unknown", "input", lambda s, o: ["dataset", "generate", "--out", str(o), "--classes", "giraffe"])
     add("dataset_instances_negative", "input", lambda s, o: ["dataset", "generate", "--out", str(o), "--classes", "mug",
                                                               "--instances", "-1"])
+    gen = lambda *extra: (lambda s, o: ["dataset", "generate", "--out", str(o), "--classes", "mug", *extra])  # noqa: E731
+    add("dataset_seed_negative", "input", gen("--seed", str(-int(rng.integers(1, 100)))))
+    add("dataset_poses_zero", "input", gen("--poses", "0"))
+    add("dataset_workers_zero", "input", gen("--workers", "0"))
+    add("dataset_scale_negative", "input", lambda s, o: ["dataset", "generate", "--out", str(o), "--mesh", str(s / "m.obj"),
+                                                          "--object", "mug", "--scale", "-1"])
+    add("dataset_mesh_missing", "input", lambda s, o: ["dataset", "generate", "--out", str(o), "--mesh", str(s / "none.obj"),
+                                                        "--object", "mug"])
+    add("dataset_real_scans_missing", "input", lambda s, o: ["dataset", "generate", "--out", str(o),
+                                                              "--real-scans", str(s / "none")])
+    add("dataset_show_missing", "input", lambda s, o: ["dataset", "show", str(o / "nope"), "--out", str(o / "sheet.png")])
     add("dataset_stats_missing", "input", lambda s, o: ["dataset", "stats", str(o / "nope")])
     add("dataset_index_escape", "input", lambda s, o: _index(o, ["../../etc"]) + ["dataset", "stats", str(o)])
     add("dataset_index_types", "input", lambda s, o: _index(o, [1, None]) + ["dataset", "stats", str(o)])
