@@ -18,17 +18,27 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
     p.add_argument("--out", type=out_path, help="run folder (default: runs/<timestamp>)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
+    p.add_argument("--config", type=Path, default=None,
+                   help="TOML / YAML / JSON file of config overrides, or a run folder's config.json (reruns it); "
+                        "the flags below override it (docs/architecture.md)")
     p.add_argument("--reasoner", help="reasoner backend (default: the embedded offline reasoner)")
-    p.add_argument("--segmenter", default="depth", help="object segmentation backend: depth | gt | langsam")
-    p.add_argument("--parts-backend", default="geometric", help="part segmentation: geometric | gt | gt-degraded | vlpart")
+    p.add_argument("--segmenter", default=None, help="object segmentation backend: depth | gt | langsam (default: depth)")
+    p.add_argument("--parts-backend", default=None,
+                   help="part segmentation: geometric | gt | gt-degraded | vlpart (default: geometric)")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
-    p.add_argument("--grasp-backend", default="antipodal", help="antipodal | edgegrasp")
-    p.add_argument("--selector", default="llm", help="llm | llm-nG | llm-nH | heuristic | planner | random")
-    p.add_argument("--k", type=int, default=10, help="diverse candidates given to the selector")
-    p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
+    # defaults None: a flag given on the command line goes over --config; the defaults are the config's
+    p.add_argument("--grasp-backend", default=None, help="antipodal | vn-edgegrasp (parameters from $LLM_HANDOVER_EDGEGRASP_DIR; default: antipodal)")
+    p.add_argument("--selector", default=None,
+                   help="llm | llm-nG | llm-nH | heuristic | planner | random (default: llm)")
+    p.add_argument("--k", type=int, default=None, help="diverse candidates given to the selector (default: 10)")
+    p.add_argument("--seed", type=int, default=None, help=SEED_HELP + " (default: 0)")
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
     add_llm_arguments(p)
+    p.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd", type=str,
+                   help="also write a Rerun recording of the run (RGB, depth, cloud, parts, grasps, handover "
+                        "pose with their frames; open with `rerun FILE.rrd`); FILE defaults to <run folder>/run.rrd; "
+                        "needs the [rerun] extra")
     p.add_argument("--complete-back", action="store_true",
                    help="grasp on the object's unseen back mirrored from its front (perception.completion; off by default)")
 
@@ -49,15 +59,25 @@ def register(sub) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
-    from llm_handover.pipeline import PipelineConfig
+    """The run's config: ``--config`` (else the defaults) with the flags given on the command line over it."""
+    from llm_handover.pipeline import PipelineConfig, load_config
 
-    return PipelineConfig(
-        reasoner=args.reasoner, segmenter=args.segmenter, parts_backend=args.parts_backend,
-        part_reasoning=not args.no_part_reasoning, grasp_backend=args.grasp_backend, selector=args.selector,
-        k_diverse=args.k, seed=args.seed, constraints=not args.no_constraints,
-        complete_back=bool(getattr(args, "complete_back", False)),
-        deadline_s=getattr(args, "deadline", None), llm_timeout_s=getattr(args, "llm_timeout", None),
-    )
+    path = getattr(args, "config", None)
+    base = load_config(path) if path is not None else PipelineConfig()
+    flags = {"reasoner": args.reasoner, "segmenter": args.segmenter, "parts_backend": args.parts_backend,
+             "grasp_backend": args.grasp_backend, "selector": args.selector, "k_diverse": args.k, "seed": args.seed}
+    over: dict = {k: v for k, v in flags.items() if v is not None}
+    if args.no_part_reasoning:
+        over["part_reasoning"] = False
+    if args.no_constraints:
+        over["constraints"] = False
+    if getattr(args, "complete_back", False):
+        over["complete_back"] = True
+    if getattr(args, "deadline", None) is not None:
+        over["deadline_s"] = args.deadline
+    if getattr(args, "llm_timeout", None) is not None:
+        over["llm_timeout_s"] = args.llm_timeout
+    return base.with_overrides(over) if over else base
 
 
 def default_run_dir() -> Path:
@@ -79,11 +99,16 @@ def execute(scene, args: argparse.Namespace) -> int:
         out = prepare_output_dir(args.out, inputs=_inputs(args))
     else:  # the default runs/<timestamp>: a new numbered folder when taken (same second)
         out = prepare_output_dir(default_run_dir(), inputs=_inputs(args), on_taken="new")
+    rerun_path = rerun_target(args, out.path)
     result = run_pipeline(scene, args.task, args.object_name, config_from_args(args), run_dir=out)
     if args.simulate:
         from llm_handover.pipeline import simulate_result
 
         result = simulate_result(result, scene, out.path)
+    if rerun_path is not None:
+        from llm_handover.viz.rerun_log import write_rerun
+
+        write_rerun(result, scene, rerun_path)
     if args.json:
         from llm_handover.cli.common import print_json
 
@@ -91,6 +116,17 @@ def execute(scene, args: argparse.Namespace) -> int:
     else:
         print_lines(summary_lines(result))
     return 0
+
+
+def rerun_target(args: argparse.Namespace, run_dir: Path) -> Path | None:
+    """Where ``--rerun`` writes (None without it); checks that rerun-sdk is installed before the run."""
+    value = getattr(args, "rerun", None)
+    if value is None:
+        return None
+    from llm_handover.viz.rerun_log import require_rerun
+
+    require_rerun()
+    return Path(value) if value else Path(run_dir) / "run.rrd"
 
 
 def cmd_run(args: argparse.Namespace) -> int:

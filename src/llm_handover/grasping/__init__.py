@@ -1,7 +1,8 @@
 """Stage 4 -- grasp generation: candidate Franka Panda grasps from the object's point cloud.
 
 Backends by name (:data:`BACKENDS`): ``antipodal`` (embedded default, :mod:`.antipodal`) and
-``edgegrasp`` (optional, local checkpoint, :mod:`.edgegrasp`). Every grasp uses the project's gripper
+``vn-edgegrasp`` (alias ``edgegrasp``; optional: torch and the published VN-EdgeGrasp parameters in a
+local folder, :mod:`.vn_edgegrasp`). Every grasp uses the project's gripper
 frame (origin between the fingertip pads, +z approach, +y closing; docs/conventions.md).
 """
 
@@ -13,12 +14,16 @@ from typing import Any, Callable
 
 import numpy as np
 
+from llm_handover.core.geometry import estimate_normals as _estimate_normals
 from llm_handover.core.transforms import check_points
 from llm_handover.core.types import TablePlane
 from llm_handover.core.registry import Registry
 from llm_handover.errors import InputError
 from llm_handover.grasping.antipodal import AntipodalConfig, check_cloud, sample_antipodal
 from llm_handover.grasping.gripper import GRASP_IN_HAND_Z, PANDA, PandaHand, hand_collides, hand_min_height
+from llm_handover.grasping.config import GraspingConfig
+from llm_handover.grasping.hold import hold_estimates
+from llm_handover.grasping.refine import ClearanceMove, ClearanceRefinement, RefineConfig, refine_for_clearance
 from llm_handover.grasping.types import GraspSet
 
 log = logging.getLogger(__name__)
@@ -34,11 +39,24 @@ def _antipodal(points, normals, table, scene_points, seed, frame, **cfg):
                             config=AntipodalConfig.from_kwargs(**cfg))
 
 
-@BACKENDS.register("edgegrasp")
-def _edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
-    from llm_handover.grasping.edgegrasp import sample_edgegrasp
+def _vn_edgegrasp(points, normals, table, scene_points, seed, frame, **cfg):
+    from llm_handover.grasping.vn_edgegrasp import sample_vn_edgegrasp
 
-    return sample_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
+    return sample_vn_edgegrasp(points, normals, table, scene_points, seed=seed, frame=frame, **cfg)
+
+
+BACKENDS.register("vn-edgegrasp", _vn_edgegrasp)
+
+
+def check_vn_edgegrasp_available(checkpoint: str | None = None) -> None:
+    """Raise :class:`BackendUnavailableError` now if torch or a VN-EdgeGrasp parameter file is missing."""
+    from llm_handover.grasping.vn_edgegrasp import check_available
+
+    check_available(checkpoint)
+
+# ``edgegrasp`` runs the same network and procedure: the plain EdgeGrasp release's global embedding is
+# not retrievable, so the name now runs the published VN-EdgeGrasp parameters
+BACKENDS.register("edgegrasp", _vn_edgegrasp)
 
 
 def generate_grasps(
@@ -47,7 +65,7 @@ def generate_grasps(
     table: TablePlane | None,
     scene_points_cam: np.ndarray | None = None,
     backend: str = "antipodal",
-    n_samples: int = 64,
+    n_samples: int | None = None,
     seed: int = 0,
     frame: str = "cam",
     **cfg: Any,
@@ -57,7 +75,7 @@ def generate_grasps(
     ``table``: the supporting plane in the same frame (hand corners must stay above it), or None.
     ``scene_points_cam``: other points the hand must not hit (clutter); the object's own points are
     always checked. ``backend``: a name in :data:`BACKENDS`. ``n_samples``: seed points sampled on the
-    object. Extra ``cfg`` goes to the backend (antipodal: :class:`AntipodalConfig` fields).
+    object (None: the backend's default, antipodal 64, vn-edgegrasp 32 as upstream). Extra ``cfg`` goes to the backend (antipodal: :class:`AntipodalConfig` fields).
     Returns a :class:`GraspSet` sorted by score; raises :class:`NoFeasibleGraspError` (with ``reason``)
     when no grasp survives, :class:`BackendUnavailableError` when an optional backend cannot run.
     """
@@ -69,39 +87,36 @@ def generate_grasps(
     P, Nn = check_cloud(points_cam, normals_cam)
     S = None if scene_points_cam is None else check_points(scene_points_cam, "scene_points_cam")
     t0 = time.perf_counter()
-    grasps, stats = generate(P, Nn, table, S, seed, frame, n_samples=n_samples, **cfg)
+    if n_samples is not None:
+        cfg["n_samples"] = int(n_samples)
+    grasps, stats = generate(P, Nn, table, S, seed, frame, **cfg)
     stats = dict(stats, backend=backend, seed=seed, total_ms=round((time.perf_counter() - t0) * 1e3, 2))
     log.info("grasping[%s]: %d grasps in %.1f ms", backend, len(grasps), stats["total_ms"])
     return GraspSet(grasps=tuple(grasps), stats=stats, backend=backend)
 
 
 def estimate_normals(points: np.ndarray, k: int = 16, viewpoint=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """Unit normals of (N, 3) points: the least-variance direction of each point's ``k`` nearest
-    neighbours (scipy KD-tree + batched 3x3 eigen-decompositions; single-threaded, ~10 ms for 10k
-    points), oriented toward ``viewpoint`` (the camera origin for camera-frame points)."""
-    from scipy.spatial import cKDTree
-
+    """Unit normals of (N, 3) points from their ``k`` nearest neighbours, oriented toward ``viewpoint``
+    (the camera origin for camera-frame points): :func:`llm_handover.core.geometry.estimate_normals`
+    (open3d) on every point."""
     P = check_points(points, "points")
     if len(P) < 3:
         raise InputError(f"normal estimation needs at least 3 points, got {len(P)}")
-    k = int(min(max(k, 3), len(P)))
-    _, nb = cKDTree(P).query(P, k=k)
-    Q = P[nb]
-    Q = Q - Q.mean(axis=1, keepdims=True)
-    cov = np.matmul(np.swapaxes(Q, 1, 2), Q)
-    _, evecs = np.linalg.eigh(cov)
-    n = evecs[:, :, 0]
-    if viewpoint is not None:
-        flip = np.sum(n * (np.asarray(viewpoint, float) - P), axis=1) < 0
-        n[flip] *= -1
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    return _estimate_normals(P, knn=int(min(max(k, 3), len(P))), voxel_m=0.0, viewpoint=viewpoint)
 
 
 __all__ = [
     "AntipodalConfig",
+    "check_vn_edgegrasp_available",
     "BACKENDS",
+    "ClearanceMove",
+    "ClearanceRefinement",
     "GRASP_IN_HAND_Z",
     "GraspSet",
+    "GraspingConfig",
+    "RefineConfig",
+    "hold_estimates",
+    "refine_for_clearance",
     "PANDA",
     "PandaHand",
     "estimate_normals",

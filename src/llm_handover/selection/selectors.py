@@ -99,7 +99,7 @@ def _llm_selector(variant: str) -> SelectorFn:
                         robot_part=None if variant == "llm-nH" else x.robot_part, detail=detail,
                         hand_clearances=x.hand_clearances if x.known_human else None,
                         hold_probabilities=x.hold_probabilities)
-        from llm_handover.llm.reasoner import ask_with_fallback
+        from llm_handover.llm import ask_with_fallback
 
         before = int(getattr(reasoner, "n_calls", 0))
         ans, fallback = ask_with_fallback(reasoner, q)  # a failed model: the offline selector, and it says so
@@ -149,8 +149,7 @@ def build_query(
     hold_probabilities: Sequence[float] | None = None,
 ):
     """The ``grasp_selection`` query for these candidates (``detail``: "full" or "centers")."""
-    from llm_handover.llm.queries._common import GeometryInfo, GraspCandidate
-    from llm_handover.llm.queries.grasp_selection import GraspSelectionQuery
+    from llm_handover.llm import GeometryInfo, GraspCandidate, GraspSelectionQuery
 
     full = detail == "full"
     cands = []
