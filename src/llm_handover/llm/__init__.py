@@ -25,6 +25,7 @@ from llm_handover.llm.reasoner import (
     REASONER_NAMES,
     REASONERS,
     Reasoner,
+    ask_with_fallback,
     make_reasoner,
     register_offline_solver,
 )
@@ -55,6 +56,7 @@ __all__ = [
     "REASONER_NAMES",
     "Reasoner",
     "ScriptedModel",
+    "ask_with_fallback",
     "allow_model_requests",
     "get_query_class",
     "make_reasoner",

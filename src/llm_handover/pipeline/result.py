@@ -22,6 +22,7 @@ from llm_handover.part_reasoning.hidden import HiddenPart
 from llm_handover.part_reasoning.report import ReasoningStep
 from llm_handover.perception.completion import Completion
 from llm_handover.perception.object_segmentation import ObjectSegmentation
+from llm_handover.pipeline.checks import ObjectCheck
 from llm_handover.pipeline.config import PipelineConfig
 from llm_handover.reasoning.task import TaskReasoning
 from llm_handover.selection.regions import RegionDecision
@@ -85,6 +86,8 @@ class PipelineResult:
     arms: ArmsDecision | None = None
     artifacts: Mapping[str, str] = field(default_factory=dict)
     simulation: SimulationReport | None = None
+    # the segmented object's size against its class's range (pipeline.checks.check_object_plausible)
+    object_check: ObjectCheck | None = None
 
     @property
     def object_mask(self) -> Mask:
@@ -113,6 +116,14 @@ class ReasoningDoc(_Doc):
     robot_grasp_part: str
     understood: bool = True  # False: the reasoner did not understand the task and answered with the default
     understanding: str = ""  # why not
+    fallback: str | None = None  # the model failed and the embedded offline reasoner answered (why)
+
+
+class ObjectCheckDoc(_Doc):
+    known_class: bool  # false: only the size of a handheld object was checked
+    size_m: float | None  # the segmented object's largest extent
+    expected_size_m: list[float]
+    note: str
 
 
 class GeometryDoc(_Doc):
@@ -146,6 +157,7 @@ class GraspDoc(_Doc):
     n_candidates: int
     n_generated: int
     selector: str
+    fallback: str | None = None  # the model failed and the embedded offline selector chose (why)
     clearance_refinement: list[ClearanceMove]  # the stage's own type: its fields are the JSON's
     completion: CompletionDoc | None  # the mirrored back the generator used, or why there was none
     hold_probabilities: list[float] | None  # the hold model's estimate per candidate, in candidate order
@@ -207,6 +219,7 @@ class RunDocument(_Doc):
     timings_ms: dict[str, float]
     llm_calls: int
     artifacts: dict[str, str]
+    object_check: ObjectCheckDoc | None = None
     simulation: SimulationDoc | None = None
 
 
@@ -219,13 +232,14 @@ def result_document(r: PipelineResult) -> RunDocument:
                                object_parts=list(reasoning.object_parts),
                                human_grasp_part=reasoning.human_grasp_part,
                                robot_grasp_part=reasoning.robot_grasp_part,
-                               understood=reasoning.understood, understanding=reasoning.understanding),
+                               understood=reasoning.understood, understanding=reasoning.understanding,
+                               fallback=getattr(reasoning, "fallback", None)),
         parts=[GeometryDoc(**g.to_dict()) for name, g in r.geometries.items() if name != "object"],
         object_geometry=GeometryDoc(**r.geometries["object"].to_dict()) if "object" in r.geometries else None,
         grasp=GraspDoc(
             pose=np.asarray(r.grasp.pose).tolist(), frame="grasp2cam", width=r.grasp.width, score=r.grasp.score,
             part=sel.part, index=sel.index, n_candidates=len(r.candidates), n_generated=r.n_generated,
-            selector=sel.selector, clearance_refinement=list(r.clearance_refinement),
+            selector=sel.selector, fallback=(sel.details or {}).get("fallback"), clearance_refinement=list(r.clearance_refinement),
             completion=None if r.completion is None else CompletionDoc(**r.completion.to_dict()),
             hold_probabilities=(None if r.hold_probabilities is None
                                 else [round(float(v), 3) for v in r.hold_probabilities])),
@@ -238,6 +252,7 @@ def result_document(r: PipelineResult) -> RunDocument:
         arms=None if r.arms is None or not r.arms.applied else r.arms.reason,
         timings_ms={k: round(v, 2) for k, v in r.timings_ms.items()},
         llm_calls=r.llm_calls, artifacts=dict(r.artifacts),
+        object_check=None if r.object_check is None else ObjectCheckDoc(**r.object_check.to_dict()),
         simulation=None if r.simulation is None else SimulationDoc(**r.simulation.to_json()),
     )
 

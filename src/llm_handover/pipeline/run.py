@@ -9,6 +9,7 @@ wires them and times them. The run folder is written by :mod:`.run_folder`, exec
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -76,37 +77,60 @@ def run_pipeline(
 ) -> PipelineResult:
     """Run the whole pipeline on one RGB-D frame (or a loaded scene, whose ground truth the ``gt``
     backends may use). ``run_dir``: where the run folder is written (nothing is written when None).
-    ``reasoner``: an already-built reasoner (else built from ``config.reasoning.reasoner``)."""
-    from llm_handover.llm import make_reasoner
+    ``reasoner``: an already-built reasoner (else built from ``config.reasoning.reasoner``).
+
+    Inputs are checked first (task text and object name bounded and printable, settings in range), the
+    run folder is claimed with :func:`llm_handover.io.outputs.prepare_output_dir` (never an input folder,
+    never another run's files), and the whole run runs inside ``config.deadline_s``."""
+    from llm_handover.core.text import check_object_name, check_task_text
+    from llm_handover.llm.chat import ENV_DEADLINE, check_seconds, deadline_scope, env_seconds
+    from llm_handover.pipeline.checks import check_run_config
     from llm_handover.reasoning import object_from_task
+
+    if not isinstance(task, str) or not task.strip():
+        raise InputError("the task text is empty; say what the person will do with the object")
+    task = check_task_text(task, "the task text")
+    obj = check_object_name(object_name if object_name is not None else object_from_task(task),
+                            "--object" if object_name is not None else "the object named in the task")
+    check_run_config(config)
+    with deadline_scope(check_seconds(config.deadline_s, "deadline_s") or env_seconds(ENV_DEADLINE, None)):
+        return _run_checked(scene, task, obj, config, run_dir, reasoner)
+
+
+def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: PipelineConfig, run_dir: Any,
+                 reasoner: Any) -> PipelineResult:
+    from llm_handover.io.outputs import prepare_output_dir
+    from llm_handover.llm import make_reasoner
+    from llm_handover.llm.chat import check_deadline
 
     t_start = time.perf_counter()
     timer = _Timer()
     sc = scene if isinstance(scene, Scene) else Scene(frame=scene)
     frame = sc.frame
-    if not task or not task.strip():
-        raise InputError("the task text is empty; say what the person will do with the object")
-    obj = (object_name or object_from_task(task)).strip().lower()
     if config.grasping.backend in ("vn-edgegrasp", "edgegrasp"):  # fail before perception, not after it
         from llm_handover.grasping import check_vn_edgegrasp_available
 
         check_vn_edgegrasp_available(config.grasping.vn_edgegrasp.checkpoint)
-    run_path = Path(run_dir) if run_dir is not None else None
-    if run_path is not None:
-        run_path.mkdir(parents=True, exist_ok=True)
+    run_path = None
+    if run_dir is not None:  # never an input folder, never over another run's files (io.outputs)
+        run_path = prepare_output_dir(run_dir, inputs=[sc.path]).path
     if reasoner is None:
-        reasoner = make_reasoner(config.reasoning.reasoner, run_dir=run_path)
+        t = config.reasoning.llm_timeout_s
+        reasoner = make_reasoner(config.reasoning.reasoner, run_dir=run_path, **({} if t is None else {"timeout_s": t}))
     calls_before = int(getattr(reasoner, "n_calls", 0))
 
-    reasoning, objseg, parts, geometries, report, reasoning_parts = _perceive_and_reason(
+    reasoning, objseg, parts, geometries, report, reasoning_parts, object_check = _perceive_and_reason(
         sc, task, obj, config, reasoner, timer)
+    check_deadline("part reasoning")
     side = _human_side(frame, obj, reasoning, objseg, parts, geometries, report, config)
     completion, gen = _generator(frame, objseg, config, timer)
     with timer("grasp_generation"):
         gset = gen.generate(config.seed)
+    check_deadline("grasp generation")
     with timer("grasp_selection"):
         candidates, refined, holds, sel, regenerations = _select(task, obj, reasoning, objseg, side, gset, gen,
                                                                  config, reasoner)
+    check_deadline("grasp selection")
 
     plan, container, up_world = None, None, None
     with timer("handover_pose"):
@@ -130,6 +154,7 @@ def run_pipeline(
         up_axis_world=None if up_world is None else tuple(float(v) for v in up_world),
         human_region=side.region, hidden_part=side.hidden,
         arms=side.arms if side.arms is not None and side.arms.applied else None,
+        object_check=object_check,
     )
     if run_path is not None and config.write_artifacts:
         from llm_handover.pipeline.run_folder import write_run_folder
@@ -140,8 +165,10 @@ def run_pipeline(
 
 def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig, reasoner: Any, timer: _Timer):
     """Stages 1, 2, 3(a) and 3(b): task reasoning in a worker thread while perception runs."""
+    from llm_handover.llm.chat import check_deadline
     from llm_handover.part_reasoning import refine_parts
     from llm_handover.perception import segment_object, segment_parts
+    from llm_handover.pipeline.checks import check_object_plausible, import_heavy_modules
     from llm_handover.reasoning import reason_about_task, task_from_utterance
 
     frame = sc.frame
@@ -153,11 +180,14 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
         return r, (time.perf_counter() - t0) * 1e3
 
     seg_cfg, parts_cfg = config.segmentation, config.parts
+    import_heavy_modules()  # before the worker thread imports anything (imports racing across threads)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-reasoning") as pool:
-        fut = pool.submit(_reason)
+        fut = pool.submit(contextvars.copy_context().run, _reason)  # the run's deadline goes along
         with timer("object_segmentation"):
             objseg = segment_object(frame, object_name=obj, backend=seg_cfg.backend, scene=sc,
                                     **backend_options(seg_cfg, seg_cfg.backend))
+        check_deadline("object segmentation")
+        object_check = check_object_plausible(obj, objseg, frame)
         reasoning_parts = part_names
         if not reasoning_parts:  # unknown class: the part list comes from task reasoning
             reasoning, timer.ms["task_reasoning"] = fut.result()
@@ -167,6 +197,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
             proposals = segment_parts(frame, objseg, obj, reasoning_parts, backend=parts_cfg.backend, scene=sc,
                                       seed=config.seed, **backend_options(parts_cfg, parts_cfg.backend))
         reasoning, timer.ms["task_reasoning"] = fut.result()
+    check_deadline("part segmentation and task reasoning")
 
     with timer("part_reasoning"):
         pr_cfg = config.part_reasoning
@@ -176,7 +207,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
             parts, geometries, report = tuple(pr.parts), dict(pr.geometries), tuple(pr.report)
         else:
             parts, geometries, report = tuple(p for p in proposals if p.name and not p.mask.empty), {}, ()
-    return reasoning, objseg, parts, geometries, report, reasoning_parts
+    return reasoning, objseg, parts, geometries, report, reasoning_parts, object_check
 
 
 def _human_side(frame: RGBDFrame, obj: str, reasoning: Any, objseg: Any, parts: tuple, geometries: dict,

@@ -20,6 +20,14 @@ def summary_lines(result: PipelineResult) -> list[str]:
     ]
     if not r.understood:  # the reasoner answered with the object's default
         lines.append(f"task not understood: {r.understanding}; the parts are the object's default")
+    check = getattr(result, "object_check", None)
+    if check is not None and check.note:
+        lines.append(f"note: {check.note}")
+    if getattr(r, "fallback", None):
+        lines.append(f"task reasoning: {r.fallback}")
+    sel_fallback = (getattr(result.selection, "details", None) or {}).get("fallback")
+    if sel_fallback:
+        lines.append(f"grasp selection: {sel_fallback}")
     hidden = result.hidden_part
     if hidden:
         where = (f" in the {hidden.sector_deg:.0f} deg around the body hidden from the camera"

@@ -9,3 +9,5 @@ from dataclasses import dataclass
 class ReasoningConfig:
     # None: the embedded offline default; else a name of llm.REASONER_NAMES ("openai:<model>", ...)
     reasoner: str | None = None
+    # one model call's budget in seconds, retries included (None: LLM_HANDOVER_LLM_TIMEOUT_S, else 60)
+    llm_timeout_s: float | None = None

@@ -102,11 +102,17 @@ def _llm_selector(variant: str) -> SelectorFn:
                         robot_part=None if variant == "llm-nH" else x.robot_part, detail=detail,
                         hand_clearances=x.hand_clearances if x.known_human else None,
                         hold_probabilities=x.hold_probabilities)
+        from llm_handover.llm import ask_with_fallback
+
         before = int(getattr(reasoner, "n_calls", 0))
-        ans = reasoner.ask(q)
+        ans, fallback = ask_with_fallback(reasoner, q)  # a failed model: the offline selector, and it says so
         calls = int(getattr(reasoner, "n_calls", 0)) - before
         details = {"backend": getattr(ans, "backend", ""), "prompt_hash": getattr(ans, "prompt_hash", "")}
-        return int(ans.value.index), ans.value.reasoning, calls, details
+        if fallback:
+            details["fallback"] = fallback
+        from llm_handover.core.text import printable
+
+        return int(ans.value.index), printable(ans.value.reasoning), calls, details  # model text: no escapes
 
     return select
 
