@@ -1,0 +1,40 @@
+"""Render the learned part segmenter's training / validation shards (see llm_handover.datasets.training).
+
+    python3 scripts/build_part_training_set.py --out /work/data19/train --instances 220 --views 3 --seed 1 --split train
+    python3 scripts/build_part_training_set.py --out /work/data19/val --instances 20 --views 3 --seed 101 --split heldout
+
+Shards are written outside the repository; docs/perception.md gives the recipe and its measured time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+
+from llm_handover.datasets.training import build_training_set
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--instances", type=int, default=220, help="instances per class")
+    ap.add_argument("--views", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--split", default="train", choices=["train", "heldout", "all"])
+    ap.add_argument("--classes", default="", help="comma-separated classes (default: all 12)")
+    ap.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    classes = [c.replace("_", " ") for c in args.classes.split(",") if c] or None
+    summary = build_training_set(args.out, args.instances, args.views, args.seed, args.split, classes, args.workers)
+    with open(os.path.join(args.out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
