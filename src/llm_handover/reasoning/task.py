@@ -40,6 +40,10 @@ class TaskReasoning:
     prompt_hash: str = ""
     attempts: int = 1
     cached: bool = False
+    #: False when the reasoner did not understand the task (unknown verb, unreadable language, a task that
+    #: does not need the object's use) and answered with the object's default; ``understanding`` says why
+    understood: bool = True
+    understanding: str = ""
 
     def __post_init__(self) -> None:
         if self.human_grasp_part == self.robot_grasp_part:
@@ -67,9 +71,17 @@ def task_from_utterance(text: str) -> str:
     """The post-handover task inside a request: 'Hand me the screwdriver, I need to tighten a screw' ->
     'tighten a screw'. A text without such a clause is returned unchanged (stripped)."""
     m = _UTTERANCE_TASK.search(text)
+    if m and _states_condition(text[: m.start()]):  # "the handle is hot, I need to ..." : the condition matters
+        return text.strip()
     task = m.group(1).strip().rstrip(".!") if m else text.strip()
     # "hammer a nail with it" -> "hammer a nail": the object is named separately
     return re.sub(r"\s+(?:with|using)\s+(?:it|this|that|them)$", "", task, flags=re.IGNORECASE)
+
+
+def _states_condition(text: str) -> bool:
+    from llm_handover.llm.offline.task_structure import CONDITIONS
+
+    return any(w in CONDITIONS for w in re.findall(r"[a-z]+", text.lower()))
 
 
 def candidate_parts(object_name: str, parts: list[str] | tuple[str, ...] | None = None) -> tuple[tuple[str, ...], str]:
@@ -123,4 +135,6 @@ def reason_about_task(
         prompt_hash=ans.prompt_hash,
         attempts=ans.attempts,
         cached=ans.cached,
+        understood=bool(ans.meta.get("understood", True)),
+        understanding=str(ans.meta.get("understanding", "")),
     )
