@@ -6,7 +6,7 @@ a change that helps them may not help new scenes. This script generates one data
 mode (and GT mode with ``--gt``), constraints on, and prints one row per seed plus their mean -- the
 number to compare variants on before the test set is run.
 
-    python3 benchmarks/bench_handover_fresh.py --seeds 11,13,21 --out /tmp/fresh [--gt]
+    python3 benchmarks/bench_handover_fresh.py --seeds 11,13,21 --out /tmp/fresh [--gt] [--parts-backend geometric,learned]
 
 Data sets already in ``--out/seed_S`` (with ``index.json``) are reused. Each seed takes about a
 minute to generate and two to evaluate on a 2-core machine (GT mode: four more).
@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="folder for the data sets and the reports")
     ap.add_argument("--gt", action="store_true", help="also run GT mode (ground-truth inputs)")
     ap.add_argument("--per-task", type=int, default=5)
+    ap.add_argument("--parts-backend", default="", help="comma list of part backends for pipeline mode (default: the pipeline's)")
     args = ap.parse_args(argv)
 
     from llm_handover.datasets.generator import generate_dataset
@@ -39,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out)
     classes = sorted({p.object for p in H.hardware_pairs()})
-    modes = ["pipeline"] + (["gt"] if args.gt else [])
+    backends = [b for b in args.parts_backend.split(",") if b] or [None]
+    modes = [f"pipeline:{b}" if b else "pipeline" for b in backends] + (["gt"] if args.gt else [])
     rows = []
     for seed in seeds:
         data = out / f"seed_{seed}"
@@ -50,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         row = {"seed": seed}
         for mode in modes:
             t = time.perf_counter()
-            rep = H.evaluate(mode=mode, per_task=args.per_task, data=data, constraints=(True,))
-            (out / f"seed_{seed}_{mode}.json").write_text(json.dumps(rep, indent=1, default=str))
+            m, _, backend = mode.partition(":")
+            rep = H.evaluate(mode=m, per_task=args.per_task, data=data, constraints=(True,), parts_backend=backend or None)
+            (out / f"seed_{seed}_{mode.replace(':', '_')}.json").write_text(json.dumps(rep, indent=1, default=str))
             n = rep["n_handovers"]["constraints"]
             hsr = rep["overall_hsr"]["constraints"]
             row[mode] = (hsr, round(hsr * n), n, rep["failure_breakdown"]["constraints"])

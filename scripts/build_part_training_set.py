@@ -3,7 +3,10 @@
     python3 scripts/build_part_training_set.py --out /work/data19/train --instances 220 --views 3 --seed 1 --split train
     python3 scripts/build_part_training_set.py --out /work/data19/val --instances 20 --views 3 --seed 101 --split heldout
 
-Shards are written outside the repository; docs/perception.md gives the recipe and its measured time.
+    python3 scripts/build_part_training_set.py --scenes --out /tmp/heldout_202 --instances 3 --seed 202 --split heldout
+
+``--scenes`` writes evaluation scene folders (the generator's layout, for ``eval parts`` / ``eval handover``)
+instead of training shards. Shards are written outside the repository; docs/perception.md gives the recipe and its measured time.
 """
 
 from __future__ import annotations
@@ -26,9 +29,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", default="train", choices=["train", "heldout", "all"])
     ap.add_argument("--classes", default="", help="comma-separated classes (default: all 12)")
     ap.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    ap.add_argument("--scenes", action="store_true", help="write scene folders (3 poses each) instead of shards")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     classes = [c.replace("_", " ") for c in args.classes.split(",") if c] or None
+    if args.scenes:
+        from llm_handover.datasets.training import generate_family_scenes
+
+        dirs = generate_family_scenes(args.out, args.split, args.instances, 3, args.seed, classes)
+        print(json.dumps({"scenes": len(dirs), "out": args.out, "split": args.split, "seed": args.seed}))
+        return 0
     summary = build_training_set(args.out, args.instances, args.views, args.seed, args.split, classes, args.workers)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from llm_handover.core.catalog import CLASS_PARTS, CLASSES
+from llm_handover.core.catalog import CLASSES
 from llm_handover.core.geometry import backproject
 from llm_handover.core.transforms import look_at
 from llm_handover.datasets import generator as G
@@ -510,6 +510,38 @@ def build_training_set(out_dir: str | Path, instances_per_class: int = 200, view
             "seed": seed, "split": split}
 
 
+def generate_family_scenes(out_dir: str | Path, split: str = "heldout", instances: int = 3, poses: int = 3,
+                           seed: int = 202, classes: list[str] | None = None) -> list[Path]:
+    """Scene folders (the evaluation layout of :func:`generator.generate_dataset`, rendered by the same
+    generator with colour and its camera) of instances of the ``split`` families, for ``eval parts`` /
+    ``eval handover`` on shapes never trained on (evaluation 5a)."""
+    from llm_handover.io.scene import write_dataset_index
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    classes = list(classes or CLASSES)
+    R.warm_caches()
+    rels, stats = [], {}
+    for cls in classes:
+        fams = families_for(cls, split)
+        for i in range(instances):
+            fam = fams[i % len(fams)]
+            rng = np.random.default_rng([int(seed), _key(cls), _key(fam), int(i), 20])
+            model = build_family_model(cls, fam, rng)
+            for p in range(poses):
+                rel = G.scene_id(cls, i, p)
+                gs = G.render_model(model, pose=p, seed=seed, instance=i, scene_name=rel)
+                G.write_generated_scene(gs, out / rel)
+                m = gs.scene.meta
+                rels.append(rel)
+                stats[rel] = {"object": cls, "object_pixels": m["object_pixels"], "visible_parts": m["visible_parts"],
+                              "parts": m["parts"], "part_visibility": m["part_visibility"], "family": fam}
+    write_dataset_index(out, rels, {"generator": f"llm_handover.datasets.training ({split} families)", "seed": int(seed),
+                                    "classes": classes, "instances": int(instances), "poses": int(poses),
+                                    "n_scenes": len(rels), "source": "synthetic", "scene_stats": stats})
+    return [out / r for r in rels]
+
+
 def load_shards(paths: list[str | Path]) -> dict[str, Any]:
     """Concatenate shards into flat arrays (points, normals, labels, offsets, table, cls, family, instance)."""
     parts: dict[str, list] = {k: [] for k in ("points", "normals", "labels", "table", "cls", "family", "instance",
@@ -518,8 +550,8 @@ def load_shards(paths: list[str | Path]) -> dict[str, Any]:
     base = 0
     for p in paths:
         z = np.load(p)
-        for k in parts:
-            parts[k].append(z[k])
+        for k, acc in parts.items():
+            acc.append(z[k])
         offs.append(z["offsets"][1:] + base)
         base += int(z["offsets"][-1])
     out = {k: np.concatenate(v) for k, v in parts.items()}
@@ -528,4 +560,4 @@ def load_shards(paths: list[str | Path]) -> dict[str, Any]:
 
 
 __all__ = ["FAMILIES", "HELDOUT_FAMILIES", "TrainingView", "apply_op", "build_family_model", "build_training_set",
-           "families_for", "load_shards", "render_training_view"]
+           "families_for", "generate_family_scenes", "load_shards", "render_training_view"]

@@ -27,6 +27,7 @@ Modes:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import os
@@ -364,7 +365,8 @@ _PIPELINE_CACHE: dict[tuple, Any] = {}
 
 
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
-                      record_dir: Path | None = None, max_fallbacks: int | None = None) -> Record:
+                      record_dir: Path | None = None, max_fallbacks: int | None = None,
+                      parts_backend: str | None = None) -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
@@ -376,14 +378,15 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     rec = Record(case.scene_id, pair.object, pair.task, pair.group, constraints_on, False, None)
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
-    key = (case.scene_id, pair.task, seed)
+    key = (case.scene_id, pair.task, seed, parts_backend)
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
             _PIPELINE_CACHE.clear()
             try:
                 _PIPELINE_CACHE[key] = run_pipeline(
                     scene, task_text(pair), pair.object,
-                    PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False),
+                    PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
+                                   **({"parts_backend": parts_backend} if parts_backend else {})),
                 )
             except HandoverError as e:
                 _PIPELINE_CACHE[key] = e
@@ -516,8 +519,10 @@ def evaluate(
     record_dir: Path | None = None,
     pairs: Sequence[ObjectTask] | None = None,
     progress: Callable[[str], None] | None = None,
+    parts_backend: str | None = None,
 ) -> dict[str, Any]:
-    """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`)."""
+    """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
+    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
     if mode == "auto":
@@ -527,7 +532,7 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed)
-    runner = run_gt_case if mode == "gt" else run_pipeline_case
+    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend)
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
@@ -707,6 +712,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
     p.add_argument("--pairs", type=str, default=None,
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
+    p.add_argument("--parts-backend", default=None,
+                   help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")
@@ -749,7 +756,7 @@ def run_cli(args: argparse.Namespace) -> int:
         mode=args.mode, per_task=args.per_task, data=getattr(args, "data", None), constraints=settings,
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
         pairs=select_pairs(getattr(args, "pairs", None)),
-        progress=lambda s: log.info("%s", s),
+        progress=lambda s: log.info("%s", s), parts_backend=getattr(args, "parts_backend", None),
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)

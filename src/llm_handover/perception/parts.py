@@ -172,6 +172,7 @@ PART_SEGMENTERS.register("geometric", "llm_handover.perception.geometric_parts:G
 PART_SEGMENTERS.register("gt", GtPartSegmenter)
 PART_SEGMENTERS.register("gt-degraded", GtDegradedPartSegmenter)
 PART_SEGMENTERS.register("vlpart", "llm_handover.perception.vlpart:VLPartSegmenter")
+PART_SEGMENTERS.register("learned", "llm_handover.perception.learned_parts:LearnedPartSegmenter")
 
 
 def make_part_segmenter(name: str = "geometric", **cfg: Any) -> PartSegmenter:
