@@ -403,7 +403,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
         rec.detail = f"{type(e).__name__}: {e}"
         return rec
-    human = r.extras.get("human_part", r.reasoning.human_grasp_part)
+    human = r.human_part or r.reasoning.human_grasp_part
     rec.human_part, rec.robot_part = r.reasoning.human_grasp_part, r.reasoning.robot_grasp_part
     said = r.reasoning.human_grasp_part.split("+")
     matched = [h for h in gt_humans if h in said]
@@ -427,7 +427,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     centers = {n: np.asarray(g.center) for n, g in r.geometries.items() if n != "object" and g.frame == "world"}
     seen = any(h in centers for h in human.split("+"))
     # a part placed from its layout (a hypothesis) still counts as not segmented
-    human_missing = not seen or r.extras.get("hidden_part") is not None
+    human_missing = not seen or r.hidden_part is not None
     if not seen:
         obj_g = r.geometries.get("object")
         centers[human] = np.asarray(obj_g.center) if obj_g is not None else \
@@ -445,12 +445,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         if on_human:
             # perceived there as the human part too: the pipeline chose it knowingly (blocked), else the
             # segmentation put another part where the human part is
-            cause = on_true_human_part_cause(grasp_cam.center, r.extras.get("part_points_cam") or {}, human)
+            cause = on_true_human_part_cause(grasp_cam.center, r.part_points_cam, human)
             seen_as_human = cause == "human_part_blocked"
             return None, cause, (f"the chosen grasp lies on the true {gt_human!r}"
                                  + (" and on the perceived one" if seen_as_human else "")
                                  + f" (perceived parts: {sorted(r.geometries)})")
-        up = r.extras.get("up_axis_world")  # the pipeline's perceived up axis (containers)
+        up = r.up_axis_world  # the pipeline's perceived up axis (containers)
         ch = _plan_for(grasp_world, None, centers, human, r.reasoning.robot_grasp_part, pair.object,
                        constraints_on, cfg, kin, up_world=None if up is None else np.asarray(up, float))
         res = simulate_handover(
@@ -519,9 +519,11 @@ def evaluate(
     record_dir: Path | None = None,
     pairs: Sequence[ObjectTask] | None = None,
     progress: Callable[[str], None] | None = None,
+    rerun_dir: Path | None = None,
     parts_backend: str | None = None,
 ) -> dict[str, Any]:
     """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
+    ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case.
     ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
@@ -546,10 +548,26 @@ def evaluate(
                     rec = Record(case.scene_id, case.pair.object, case.pair.task, case.pair.group, on, False,
                                  "motion_failure", detail=f"{type(e).__name__}: {e}")
                 records.append(rec)
+                if rerun_dir is not None and not rec.success:
+                    _failure_recording(rerun_dir, case, loaded, on, seed)
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {case.scene_id} {case.pair.task!r} constraints={'on' if on else 'off'}: "
                              f"{'ok' if rec.success else rec.cause}")
     return build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+
+
+def _failure_recording(rerun_dir: Path, case: Any, loaded: Any, constraints_on: bool, seed: int) -> None:
+    """Write the failed case's pipeline run as ``<rerun_dir>/<scene>_<task>_<constraints>.rrd`` (pipeline
+    mode; a case that failed before the pipeline produced a result has nothing to show)."""
+    from llm_handover.pipeline import PipelineResult
+    from llm_handover.viz.rerun_log import write_rerun
+
+    r = next((v for k, v in _PIPELINE_CACHE.items() if k[:3] == (case.scene_id, case.pair.task, seed)), None)
+    if not isinstance(r, PipelineResult):
+        return
+    scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
+    name = f"{case.scene_id}_{case.pair.task.replace(' ', '_')}_{'constraints' if constraints_on else 'paper_rule'}.rrd"
+    write_rerun(r, scene, Path(rerun_dir) / name)
 
 
 def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall_s: float) -> dict[str, Any]:
@@ -710,6 +728,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
+    p.add_argument("--rerun", nargs="?", const="", default=None, metavar="DIR",
+                   help="write a Rerun recording (.rrd) of every failed pipeline case into DIR (default: "
+                        "--out/rerun); needs the [rerun] extra")
     p.add_argument("--pairs", type=str, default=None,
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--parts-backend", default=None,
@@ -735,6 +756,16 @@ def select_pairs(spec: str | None) -> list[ObjectTask]:
     return out
 
 
+def _rerun_dir(args: argparse.Namespace, out: Path) -> Path | None:
+    value = getattr(args, "rerun", None)
+    if value is None:
+        return None
+    from llm_handover.viz.rerun_log import require_rerun
+
+    require_rerun()  # fail before hours of simulation, not at the first failure
+    return Path(value) if value else out / "rerun"
+
+
 def run_cli(args: argparse.Namespace) -> int:
     from llm_handover.simulation import SimulationConfig
 
@@ -756,7 +787,8 @@ def run_cli(args: argparse.Namespace) -> int:
         mode=args.mode, per_task=args.per_task, data=getattr(args, "data", None), constraints=settings,
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
         pairs=select_pairs(getattr(args, "pairs", None)),
-        progress=lambda s: log.info("%s", s), parts_backend=getattr(args, "parts_backend", None),
+        progress=lambda s: log.info("%s", s),
+        rerun_dir=_rerun_dir(args, out), parts_backend=getattr(args, "parts_backend", None),
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)

@@ -19,6 +19,7 @@ The ``geometric`` backend runs instead — and the backend says so in ``last_inf
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -32,19 +33,30 @@ log = logging.getLogger(__name__)
 SOURCE = "learned"
 
 
+@dataclass(frozen=True)
+class LearnedPartsConfig:
+    """The ``learned`` backend's options (``parts.learned`` of the pipeline config); see the class below."""
+
+    weights: str = ""  # "" = the shipped data/part_net.npz
+    min_confidence: float = 0.55
+    class_veto: float = 1.0
+    fallback: str = "geometric"
+    dense: int = 1024
+
+
 class LearnedPartSegmenter:
     """Options: ``weights`` (path of an exported ``.npz``; default the shipped one), ``min_confidence``
     (0.55), ``class_veto`` (1.0 = off), ``fallback`` ("geometric" or "none"), ``dense`` (1024: the part head
     labels up to this many 3 mm voxel points; 0 = only the network's sample)."""
 
     name = "learned"
-    OPTIONS = ("weights", "min_confidence", "class_veto", "fallback", "dense")
+    OPTIONS = tuple(f.name for f in fields(LearnedPartsConfig))
 
     def __init__(self, **cfg: Any):
         bad = sorted(set(cfg) - set(self.OPTIONS))
         if bad:
             raise ConfigError(f"unknown learned part-segmenter option(s) {bad}; known: {list(self.OPTIONS)}")
-        self.weights = cfg.get("weights")
+        self.weights = cfg.get("weights") or None
         self.min_confidence = float(cfg.get("min_confidence", 0.55))
         self.class_veto = float(cfg.get("class_veto", 1.0))
         self.fallback = str(cfg.get("fallback", "geometric"))
@@ -117,4 +129,4 @@ def _one_blas_thread():
     return threadpool_limits(1, user_api="blas")
 
 
-__all__ = ["LearnedPartSegmenter"]
+__all__ = ["LearnedPartSegmenter", "LearnedPartsConfig"]
