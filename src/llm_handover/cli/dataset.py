@@ -4,7 +4,9 @@
 ``classes x instances x poses`` scenes (default 12 x 5 x 3 = 180) and ``index.json``. With
 ``--mesh PATH --object CLASS [--parts-from submeshes|face-labels:FILE]`` it renders a user mesh with
 per-part sub-meshes (or a mesh plus per-face part labels) the same way; with ``--real-scans DIR`` it
-renders the part-labelled real scans of ``DIR`` (``../shared/ext``).
+renders the part-labelled real scans of ``DIR`` (``../shared/ext``). With ``--clutter [--scenes N]
+[--objects 2-6]`` it writes cluttered scenes (target + distractors, ``instances.png``;
+:mod:`llm_handover.datasets.clutter`).
 
 ``show DIR --out sheet.png [--max N] [--cols C] [--full] [--alpha A] [--classes a,b]`` draws a contact
 sheet of the scenes with their ground-truth part masks overlaid; ``stats DIR [--json]`` prints scenes per
@@ -33,6 +35,16 @@ def run_generate(args: argparse.Namespace) -> int:
         names = [n.strip() for n in args.classes.split(",") if n.strip()] if args.classes else None
         dirs = generate_real_scans(args.real_scans, args.out, names=names, poses=args.poses,
                                    seed=args.seed, workers=args.workers)
+    elif getattr(args, "clutter", False):
+        from llm_handover.datasets.clutter import ClutterConfig, generate_clutter_dataset
+
+        from llm_handover.errors import InputError
+
+        lo, _, hi = str(args.objects).partition("-")
+        if not lo.isdigit() or not (hi or lo).isdigit():
+            raise InputError(f"--objects must be MIN-MAX (e.g. 2-6), got {args.objects!r}")
+        dirs = generate_clutter_dataset(args.out, args.scenes, classes=_classes(args.classes), seed=args.seed,
+                                        workers=args.workers, config=ClutterConfig(n_objects=(int(lo), int(hi or lo))))
     elif getattr(args, "mesh", None):
         from llm_handover.datasets.importer import generate_from_mesh
 
@@ -85,6 +97,10 @@ def register(sub) -> None:
     g.add_argument("--scale", type=float, default=1.0, help="multiply --mesh coordinates by this to get metres")
     g.add_argument("--real-scans", type=Path, default=None,
                    help="render the part-labelled real scans found in this folder (../shared/ext)")
+    g.add_argument("--clutter", action="store_true",
+                   help="cluttered scenes: the target (a class of --classes) plus distractors, with instances.png")
+    g.add_argument("--scenes", type=int, default=60, help="with --clutter: number of scenes (default 60)")
+    g.add_argument("--objects", default="2-6", help="with --clutter: objects per scene, MIN-MAX (default 2-6)")
     g.set_defaults(func=run_generate)
     s = dsub.add_parser("show", help="contact sheet of a dataset with part masks overlaid")
     s.add_argument("data", type=Path, help="dataset folder (with index.json)")

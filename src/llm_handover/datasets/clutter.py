@@ -1,0 +1,363 @@
+"""Cluttered scenes: the target object plus 1-5 distractors on the table (``dataset generate --clutter``).
+
+One scene holds 2-6 objects: the target (the class the task names) and distractors of other classes,
+sometimes (``same_class_p``) one more instance of the target's class. Each distractor is slid toward
+the objects already placed along a seeded direction until its footprint is ``gap`` away from theirs:
+in about ``touch_p`` of the placements the gap is 0-2 mm (touching), else 5-40 mm. The camera frames the
+whole group, so nearer objects occlude farther ones.
+
+The scene folder keeps the single-object layout for the target (``object_mask.png``, ``parts/``,
+``meshes/``, ``gt_points.npz``, ``meta.json["object"]``) and adds
+
+* ``instances.png`` -- uint8, 0 table/background, k >= 1 the pixels of instance k (``meta.json``
+  ``instances[k-1]``); the target is instance ``meta.json["target_instance"]`` (always 1);
+* ``meta.json["instances"]`` -- per instance: ``id``, ``class``, ``parts``, ``pixels`` (visible),
+  ``unoccluded_pixels`` (the pixels it covers rendered alone), ``visible_fraction``, ``object2world``,
+  ``center_of_mass_object``, ``mesh_dir`` (``meshes`` for the target, ``instances/<k>/meshes`` else);
+* ``meta.json["clutter"]`` -- the placement: ``n_objects``, per distractor the gap (m) to its nearest
+  neighbour and whether it touches (gap <= 2 mm).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from llm_handover.core.catalog import CLASSES
+from llm_handover.core.transforms import invert_transform
+from llm_handover.core.types import CameraIntrinsics, Mask, RGBDFrame
+from llm_handover.datasets import poses as P
+from llm_handover.datasets import render as R
+from llm_handover.datasets.fastpng import write_png
+from llm_handover.datasets.shapes import ObjectModel
+from llm_handover.errors import InputError
+from llm_handover.io.scene import Scene
+
+log = logging.getLogger(__name__)
+
+#: a distractor whose footprint comes this close (m) to another object's counts as touching it
+TOUCH_M = 0.002
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """How cluttered scenes are drawn. ``n_objects``: inclusive range of objects per scene (target
+    included). ``touch_p``: share of distractors placed touching (gap 0-2 mm) their neighbour;
+    ``gap_m``: the range of the other gaps. ``same_class_p``: chance that one distractor is another
+    instance of the target's class."""
+
+    n_objects: tuple[int, int] = (2, 6)
+    touch_p: float = 0.4
+    gap_m: tuple[float, float] = (0.005, 0.04)
+    same_class_p: float = 0.2
+    frame_radius_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        lo, hi = self.n_objects
+        if not 2 <= lo <= hi <= 8:
+            raise InputError(f"clutter n_objects must satisfy 2 <= min <= max <= 8, got {self.n_objects}")
+
+
+@dataclass(frozen=True)
+class ClutterScene:
+    """A cluttered scene in memory. ``gs``: the target as a :class:`GeneratedScene` (its masks, meshes,
+    GT points; ``scene.meta`` holds the instance records). ``instance_image``: (H, W) int, 0 background,
+    k the k-th instance. ``models`` / ``object2world``: every instance, the target first."""
+
+    gs: Any
+    instance_image: np.ndarray
+    models: tuple[ObjectModel, ...]
+    object2world: tuple[np.ndarray, ...]
+
+
+def _surface_xy(model: ObjectModel, object2world: np.ndarray, n: int = 1500, seed: int = 0) -> np.ndarray:
+    meshes = list(model.part_meshes().values())
+    mesh = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    pts = np.vstack([pts, np.asarray(mesh.vertices)])
+    return (pts @ object2world[:3, :3].T + object2world[:3, 3])[:, :2]
+
+
+def _slide_in(xy: np.ndarray, placed: cKDTree, direction: np.ndarray, travel: float,
+              gap: float) -> tuple[np.ndarray, float]:
+    """The shift along ``direction`` (at most ``travel``, from far out moving in) that leaves the
+    footprint ``xy`` ``gap`` from ``placed``: bisection between the start (clear) and the end of the
+    travel (overlapping)."""
+    def dist(t: float) -> float:
+        return float(placed.query(xy + t * direction, k=1)[0].min())
+
+    lo, hi = 0.0, travel
+    if dist(hi) >= gap:  # clear even at the end of the travel
+        return hi * direction, dist(hi)
+    for _ in range(30):
+        mid = (lo + hi) / 2
+        if dist(mid) >= gap:
+            lo = mid
+        else:
+            hi = mid
+    return lo * direction, dist(lo)
+
+
+def make_clutter_scene(index: int, seed: int = 0, classes: Sequence[str] | None = None,
+                       config: ClutterConfig = ClutterConfig(),
+                       intrinsics: CameraIntrinsics = R.D455_INTRINSICS) -> ClutterScene:
+    """Cluttered scene ``index`` of the set drawn with ``seed``; deterministic in its arguments."""
+    with R.single_threaded_blas():
+        return _make_clutter_scene(index, seed, classes, config, intrinsics)
+
+
+def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, config: ClutterConfig,
+                        intrinsics: CameraIntrinsics) -> ClutterScene:
+    from llm_handover.datasets.generator import GeneratedScene, _model_part_meshes, _model_poses, instance_model
+
+    cls = list(classes) if classes else list(CLASSES)
+    rng = np.random.default_rng([int(seed), int(index), 31])
+    target_cls = cls[int(rng.integers(len(cls)))]
+    n_obj = int(rng.integers(config.n_objects[0], config.n_objects[1] + 1))
+    others = [c for c in CLASSES if c != target_cls]
+    picks = list(rng.choice(others, size=min(n_obj - 1, len(others)), replace=False))
+    if picks and rng.random() < config.same_class_p:
+        picks[int(rng.integers(len(picks)))] = target_cls
+    instance_ids = [int(rng.integers(0, 1000))] + [int(rng.integers(0, 1000)) for _ in picks]
+    models = [instance_model(c, i, seed) for c, i in zip([target_cls, *picks], instance_ids)]
+
+    # placement: the target near the origin, then each distractor slid in toward the group
+    o2w: list[np.ndarray] = []
+    placements: list[dict[str, Any]] = []
+    footprint = np.zeros((0, 2))
+    for k, m in enumerate(models):
+        rest = _model_poses(m)
+        group = int(rng.integers(len(rest)))
+        yaw = rng.uniform(0, 2 * np.pi)
+        T = P.place_on_table(rest[group], m.all_vertices(), yaw, rng.uniform(-0.03, 0.03, 2) if k == 0 else np.zeros(2))
+        xy = _surface_xy(m, T, seed=int(rng.integers(1 << 20)))
+        if k > 0:
+            ang = rng.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(ang), np.sin(ang)])
+            touching = bool(rng.random() < config.touch_p)
+            gap = rng.uniform(0.0, TOUCH_M) if touching else rng.uniform(*config.gap_m)
+            # start far out along d, slide in until the gap is reached
+            start = d * 2.0
+            xy = xy + start
+            shift, got = _slide_in(xy, cKDTree(footprint), -d, 2.0, gap)
+            T[:2, 3] += start + shift
+            xy = xy + shift
+            placements.append({"instance": k + 1, "class": m.object_class, "gap_m": round(got, 4),
+                               "touching": bool(got <= TOUCH_M), "pose_group": group})
+        o2w.append(T)
+        footprint = np.vstack([footprint, xy])
+
+    # the camera frames the target and what lies within ``frame_radius_m`` of it (farther distractors
+    # may be cut by the image border, as on a real table)
+    all_w = np.vstack([m.all_vertices() @ T[:3, :3].T + T[:3, 3] for m, T in zip(models, o2w)])
+    tv = models[0].all_vertices() @ o2w[0][:3, :3].T + o2w[0][:3, 3]
+    c0 = (tv.min(0) + tv.max(0)) / 2
+    r = float(np.linalg.norm(np.ptp(tv[:, :2], axis=0))) / 2 + config.frame_radius_m
+    near = all_w[np.linalg.norm(all_w[:, :2] - c0[:2], axis=1) <= r]
+    cam2world, cam_info = P.camera_for(np.vstack([tv, near]), intrinsics, rng, fill=0.8)
+
+    geoms, geom_obj, geom_part, geom_piece = [], [], [], []
+    for k, (m, T) in enumerate(zip(models, o2w)):
+        for pi, name in enumerate(m.parts):
+            for piece in m.parts[name]:
+                geoms.append((piece.mesh.vertices @ T[:3, :3].T + T[:3, 3], piece.mesh.faces))
+                geom_obj.append(k)
+                geom_part.append(pi)
+                geom_piece.append(piece)
+    rc = R.raycast(geoms, intrinsics, cam2world)
+    obj_lut = np.array([-1, -1] + geom_obj, np.int32)
+    part_lut = np.array([-1, -1] + geom_part, np.int32)
+    inst_img = obj_lut[rc.label + 1] + 1  # 0 background/table, k + 1 the k-th object
+    part_img = np.where(inst_img == 1, part_lut[rc.label + 1], -1)
+    target_names = tuple(models[0].parts)
+    object_mask = inst_img == 1
+    part_masks = {n: Mask(part_img == i, name=n) for i, n in enumerate(target_names)}
+
+    # colour (as generator._render_model, with each piece's own object frame)
+    light = R.random_lighting(rng)
+    H, W = rc.depth.shape
+    tex_seed = int(rng.integers(1 << 20))
+    lab_flat = rc.label.ravel()
+    pts_flat = rc.points.reshape(-1, 3)
+    cos_inc = np.abs(rc.rays[..., 2]) * rc.ray_inv_norm
+    foot = rc.depth / np.float32(intrinsics.fx) / np.maximum(cos_inc, np.float32(0.05))
+    albedo = R.table_albedo_planar(rc.points[..., 0], rc.points[..., 1], light.table_style, tex_seed, foot)
+    spec = np.full(H * W, 0.08, np.float32)
+    shin = np.full(H * W, 12.0, np.float32)
+    obj_flat = np.flatnonzero(lab_flat > 0)
+    obj_lab = lab_flat[obj_flat]
+    order = np.argsort(obj_lab, kind="stable")
+    bounds = np.searchsorted(obj_lab[order], np.arange(1, len(geom_piece) + 2))
+    world2obj = [invert_transform(T) for T in o2w]
+    for gi, piece in enumerate(geom_piece):
+        flat = obj_flat[order[bounds[gi] : bounds[gi + 1]]]
+        if len(flat) == 0:
+            continue
+        if piece.vertex_colors is not None:
+            sel = np.unravel_index(flat, (H, W))
+            albedo[:, flat] = (R.interpolate_vertex_colors(rc, sel, np.asarray(piece.mesh.faces),
+                                                           np.asarray(piece.vertex_colors)) ** 2.2).T
+        else:
+            w2o = world2obj[geom_obj[gi]]
+            p_obj = pts_flat[flat] @ w2o[:3, :3].T + w2o[:3, 3]
+            albedo[:, flat] = R.material_albedo(piece.material.kind, np.array(piece.material.rgb), p_obj, tex_seed + gi).T
+        spec[flat] = piece.material.specular
+        shin[flat] = piece.material.shininess
+    color = R.shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
+    depth = R.realsense_depth(rc, intrinsics, rng)
+
+    # per instance: visible pixels, and the pixels it would cover alone (occlusion by the others)
+    records = []
+    for k, (m, T) in enumerate(zip(models, o2w)):
+        alone = R.raycast([(p.mesh.vertices @ T[:3, :3].T + T[:3, 3], p.mesh.faces) for n in m.parts for p in m.parts[n]],
+                          intrinsics, cam2world)
+        full = int((alone.label > 0).sum())
+        seen = int((inst_img == k + 1).sum())
+        records.append({
+            "id": k + 1, "class": m.object_class, "instance": instance_ids[k], "parts": list(m.parts),
+            "pixels": seen, "unoccluded_pixels": full, "visible_fraction": round(seen / max(full, 1), 4),
+            "object2world": T.tolist(),
+            "center_of_mass_object": [round(float(v), 6) for v in m.center_of_mass()],
+            "mesh_dir": "meshes" if k == 0 else f"instances/{k + 1}/meshes",
+            "target": k == 0,
+        })
+
+    # 3D ground truth of the target (as the single-object generator)
+    from llm_handover.datasets.generator import GENERATOR_VERSION, GT_POINTS_TOTAL, MIN_POINTS_PER_PART, MIN_VISIBLE_PIXELS
+
+    model = models[0]
+    part_meshes, areas = _model_part_meshes(model)
+    counts = np.maximum(MIN_POINTS_PER_PART, np.round(GT_POINTS_TOTAL * areas / areas.sum())).astype(int)
+    pts_obj, labels = [], []
+    sample_seed = int(rng.integers(1 << 30))
+    for i, n in enumerate(target_names):
+        pts, _ = trimesh.sample.sample_surface(part_meshes[n], int(counts[i]), seed=sample_seed + i)
+        pts_obj.append(pts)
+        labels.append(np.full(len(pts), i, np.int32))
+    pts_obj = np.vstack(pts_obj)
+    labels = np.concatenate(labels)
+    T0 = o2w[0]
+    pts_w = pts_obj @ T0[:3, :3].T + T0[:3, 3]
+    pc = (pts_w - cam2world[:3, 3]) @ cam2world[:3, :3]
+    uv = intrinsics.project(pc)
+    col = np.round(uv[:, 0]).astype(int)
+    row = np.round(uv[:, 1]).astype(int)
+    inside = (pc[:, 2] > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    visible = np.zeros(len(pc), bool)
+    idx = np.flatnonzero(inside)
+    zr = rc.depth[row[idx], col[idx]]
+    visible[idx] = (part_img[row[idx], col[idx]] == labels[idx]) & (np.abs(zr - pc[idx, 2]) < np.maximum(0.004, 0.01 * pc[idx, 2]))
+
+    pix = {n: int(part_masks[n].area) for n in target_names}
+    name = f"clutter_{index:03d}_{target_cls.replace(' ', '_')}"
+    meta = {
+        "id": name,
+        "object": target_cls,
+        "instance": instance_ids[0],
+        "pose": 0,
+        "seed": int(seed),
+        "parts": list(target_names),
+        "part_visibility": pix,
+        "part_visible_fraction": {n: round(float(visible[labels == i].mean()), 4) for i, n in enumerate(target_names)},
+        "visible_parts": [n for n in target_names if pix[n] >= MIN_VISIBLE_PIXELS],
+        "object2world": T0.tolist(),
+        "center_of_mass_object": records[0]["center_of_mass_object"],
+        "params": dict(model.params),
+        "source": model.source,
+        "camera": cam_info,
+        "object_pixels": int(object_mask.sum()),
+        "object_depth_valid_fraction": round(float(((depth > 0) & object_mask).sum() / max(int(object_mask.sum()), 1)), 4),
+        "target_instance": 1,
+        "instances": records,
+        "clutter": {"n_objects": len(models), "placements": placements,
+                    "n_touching": int(sum(p["touching"] for p in placements))},
+        "generator": f"llm_handover.datasets v{GENERATOR_VERSION} clutter",
+        "units": "metres; depth.png uint16 mm; meshes/<part>.ply in the object frame; instances.png ids",
+    }
+    frame = RGBDFrame(color=color, depth_m=depth, intrinsics=intrinsics, cam2world=cam2world)
+    scene = Scene(frame=frame, meta=meta, object_mask=Mask(object_mask, "object"), part_masks=part_masks)
+    gs = GeneratedScene(scene=scene, part_meshes=part_meshes, object2world=T0, gt_points_world=pts_w.astype(np.float32),
+                        gt_labels=labels, gt_label_names=target_names, gt_visible=visible, depth_clean_m=rc.depth,
+                        part_label_image=part_img, model=model)
+    return ClutterScene(gs=gs, instance_image=inst_img.astype(np.int32), models=tuple(models), object2world=tuple(o2w))
+
+
+def write_clutter_scene(cs: ClutterScene, scene_dir: str | Path) -> Path:
+    """The target's scene folder (:func:`write_generated_scene`) plus ``instances.png`` and every
+    distractor's meshes under ``instances/<k>/meshes/``."""
+    from llm_handover.datasets.generator import _model_part_meshes, _ply_bytes, write_generated_scene
+
+    d = write_generated_scene(cs.gs, scene_dir)
+    if cs.instance_image.max() > 255:
+        raise InputError(f"{cs.instance_image.max()} instances do not fit instances.png (uint8)")
+    write_png(d / "instances.png", cs.instance_image.astype(np.uint8))
+    for k, m in enumerate(cs.models[1:], start=2):
+        md = d / "instances" / str(k) / "meshes"
+        md.mkdir(parents=True, exist_ok=True)
+        meshes, _ = _model_part_meshes(m)
+        for name, mesh in meshes.items():
+            (md / f"{name}.ply").write_bytes(_ply_bytes(m, name, mesh))
+    return d
+
+
+def read_instance_image(scene_dir: str | Path) -> np.ndarray | None:
+    """``instances.png`` of a scene folder as an (H, W) int array, or None when there is none."""
+    p = Path(scene_dir) / "instances.png"
+    if not p.exists():
+        return None
+    from PIL import Image
+
+    return np.asarray(Image.open(p)).astype(np.int32)
+
+
+def _clutter_job(args: tuple) -> tuple[str, dict]:
+    out_dir, index, seed, classes, config = args
+    cs = make_clutter_scene(index, seed, classes, config)
+    m = cs.gs.scene.meta
+    write_clutter_scene(cs, Path(out_dir) / m["id"])
+    return m["id"], {"object": m["object"], "object_pixels": m["object_pixels"], "visible_parts": m["visible_parts"],
+                     "parts": m["parts"], "part_visibility": m["part_visibility"],
+                     "n_objects": m["clutter"]["n_objects"], "n_touching": m["clutter"]["n_touching"],
+                     "target_visible_fraction": m["instances"][0]["visible_fraction"]}
+
+
+def generate_clutter_dataset(out_dir: str | Path, n_scenes: int, classes: Sequence[str] | None = None, seed: int = 0,
+                             workers: int | None = None, config: ClutterConfig = ClutterConfig()) -> list[Path]:
+    """``n_scenes`` cluttered scenes into ``out_dir`` plus ``index.json`` (``"clutter": true``)."""
+    import multiprocessing as mp
+    import os
+
+    from llm_handover.datasets.generator import GENERATOR_VERSION, _resolve_classes
+    from llm_handover.io.scene import write_dataset_index
+
+    if n_scenes < 1:
+        raise InputError(f"the number of cluttered scenes must be >= 1, got {n_scenes}")
+    cls = _resolve_classes(classes)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(str(out), i, seed, tuple(cls), config) for i in range(n_scenes)]
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    R.warm_caches()
+    if workers > 1 and len(jobs) > 1:
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+        with ctx.Pool(workers) as pool:
+            results = pool.map(_clutter_job, jobs, chunksize=1)
+    else:
+        results = [_clutter_job(j) for j in jobs]
+    rels = [r for r, _ in results]
+    write_dataset_index(out, rels, {
+        "generator": f"llm_handover.datasets v{GENERATOR_VERSION} clutter", "seed": int(seed), "classes": cls,
+        "n_scenes": len(rels), "source": "synthetic", "clutter": True,
+        "clutter_config": {"n_objects": list(config.n_objects), "touch_p": config.touch_p,
+                           "gap_m": list(config.gap_m), "same_class_p": config.same_class_p},
+        "scene_stats": dict(results),
+    })
+    log.info("wrote %d cluttered scenes to %s", len(rels), out)
+    return [out / r for r in rels]
