@@ -48,7 +48,20 @@ class NoTableError(PerceptionError):
 
 
 class ObjectNotFoundError(PerceptionError):
-    """Nothing that could be the target object was found."""
+    """Nothing that could be the target object was found (a pipeline failure: exit code 1)."""
+
+    exit_code = 1
+
+
+class AmbiguousTargetError(PerceptionError):
+    """Two objects on the table are about equally likely to be the named one; ``candidates`` holds the
+    grounding's scores. Point at the one meant (``run --target-pixel u,v``). Exit code 1."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, candidates: list[Any] | None = None):
+        super().__init__(message)
+        self.candidates = list(candidates or [])
 
 
 class EmptyMaskError(PerceptionError, InputError):

@@ -75,10 +75,16 @@ class PipelineConfig:
     # Off by default: on seeds 67/71/79/83 (300 handovers) the HSR is 231 either way and the best
     # candidate's (benchmarks/replay_selection.py's oracle) 254 -> 255 (docs/simulation.md, session 9)
     complete_back: bool = False
+    # (u, v) pixel of the object the person means (run --target-pixel), for a table with several objects
+    target_pixel: tuple[int, int] | None = None
     write_artifacts: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def target_pixel_rc(self) -> tuple[int, int] | None:
+        """``target_pixel`` as (row, col), or None."""
+        return None if self.target_pixel is None else (int(self.target_pixel[1]), int(self.target_pixel[0]))
 
 
 @dataclass(frozen=True)
@@ -143,6 +149,8 @@ class PipelineResult:
             # a human part the camera did not see, placed from its layout (its "parts" entry is this hypothesis)
             "hidden_part": self.extras.get("hidden_part"),
             "arms": self.extras.get("arms"),
+            # which object on the table is the target, how it was chosen and how sure (perception.grounding)
+            "grounding": self.extras.get("grounding"),
             "timings_ms": {k: round(v, 2) for k, v in self.timings_ms.items()},
             "llm_calls": self.llm_calls,
             "artifacts": dict(self.artifacts),
@@ -252,8 +260,8 @@ def run_pipeline(
     from llm_handover import grasping, selection
     from llm_handover.llm import make_reasoner
     from llm_handover.part_reasoning import refine_parts
-    from llm_handover.perception import object_segmentation
     from llm_handover.perception import parts as perception_parts
+    from llm_handover.perception.grounding import locate_target
     from llm_handover.reasoning.task import reason_about_task, task_from_utterance
 
     t_start = time.perf_counter()
@@ -280,7 +288,9 @@ def run_pipeline(
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-reasoning") as pool:
         fut = pool.submit(_reason)
         with timer("object_segmentation"):
-            objseg = object_segmentation.segment_object(frame, object_name=obj, backend=config.segmenter, scene=sc)
+            # the named object among those on the table (perception.grounding; one object: as segment_object)
+            objseg, grounding = locate_target(frame, obj, backend=config.segmenter, scene=sc,
+                                              target_pixel=config.target_pixel_rc())
         reasoning_parts = part_names
         if not reasoning_parts:  # unknown class: the part list comes from task reasoning
             reasoning, timer.ms["task_reasoning"] = fut.result()
@@ -402,6 +412,7 @@ def run_pipeline(
         geometries=geometries, part_report=report, candidates=tuple(candidates), n_generated=len(gset.grasps),
         selection=sel, grasp=sel.grasp, handover=plan, timings_ms=dict(timer.ms), llm_calls=llm_calls,
         extras={"regenerations": getattr(diverse, "regenerations", 0), "human_part": human_part,
+                "grounding": grounding.to_dict(),
                 "completion": None if completion is None else completion.to_dict(),
                 "completion_cloud_cam": None if completed is None else (completed.points_cam, completed.normals_cam),
                 "clearance_refinement": refined, "hand_clearances": clearances,
@@ -722,6 +733,10 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    gr = result.extras.get("grounding")
+    if gr and gr.get("n_instances", 1) > 1:
+        lines.append(f"target: {gr['method']}, confidence {gr['confidence']:.2f}, {gr['n_instances']} objects on "
+                     f"the table -- {gr['reason']}")
     hidden = result.extras.get("hidden_part")
     if hidden:
         where = (f" in the {hidden['sector_deg']:.0f} deg around the body hidden from the camera"

@@ -60,9 +60,16 @@ def test_first_cause_in_pipeline_order_wins():
 
 def test_taxonomy_is_fixed():
     assert FAILURE_CAUSES == (
-        "task_reasoning", "part_segmentation", "no_diverse_grasps", "motion_failure",
-        "grasp_slip_drop", "human_part_blocked", "orientation",
+        "task_reasoning", "object_grounding", "part_segmentation", "no_diverse_grasps", "motion_failure",
+        "neighbour_disturbed", "grasp_slip_drop", "human_part_blocked", "orientation",
     )
+
+
+def test_a_disturbed_neighbour_fails_the_handover():
+    ok = dict(reached=True, held_s=2.0, slip_m=0.0, clearance_m=0.05, facing_angle_deg=5.0)
+    assert judge_handover(HandoverMeasurements(**ok, neighbour_shift_m=0.01, neighbour_turn_deg=5.0)) == (True, None)
+    assert judge_handover(HandoverMeasurements(**ok, neighbour_shift_m=0.05)) == (False, FailureCause.NEIGHBOUR_DISTURBED)
+    assert judge_handover(HandoverMeasurements(**ok, neighbour_turn_deg=40.0)) == (False, FailureCause.NEIGHBOUR_DISTURBED)
 
 
 def test_rate_and_breakdown():

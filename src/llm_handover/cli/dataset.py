@@ -44,7 +44,8 @@ def run_generate(args: argparse.Namespace) -> int:
         if not lo.isdigit() or not (hi or lo).isdigit():
             raise InputError(f"--objects must be MIN-MAX (e.g. 2-6), got {args.objects!r}")
         dirs = generate_clutter_dataset(args.out, args.scenes, classes=_classes(args.classes), seed=args.seed,
-                                        workers=args.workers, config=ClutterConfig(n_objects=(int(lo), int(hi or lo))))
+                                        workers=args.workers, config=ClutterConfig(n_objects=(int(lo), int(hi or lo))),
+                                        alone=args.alone)
     elif getattr(args, "mesh", None):
         from llm_handover.datasets.importer import generate_from_mesh
 
@@ -100,6 +101,8 @@ def register(sub) -> None:
     g.add_argument("--clutter", action="store_true",
                    help="cluttered scenes: the target (a class of --classes) plus distractors, with instances.png")
     g.add_argument("--scenes", type=int, default=60, help="with --clutter: number of scenes (default 60)")
+    g.add_argument("--alone", action="store_true",
+                   help="with --clutter: the same scenes with the target only (the single-object counterparts)")
     g.add_argument("--objects", default="2-6", help="with --clutter: objects per scene, MIN-MAX (default 2-6)")
     g.set_defaults(func=run_generate)
     s = dsub.add_parser("show", help="contact sheet of a dataset with part masks overlaid")

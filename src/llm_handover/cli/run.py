@@ -24,6 +24,8 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
+    p.add_argument("--target-pixel", default=None, metavar="U,V",
+                   help="pixel (column u, row v) on the object meant, when several objects are on the table")
     p.add_argument("--complete-back", action="store_true",
                    help="grasp on the object's unseen back mirrored from its front (perception.completion; off by default)")
 
@@ -48,7 +50,23 @@ def config_from_args(args: argparse.Namespace):
         part_reasoning=not args.no_part_reasoning, grasp_backend=args.grasp_backend, selector=args.selector,
         k_diverse=args.k, seed=args.seed, constraints=not args.no_constraints,
         complete_back=bool(getattr(args, "complete_back", False)),
+        target_pixel=parse_target_pixel(getattr(args, "target_pixel", None)),
     )
+
+
+def parse_target_pixel(text: str | None) -> tuple[int, int] | None:
+    """``"u,v"`` -> (u, v) integers; :class:`InputError` naming the value otherwise."""
+    from llm_handover.errors import InputError
+
+    if text is None:
+        return None
+    parts = [t.strip() for t in str(text).split(",")]
+    if len(parts) != 2 or not all(t.lstrip("-").isdigit() for t in parts):
+        raise InputError(f"--target-pixel must be two integers u,v (column, row), got {text!r}")
+    u, v = (int(t) for t in parts)
+    if u < 0 or v < 0:
+        raise InputError(f"--target-pixel {text!r} is outside the image; u and v must be >= 0")
+    return u, v
 
 
 def default_run_dir() -> Path:

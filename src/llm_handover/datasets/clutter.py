@@ -106,14 +106,16 @@ def _slide_in(xy: np.ndarray, placed: cKDTree, direction: np.ndarray, travel: fl
 
 def make_clutter_scene(index: int, seed: int = 0, classes: Sequence[str] | None = None,
                        config: ClutterConfig = ClutterConfig(),
-                       intrinsics: CameraIntrinsics = R.D455_INTRINSICS) -> ClutterScene:
-    """Cluttered scene ``index`` of the set drawn with ``seed``; deterministic in its arguments."""
+                       intrinsics: CameraIntrinsics = R.D455_INTRINSICS, alone: bool = False) -> ClutterScene:
+    """Cluttered scene ``index`` of the set drawn with ``seed``; deterministic in its arguments.
+    ``alone=True``: the same scene with the target only (same object, pose, camera, light and noise
+    draws; no distractors) -- the single-object counterpart for side-by-side evaluations."""
     with R.single_threaded_blas():
-        return _make_clutter_scene(index, seed, classes, config, intrinsics)
+        return _make_clutter_scene(index, seed, classes, config, intrinsics, alone)
 
 
 def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, config: ClutterConfig,
-                        intrinsics: CameraIntrinsics) -> ClutterScene:
+                        intrinsics: CameraIntrinsics, alone: bool = False) -> ClutterScene:
     from llm_handover.datasets.generator import GeneratedScene, _model_part_meshes, _model_poses, instance_model
 
     cls = list(classes) if classes else list(CLASSES)
@@ -162,6 +164,8 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     near = all_w[np.linalg.norm(all_w[:, :2] - c0[:2], axis=1) <= r]
     cam2world, cam_info = P.camera_for(np.vstack([tv, near]), intrinsics, rng, fill=0.8)
 
+    if alone:
+        models, o2w, placements, instance_ids = models[:1], o2w[:1], [], instance_ids[:1]
     geoms, geom_obj, geom_part, geom_piece = [], [], [], []
     for k, (m, T) in enumerate(zip(models, o2w)):
         for pi, name in enumerate(m.parts):
@@ -215,9 +219,9 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     # per instance: visible pixels, and the pixels it would cover alone (occlusion by the others)
     records = []
     for k, (m, T) in enumerate(zip(models, o2w)):
-        alone = R.raycast([(p.mesh.vertices @ T[:3, :3].T + T[:3, 3], p.mesh.faces) for n in m.parts for p in m.parts[n]],
+        solo = R.raycast([(p.mesh.vertices @ T[:3, :3].T + T[:3, 3], p.mesh.faces) for n in m.parts for p in m.parts[n]],
                           intrinsics, cam2world)
-        full = int((alone.label > 0).sum())
+        full = int((solo.label > 0).sum())
         seen = int((inst_img == k + 1).sum())
         records.append({
             "id": k + 1, "class": m.object_class, "instance": instance_ids[k], "parts": list(m.parts),
@@ -255,7 +259,7 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     visible[idx] = (part_img[row[idx], col[idx]] == labels[idx]) & (np.abs(zr - pc[idx, 2]) < np.maximum(0.004, 0.01 * pc[idx, 2]))
 
     pix = {n: int(part_masks[n].area) for n in target_names}
-    name = f"clutter_{index:03d}_{target_cls.replace(' ', '_')}"
+    name = f"{'alone' if alone else 'clutter'}_{index:03d}_{target_cls.replace(' ', '_')}"
     meta = {
         "id": name,
         "object": target_cls,
@@ -317,8 +321,8 @@ def read_instance_image(scene_dir: str | Path) -> np.ndarray | None:
 
 
 def _clutter_job(args: tuple) -> tuple[str, dict]:
-    out_dir, index, seed, classes, config = args
-    cs = make_clutter_scene(index, seed, classes, config)
+    out_dir, index, seed, classes, config, alone = args
+    cs = make_clutter_scene(index, seed, classes, config, alone=alone)
     m = cs.gs.scene.meta
     write_clutter_scene(cs, Path(out_dir) / m["id"])
     return m["id"], {"object": m["object"], "object_pixels": m["object_pixels"], "visible_parts": m["visible_parts"],
@@ -328,8 +332,10 @@ def _clutter_job(args: tuple) -> tuple[str, dict]:
 
 
 def generate_clutter_dataset(out_dir: str | Path, n_scenes: int, classes: Sequence[str] | None = None, seed: int = 0,
-                             workers: int | None = None, config: ClutterConfig = ClutterConfig()) -> list[Path]:
-    """``n_scenes`` cluttered scenes into ``out_dir`` plus ``index.json`` (``"clutter": true``)."""
+                             workers: int | None = None, config: ClutterConfig = ClutterConfig(),
+                             alone: bool = False) -> list[Path]:
+    """``n_scenes`` cluttered scenes into ``out_dir`` plus ``index.json`` (``"clutter": true``);
+    ``alone``: their single-object counterparts (see :func:`make_clutter_scene`)."""
     import multiprocessing as mp
     import os
 
@@ -341,7 +347,7 @@ def generate_clutter_dataset(out_dir: str | Path, n_scenes: int, classes: Sequen
     cls = _resolve_classes(classes)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(str(out), i, seed, tuple(cls), config) for i in range(n_scenes)]
+    jobs = [(str(out), i, seed, tuple(cls), config, alone) for i in range(n_scenes)]
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
     R.warm_caches()
@@ -354,7 +360,7 @@ def generate_clutter_dataset(out_dir: str | Path, n_scenes: int, classes: Sequen
     rels = [r for r, _ in results]
     write_dataset_index(out, rels, {
         "generator": f"llm_handover.datasets v{GENERATOR_VERSION} clutter", "seed": int(seed), "classes": cls,
-        "n_scenes": len(rels), "source": "synthetic", "clutter": True,
+        "n_scenes": len(rels), "source": "synthetic", "clutter": not alone, "alone": alone,
         "clutter_config": {"n_objects": list(config.n_objects), "touch_p": config.touch_p,
                            "gap_m": list(config.gap_m), "same_class_p": config.same_class_p},
         "scene_stats": dict(results),

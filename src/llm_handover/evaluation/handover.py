@@ -107,11 +107,28 @@ class Case:
     load: Callable[[], Any]  # -> GeneratedScene or scene folder Path
 
 
-def build_cases(pairs: Sequence[ObjectTask], per_task: int, data: Path | None, seed: int) -> list[Case]:
+def build_cases(pairs: Sequence[ObjectTask], per_task: int, data: Path | None, seed: int,
+                every_scene: bool = False) -> list[Case]:
     """``per_task`` scenes per pair: from ``data`` (scene folders of that class, in index order, spread
-    over instances), else generated in memory (instance k, resting pose k mod 3)."""
+    over instances), else generated in memory (instance k, resting pose k mod 3). ``every_scene``: each
+    scene of ``data`` once instead, with the first of ``pairs`` of its class (a cluttered set, whose
+    target classes are drawn at random)."""
     cases: list[Case] = []
     by_class: dict[str, list[Path]] = {}
+    if every_scene:
+        if data is None:
+            raise InputError("every_scene needs a dataset (--data DIR)")
+        from llm_handover.io.scene import dataset_scene_dirs
+
+        first = {}
+        for p in pairs:
+            first.setdefault(p.object, p)
+        for d in dataset_scene_dirs(data):
+            meta_p = d / "meta.json"
+            cls = json.loads(meta_p.read_text()).get("object") if meta_p.exists() else None
+            if cls in first:
+                cases.append(Case(first[cls], d.name, (lambda d=d: d)))
+        return cases
     if data is not None:
         from llm_handover.io.scene import dataset_scene_dirs
 
@@ -280,6 +297,14 @@ class Record:
     best_clearance_m: float | None = None
     #: the handover solver found a reachable pose meeting every constraint (and facing) for this grasp
     plan_feasible: bool | None = None
+    #: cluttered scenes (meta.json "instances"): objects on the table, the target's visible share, the
+    #: IoU of the pipeline's target mask with the true target's (None: no target mask / no run), how the
+    #: target was chosen, and the largest move of another object in the simulation
+    n_objects: int = 1
+    target_visible_fraction: float | None = None
+    target_iou: float | None = None
+    grounding: str = ""
+    neighbour_shift_m: float | None = None
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
@@ -357,9 +382,14 @@ def _fill(rec: Record, res: Any) -> None:
     rec.facing_angle_deg = None if not np.isfinite(res.facing_angle_deg) else float(res.facing_angle_deg)
     rec.checks = [c.to_dict() for c in res.constraints]
     rec.sim_wall_s = float(res.wall_time_s)
+    if getattr(res, "n_neighbours", 0):
+        rec.neighbour_shift_m = float(res.neighbour_shift_m)
 
 
 _PIPELINE_CACHE: dict[tuple, Any] = {}
+#: a cluttered scene's target counts as the right object when the pipeline's mask overlaps the true
+#: target's by at least this IoU (below it the grasp is planned on another object)
+WRONG_OBJECT_IOU = 0.3
 
 
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
@@ -375,6 +405,10 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     rec = Record(case.scene_id, pair.object, pair.task, pair.group, constraints_on, False, None)
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
+    instances = (scene.meta or {}).get("instances") or []
+    rec.n_objects = max(len(instances), 1)
+    if instances:
+        rec.target_visible_fraction = float(instances[0].get("visible_fraction", 1.0))
     key = (case.scene_id, pair.task, seed)
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
@@ -393,12 +427,26 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         rec.cause, rec.detail = "no_diverse_grasps", str(e)
         return rec
     except HandoverError as e:
-        from llm_handover.errors import PerceptionError, ReasoningError
+        from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError
 
         rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
-            "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
+            "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
+            else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
         rec.detail = f"{type(e).__name__}: {e}"
+        if rec.cause == "object_grounding":
+            rec.grounding = type(e).__name__
+            rec.target_iou = 0.0
         return rec
+    gr = r.extras.get("grounding") or {}
+    rec.grounding = str(gr.get("method", ""))
+    if scene.object_mask is not None and rec.n_objects > 1:
+        gt_m, m = scene.object_mask.data, r.object_mask.data
+        rec.target_iou = round(float((gt_m & m).sum() / max((gt_m | m).sum(), 1)), 4)
+        if rec.target_iou < WRONG_OBJECT_IOU:
+            rec.cause = "object_grounding"
+            rec.detail = (f"the pipeline took another object for the {pair.object} (target mask IoU "
+                          f"{rec.target_iou:.2f}; {gr.get('reason', '')})")
+            return rec
     human = r.extras.get("human_part", r.reasoning.human_grasp_part)
     rec.human_part, rec.robot_part = r.reasoning.human_grasp_part, r.reasoning.robot_grasp_part
     said = r.reasoning.human_grasp_part.split("+")
@@ -515,6 +563,7 @@ def evaluate(
     record_dir: Path | None = None,
     pairs: Sequence[ObjectTask] | None = None,
     progress: Callable[[str], None] | None = None,
+    every_scene: bool = False,
 ) -> dict[str, Any]:
     """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
@@ -525,7 +574,7 @@ def evaluate(
         raise ConfigError(f"unknown handover eval mode {mode!r}; use gt, pipeline or auto")
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
-    cases = build_cases(pairs, per_task, data, seed)
+    cases = build_cases(pairs, per_task, data, seed, every_scene=every_scene)
     runner = run_gt_case if mode == "gt" else run_pipeline_case
     records: list[Record] = []
     t0 = time.perf_counter()
@@ -572,11 +621,27 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
         fails = [r for r in records if r.constraints == on and not r.success]
         breakdown["constraints" if on else "paper_rule"] = {c: sum(r.cause == c for r in fails) for c in FAILURE_CAUSES}
     admits = rule_admits(records, cfg)
+    clutter = None
+    cl = [r for r in records if r.n_objects > 1]
+    if cl:
+        vis = [r for r in cl if (r.target_visible_fraction or 0) >= 0.5]
+        ran = [r for r in cl if r.neighbour_shift_m is not None]
+        clutter = {
+            "n": len(cl), "n_target_visible": len(vis),
+            "target_found": sum(r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU for r in vis),
+            "right_object_rate": (sum(r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU for r in vis)
+                                  / len(vis)) if vis else None,
+            "grounding_errors": {k: sum(r.grounding == k for r in cl) for k in ("AmbiguousTargetError", "ObjectNotFoundError")},
+            "n_simulated_with_neighbours": len(ran),
+            "neighbour_disturbed": sum(r.cause == "neighbour_disturbed" for r in cl),
+            "no_neighbour_collision_rate": (sum(r.cause != "neighbour_disturbed" for r in ran) / len(ran)) if ran else None,
+        }
     return {
         "kind": KIND,
         "mode": mode,
         "per_task": per_task,
         "rule_admits": admits,
+        "clutter": clutter,
         "n_handovers": {("constraints" if on else "paper_rule"): sum(r.constraints == on for r in records) for on in settings},
         "overall_hsr": overall,
         "groups": groups,
@@ -645,6 +710,14 @@ def markdown_report(rep: dict[str, Any]) -> str:
     causes = list(next(iter(rep["failure_breakdown"].values())))
     for c in causes:
         lines.append(f"| {c} | " + " | ".join(str(rep["failure_breakdown"][k][c]) for k in keys) + " |")
+    cl = rep.get("clutter")
+    if cl:
+        lines += ["", "## Several objects on the table", "",
+                  f"{cl['n']} handovers on cluttered scenes; target visible (>= 50 % of it) in {cl['n_target_visible']}: "
+                  f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
+                  f"({_pct(cl['right_object_rate'])}); grounding errors {cl['grounding_errors']}; a neighbour knocked "
+                  f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
+                  f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])})."]
     adm = rep.get("rule_admits")
     if adm:
         lines += ["", "## What the rule admits (ground truth, constraints on)", "",
@@ -701,6 +774,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--constraints", choices=("both", "on", "off"), default="both",
                    help="with and/or without the task-aware orientation constraints (default both)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--every-scene", action="store_true",
+                   help="each scene of --data once, with its class's first pair (cluttered sets; ignores --per-task)")
     p.add_argument("--human-hand", type=str, default=None,
                    help="x,y,z of the human's receiving hand (moves the handover location), metres")
     p.add_argument("--record", action="store_true", help="write a PNG strip + GIF per handover into --out/frames")
@@ -748,7 +823,7 @@ def run_cli(args: argparse.Namespace) -> int:
         mode=args.mode, per_task=args.per_task, data=getattr(args, "data", None), constraints=settings,
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
         pairs=select_pairs(getattr(args, "pairs", None)),
-        progress=lambda s: log.info("%s", s),
+        progress=lambda s: log.info("%s", s), every_scene=bool(getattr(args, "every_scene", False)),
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)

@@ -361,6 +361,23 @@ def _scene_points(frame, obj_mask, center, cfg: DepthConfig, cloud=None) -> np.n
 
 
 # ------------------------------------------------------------------------------------------------ backends
+@dataclass(frozen=True)
+class TableClusters:
+    """The depth segmenter's step 1: the table, the height threshold, and the clusters above it at
+    ``stride`` (half) resolution -- ``heights``/``above``/``labels`` are (H/stride, W/stride) arrays,
+    labels 1..n. ``cloud``: the (points, pixels) subsample the table was fitted on."""
+
+    table: TablePlane
+    threshold_m: float
+    stride: int
+    heights: np.ndarray
+    above: np.ndarray
+    labels: np.ndarray
+    n: int
+    min_px: int
+    cloud: tuple[np.ndarray, np.ndarray]
+
+
 class DepthSegmenter:
     """Table plane by RANSAC, clusters above it, target nearest the image centre, colour fill."""
 
@@ -370,6 +387,17 @@ class DepthSegmenter:
         self.cfg = DepthConfig.from_kwargs(**cfg)
 
     def segment(self, frame: RGBDFrame, object_name: str | None = None, scene: Any = None) -> ObjectSegmentation:
+        cfg = self.cfg
+        cl = self.clusters(frame)
+        target, how = choose_target(cl.labels, cl.n, cl.labels.shape, cfg.min_rel_area)
+        obj2 = self._merge_near(frame, cl.labels, cl.n, target, cl.labels == target, cfg, cl.stride)
+        obj = self.full_resolution(frame, cl, obj2)
+        name = f" for {object_name!r}" if object_name else ""
+        return _finish(frame, obj, cl.table, self.name, how + name, cfg, n_candidates=cl.n, cloud=cl.cloud)
+
+    def clusters(self, frame: RGBDFrame) -> TableClusters:
+        """Step 1: the table plane and the clusters above it, at half resolution (raises
+        :class:`ObjectNotFoundError` when nothing stands above the table)."""
         cfg = self.cfg
         fit, tpts, tpx = _table_from_frame(frame, None, cfg.table_stride, cfg, return_points=True)
         table = fit.plane
@@ -400,9 +428,13 @@ class DepthSegmenter:
                 f"nothing stands above the table: no cluster of >= {min_px * st * st} pixels is more than "
                 f"{thr * 1000:.1f} mm above the fitted plane; is the object in view and is the depth valid on it?"
             )
-        target, how = choose_target(labels, n, labels.shape, cfg.min_rel_area)
-        obj2 = self._merge_near(frame, labels, n, target, labels == target, cfg, st)
-        # 2. full resolution inside the target's box
+        return TableClusters(table=table, threshold_m=thr, stride=st, heights=h2, above=above2, labels=labels,
+                             n=int(n), min_px=min_px, cloud=(tpts, tpx))
+
+    def full_resolution(self, frame: RGBDFrame, cl: TableClusters, obj2: np.ndarray) -> np.ndarray:
+        """Step 2: the full-resolution mask of the half-resolution object ``obj2`` (its pixels above the
+        table near it, plus the depth-less pixels next to it assigned by colour)."""
+        cfg, table, thr, st = self.cfg, cl.table, cl.threshold_m, cl.stride
         H, W = frame.shape
         r0, c0, r1, c1 = bbox_of(obj2)
         area_full = int(obj2.sum()) * st * st
@@ -429,8 +461,7 @@ class DepthSegmenter:
             with np.errstate(invalid="ignore"):
                 lowp[ys, xs] = (hc > cfg.low_fraction * thr) & (hc <= thr)
             obj |= _colour_fill(frame, obj, tp, radius, low_px=lowp, reach=reach)
-        name = f" for {object_name!r}" if object_name else ""
-        return _finish(frame, obj, table, self.name, how + name, cfg, n_candidates=n, cloud=(tpts, tpx))
+        return obj
 
     @staticmethod
     def _join_fragments(frame, h2, above2, thr, min_px, cfg: DepthConfig, st) -> tuple[np.ndarray, int]:

@@ -126,6 +126,10 @@ class SimulationConfig:
     facing_max_deg: float = 45.0
     upright_max_deg: float = 15.0
     sharp_min_deg: float = 90.0
+    # another object of the scene may move / turn this much (a nudge) before the handover fails as
+    # neighbour_disturbed (knocked over, pushed away or dragged along)
+    neighbour_max_shift_m: float = 0.02
+    neighbour_max_turn_deg: float = 15.0
     # --- recording
     frame_width: int = 160
     frame_height: int = 120

@@ -58,11 +58,40 @@ class SimObject:
     #: the object's up axis in its own frame when known: +z for scenes of this project's generator
     #: (its canonical pose stands a container upright); None for other sources
     up_object: np.ndarray | None = None
+    #: the other objects of the scene (a cluttered scene's distractors), simulated as free bodies
+    neighbours: tuple["SimNeighbour", ...] = ()
 
     def __post_init__(self) -> None:
         if not self.part_meshes:
             raise InputError("SimObject.part_meshes is empty; give at least one part mesh (object frame)")
         object.__setattr__(self, "object2world", np.array(check_transform(self.object2world, "object2world")))
+
+
+@dataclass(frozen=True)
+class SimNeighbour:
+    """Another object of the scene: per-part meshes (its object frame) and where it is."""
+
+    part_meshes: Mapping[str, Any]
+    object2world: np.ndarray
+    object_class: str | None = None
+    com_object: np.ndarray | None = None
+    instance_id: int = 0
+
+
+def read_neighbours(scene_dir: Path, meta: Mapping[str, Any]) -> tuple[SimNeighbour, ...]:
+    """The distractors of a cluttered scene folder (``meta["instances"]`` other than the target, their
+    meshes under ``instances/<k>/meshes``); () for a single-object scene."""
+    out = []
+    for rec in meta.get("instances") or ():
+        if rec.get("target"):
+            continue
+        md = Path(scene_dir) / rec["mesh_dir"]
+        if not md.is_dir():
+            raise SceneIOError(f"instance {rec.get('id')} ({rec.get('class')}) has no mesh folder {rec['mesh_dir']}", scene_dir)
+        com = rec.get("center_of_mass_object")
+        out.append(SimNeighbour(_read_part_meshes(md), np.asarray(rec["object2world"], float), rec.get("class"),
+                                None if com is None else np.asarray(com, float), int(rec.get("id", 0))))
+    return tuple(out)
 
 
 def _read_part_meshes(mesh_dir: Path) -> dict[str, Any]:
@@ -143,6 +172,7 @@ def as_sim_object(scene_or_generated: Any) -> SimObject:
         intrinsics=intr,
         scene_id=str(meta.get("id") or d.name),
         up_object=np.array([0.0, 0.0, 1.0]) if str(meta.get("generator", "")).startswith(GENERATOR_PREFIX) else None,
+        neighbours=read_neighbours(d, meta),
     )
 
 
@@ -193,6 +223,10 @@ class SimulationResult:
     #: ``is_grasped`` would report) and the object has not moved: the robot can open, back off along the
     #: approach and try another grasp on the scene it perceived, as after a motion failure
     retryable: bool = False
+    #: the largest move (m) and turn (deg) of another object of the scene during the handover (0: none)
+    neighbour_shift_m: float = 0.0
+    neighbour_turn_deg: float = 0.0
+    n_neighbours: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -207,6 +241,9 @@ class SimulationResult:
         }
         if self.retryable:
             out["retryable"] = True
+        if self.n_neighbours:
+            out["neighbours"] = {"n": self.n_neighbours, "max_shift_m": round(float(self.neighbour_shift_m), 4),
+                                 "max_turn_deg": round(float(self.neighbour_turn_deg), 2)}
         if self.slip_by_phase_m:
             out["slip_by_phase_m"] = {k: round(float(v), 4) for k, v in self.slip_by_phase_m.items()}
         if self.frames_path is not None:
@@ -621,7 +658,11 @@ def simulate_handover(
                                    com_object=obj_in.com_object)
         if recorder is not None:
             recorder.attach(body, W.add_part_visuals(c, obj_in.part_meshes, colors))
+        neighbours = [W.build_object_body(c, nb.part_meshes, nb.object2world, cfg, nb.object_class,
+                                          com_object=nb.com_object) for nb in obj_in.neighbours]
         panda = Panda(world)
+        for nb_body in neighbours:  # the other objects come to rest first (their hull bodies may roll)
+            sim_steps += W.settle(world, nb_body, cfg)
         hold_id = None
         if cfg.hold_object_until_grasp:
             # the object stays where the camera saw it until the fingers have closed: the simulated body
@@ -640,22 +681,36 @@ def simulate_handover(
             hold_id = _hold_where_seen(body, obj_in.object2world, c)
             drift = np.eye(4)
         grasp2world = drift @ grasp_world.pose
+        nb_rest = [W.object_pose(c, nb_body) for nb_body in neighbours]
+
+        def neighbour_motion() -> tuple[float, float]:
+            shift, turn = 0.0, 0.0
+            for nb_body, T0 in zip(neighbours, nb_rest):
+                T = W.object_pose(c, nb_body)
+                shift = max(shift, float(np.linalg.norm(T[:3, 3] - T0[:3, 3])))
+                turn = max(turn, rotation_angle_deg(T[:3, :3] @ T0[:3, :3].T))
+            return shift, turn
+
         if recorder is not None:
             recorder.capture(c, "scene", scene_camera=True)
 
         def fail(cause: FailureCause, msg: str, held: float = 0.0, clear: float = float("nan"),
                  facing: float = float("nan"), checks: tuple = (), retryable: bool = False) -> SimulationResult:
             frames = recorder.save(Path(record)) if recorder is not None else None
+            nb_shift, nb_turn = neighbour_motion()
             return SimulationResult(
                 success=False, failure_cause=cause.value, held_s=held, clearance_m=clear, facing_angle_deg=facing,
                 constraints=checks, mass_kg=body.mass_kg, message=msg, frames_path=frames,
                 sim_time_s=sim_steps * cfg.time_step, wall_time_s=time.perf_counter() - t_wall,
                 scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg, retryable=retryable,
+                neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn, n_neighbours=len(neighbours),
             )
 
         try:
             motion = plan_motion(panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width,
-                                 {"table": world.table_id, "object": body.body_id})
+                                 {"table": world.table_id, "object": body.body_id,
+                                  **{f"neighbour {nb.instance_id} ({nb.object_class})": b.body_id
+                                     for nb, b in zip(obj_in.neighbours, neighbours)}})
         except MotionPlanningError as e:
             log.info("motion failure: %s", e)
             return fail(FailureCause.MOTION_FAILURE, str(e))
@@ -772,9 +827,11 @@ def simulate_handover(
             s_center = obj_T[:3, :3] @ pts.mean(axis=0) + obj_T[:3, 3]
             ang = angle_between_deg(s_center - human_center_world, receive - human_center_world)
             checks.append(ConstraintCheck(f"sharp_away:{s}", ang >= cfg.sharp_min_deg, ang, cfg.sharp_min_deg))
+        nb_shift, nb_turn = neighbour_motion()
         m = HandoverMeasurements(
             reached=True, held_s=held, slip_m=slip(),
             clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks),
+            neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn,
         )
         ok, cause = judge_handover(m, cfg)
         msg = "" if ok else _explain(cause, m, cfg)
@@ -788,13 +845,18 @@ def simulate_handover(
             clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
             mass_kg=body.mass_kg, message=msg, frames_path=frames, sim_time_s=sim_steps * dt,
             wall_time_s=time.perf_counter() - t_wall, scene_id=obj_in.scene_id, settle_rotation_deg=settle_deg,
-            slip_by_phase_m=phase_slip,
+            slip_by_phase_m=phase_slip, neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn,
+            n_neighbours=len(neighbours),
         )
     finally:
         world.close()
 
 
 def _explain(cause: FailureCause | None, m: HandoverMeasurements, cfg: SimulationConfig) -> str:
+    if cause is FailureCause.NEIGHBOUR_DISTURBED:
+        return (f"another object of the scene moved {m.neighbour_shift_m * 1000:.0f} mm / turned "
+                f"{m.neighbour_turn_deg:.0f} deg (limits {cfg.neighbour_max_shift_m * 1000:.0f} mm, "
+                f"{cfg.neighbour_max_turn_deg:.0f} deg)")
     if cause is FailureCause.GRASP_SLIP_DROP:
         return f"object held {m.held_s:.2f} s of {cfg.held_min_s:.1f} s (slip {m.slip_m * 1000:.0f} mm)"
     if cause is FailureCause.HUMAN_PART_BLOCKED:

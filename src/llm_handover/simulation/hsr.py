@@ -27,9 +27,14 @@ class FailureCause(str, Enum):
     """Why a handover failed (fixed taxonomy, in pipeline order)."""
 
     TASK_REASONING = "task_reasoning"
+    #: several objects on the table and the wrong one (or none) taken for the named one
+    OBJECT_GROUNDING = "object_grounding"
     PART_SEGMENTATION = "part_segmentation"
     NO_DIVERSE_GRASPS = "no_diverse_grasps"
     MOTION_FAILURE = "motion_failure"
+    #: another object of the scene was knocked over or dragged along (moved more than
+    #: ``neighbour_max_shift_m`` or turned more than ``neighbour_max_turn_deg``)
+    NEIGHBOUR_DISTURBED = "neighbour_disturbed"
     GRASP_SLIP_DROP = "grasp_slip_drop"
     HUMAN_PART_BLOCKED = "human_part_blocked"
     ORIENTATION = "orientation"
@@ -66,6 +71,9 @@ class HandoverMeasurements:
     clearance_m: float
     facing_angle_deg: float
     constraints: tuple[ConstraintCheck, ...] = field(default_factory=tuple)
+    #: the largest move (m) and turn (deg) of any other object of the scene, from rest to the end
+    neighbour_shift_m: float = 0.0
+    neighbour_turn_deg: float = 0.0
 
 
 def judge_handover(m: HandoverMeasurements, config: SimulationConfig | None = None) -> tuple[bool, FailureCause | None]:
@@ -73,6 +81,8 @@ def judge_handover(m: HandoverMeasurements, config: SimulationConfig | None = No
     cfg = config or SimulationConfig()
     if not m.reached:
         return False, FailureCause.MOTION_FAILURE
+    if m.neighbour_shift_m > cfg.neighbour_max_shift_m or m.neighbour_turn_deg > cfg.neighbour_max_turn_deg:
+        return False, FailureCause.NEIGHBOUR_DISTURBED
     if m.held_s + 1e-9 < cfg.held_min_s or m.slip_m > cfg.slip_max_m:
         return False, FailureCause.GRASP_SLIP_DROP
     if m.clearance_m < cfg.clearance_min_m:

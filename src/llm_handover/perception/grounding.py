@@ -1,0 +1,303 @@
+"""Grounding the target: which object on the table the task's noun names.
+
+:func:`locate_target` is the one call the pipeline makes. It segments every instance on the table
+(:mod:`llm_handover.perception.instances`); with one instance the single-object segmenter's result is
+returned unchanged. With several, each candidate -- every instance, and the union of every pair of
+instances that touch (a tool the depth steps cut in two) -- is scored by :func:`classify_cloud`:
+
+* the **named baseline** ``size-shape-trees``: an extra-trees classifier (scikit-learn, 300 trees,
+  fitted once per process) over five size/shape features of the perceived cloud in the table frame
+  (log length, log width, log height above the table, mean / top height, footprint fill), trained on
+  perceived clouds of generated scenes -- the depth segmenter's on single-object scenes and the
+  instance segmenter's on cluttered ones (``perception/class_priors.json``, rebuilt by
+  ``benchmarks/fit_class_priors.py`` on seeds 1000 / 2000, which no evaluation uses). 5-fold
+  cross-validated instance accuracy on those samples: 0.87 (12 classes). When #19's learned shape classifier is available as
+  ``llm_handover.perception.classify_object``, :func:`classify_cloud` is the place it replaces.
+* a class outside the 12 (``--object whisk``): no prior; the candidate chosen is the one least like
+  any known class (score 1 - its best known-class posterior), reported as ``unknown-class``.
+
+The target is the candidate with the highest posterior of the named class. Errors:
+:class:`~llm_handover.errors.ObjectNotFoundError` when no candidate reaches ``min_posterior``;
+:class:`~llm_handover.errors.AmbiguousTargetError` when the runner-up (a different object) reaches
+``ambiguity_ratio`` of the best -- both name the candidates and say to point with ``--target-pixel``.
+``target_pixel`` (row, col) picks the instance under it and skips the classification.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from llm_handover.core.catalog import CLASSES
+from llm_handover.core.types import RGBDFrame, TablePlane
+from llm_handover.errors import AmbiguousTargetError, InputError, ObjectNotFoundError
+
+log = logging.getLogger(__name__)
+
+FEATURE_NAMES = ("log_length", "log_width", "log_height", "height_profile", "footprint_fill",
+                 "chroma_r", "chroma_g", "brightness")
+BASELINE = "size-shape-trees"
+
+
+@dataclass(frozen=True)
+class GroundingConfig:
+    min_posterior: float = 0.2  # below this, no candidate is the named object (an error, not a guess)
+    ambiguity_ratio: float = 0.85  # a different object this close to the best -> ambiguous
+    pick_radius_px: float = 12.0  # --target-pixel: nearest instance within this many pixels
+
+
+@dataclass(frozen=True)
+class Grounding:
+    """How the target was chosen. ``method``: ``single-instance`` | ``classifier:<name>`` |
+    ``unknown-class`` | ``target-pixel``; ``confidence``: the chosen candidate's posterior of the named
+    class (1.0 for a single instance or a pointed pixel); ``candidates``: per candidate its instance
+    ids, pixel area, features, top classes and the named class's posterior."""
+
+    method: str
+    object_name: str
+    chosen: tuple[int, ...]
+    confidence: float
+    margin: float
+    n_instances: int
+    candidates: tuple[dict[str, Any], ...] = field(default_factory=tuple)
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"method": self.method, "object": self.object_name, "chosen_instances": list(self.chosen),
+                "confidence": round(float(self.confidence), 4), "margin": round(float(self.margin), 4),
+                "n_instances": self.n_instances, "reason": self.reason, "candidates": list(self.candidates)}
+
+
+# ------------------------------------------------------------------------------------------------ features
+def cloud_features(points_cam: np.ndarray, table: TablePlane, colors: np.ndarray | None = None) -> np.ndarray:
+    """The :data:`FEATURE_NAMES` of an object cloud (camera frame) on ``table``: five of size and shape,
+    three of colour from ``colors`` ((N, 3) in [0, 1]; median chromaticity r, g and median brightness;
+    NaN without colours, which the classifier then ignores)."""
+    P = np.asarray(points_cam, float)
+    if len(P) < 10:
+        raise InputError(f"an object cloud needs at least 10 points for its shape features, got {len(P)}")
+    n = np.asarray(table.normal, float)
+    h = table.signed_distance(P)
+    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    uv = np.column_stack([P @ a, P @ b])
+    uv -= uv.mean(axis=0)
+    _, _, vt = np.linalg.svd(uv - uv.mean(0), full_matrices=False)
+    q = uv @ vt.T
+    lo, hi = np.percentile(q, [1, 99], axis=0)
+    length, width = max(hi[0] - lo[0], 0.004), max(hi[1] - lo[1], 0.004)
+    top = max(float(np.percentile(h, 98)), 0.002)
+    profile = float(np.clip(np.mean(np.clip(h, 0, None)) / top, 0, 1))
+    cell = 0.005
+    occ = np.unique(np.floor(q / cell).astype(np.int64), axis=0)
+    fill = float(np.clip(len(occ) * cell * cell / (length * width), 0, 1.5))
+    col = [np.nan, np.nan, np.nan]
+    if colors is not None and len(colors) == len(P):
+        C = np.asarray(colors, float)
+        ssum = C.sum(axis=1) + 0.12  # damps the chroma noise of dark pixels
+        col = [float(np.median(C[:, 0] / ssum)), float(np.median(C[:, 1] / ssum)), float(np.median(C.max(axis=1)))]
+    return np.array([np.log(length), np.log(width), np.log(top), profile, fill, *col])
+
+
+@lru_cache(maxsize=4)
+def load_priors(path: str | None = None) -> dict[str, Any]:
+    """The fitted class priors (package file ``class_priors.json`` unless ``path``)."""
+    if path is None:
+        text = resources.files("llm_handover.perception").joinpath("class_priors.json").read_text()
+    else:
+        from pathlib import Path
+
+        text = Path(path).read_text()
+    d = json.loads(text)
+    d["samples"] = {c: np.asarray(v, float) for c, v in d["samples"].items()}
+    d["scale"] = np.asarray(d["scale"], float)
+    return d
+
+
+#: the features the baseline classifies by (size and shape only: the colour features are recorded for
+#: the report, but the generator's palettes would not carry over to real objects)
+CLASSIFY_FEATURES = FEATURE_NAMES[:5]
+
+
+@lru_cache(maxsize=4)
+def _trees(path: str | None = None) -> Any:
+    """The baseline's extra-trees classifier, fitted once per process on the packaged samples (~0.5 s)."""
+    from sklearn.ensemble import ExtraTreesClassifier
+
+    pri = load_priors(path)
+    X, y = [], []
+    for c in sorted(pri["samples"]):
+        S = pri["samples"][c]
+        if len(S):
+            X.append(S[:, : len(CLASSIFY_FEATURES)])
+            y += [c] * len(S)
+    clf = ExtraTreesClassifier(n_estimators=300, random_state=0, n_jobs=1)
+    clf.fit(np.vstack(X), np.array(y))
+    return clf
+
+
+def classify_cloud(points_cam: np.ndarray, table: TablePlane, config: GroundingConfig = GroundingConfig(),
+                   priors_path: str | None = None, colors: np.ndarray | None = None,
+                   ) -> tuple[dict[str, float], np.ndarray, str]:
+    """Class posteriors of an object cloud over the 12 classes, its features and the classifier's
+    name: the named baseline :data:`BASELINE` (extra-trees on the size/shape features, module
+    docstring). The one function a learned shape classifier replaces."""
+    f = cloud_features(points_cam, table, colors)
+    clf = _trees(priors_path)
+    p = clf.predict_proba(f[None, : len(CLASSIFY_FEATURES)])[0]
+    post = {c: 0.0 for c in CLASSES}
+    post.update({str(c): float(v) for c, v in zip(clf.classes_, p)})
+    return post, f, BASELINE
+
+
+# ------------------------------------------------------------------------------------------------ grounding
+def _candidates(seg: Any, max_size: int = 3) -> list[tuple[int, ...]]:
+    """Every instance, and every connected set of up to ``max_size`` instances that touch (adjacent in
+    the image and within 2 cm in 3D): a tool the colour or depth edges cut into pieces."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    insts = list(seg.instances)
+    grown = {i.id: ndimage.binary_dilation(i.mask.data, iterations=6) for i in insts}
+    trees = {i.id: cKDTree(i.points_cam[:: max(len(i.points_cam) // 2000, 1)]) for i in insts}
+    adj: dict[int, set[int]] = {i.id: set() for i in insts}
+    for x in range(len(insts)):
+        for y in range(x + 1, len(insts)):
+            a, b = insts[x], insts[y]
+            if not (grown[a.id] & b.mask.data).any():
+                continue
+            d = trees[a.id].query(b.points_cam[:: max(len(b.points_cam) // 1000, 1)], k=1)[0].min()
+            if d <= 0.02:
+                adj[a.id].add(b.id)
+                adj[b.id].add(a.id)
+    found: set[tuple[int, ...]] = {(i.id,) for i in insts}
+    frontier = set(found)
+    for _ in range(max_size - 1):
+        nxt = set()
+        for cand in frontier:
+            for k in set().union(*(adj[c] for c in cand)) - set(cand):
+                nxt.add(tuple(sorted((*cand, k))))
+        found |= nxt
+        frontier = nxt
+    return sorted(found, key=lambda c: (len(c), c))
+
+
+def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tuple[int, int] | None = None,
+                  config: GroundingConfig = GroundingConfig()) -> Grounding:
+    """Choose the candidate (instance ids) that ``object_name`` names among ``seg``'s instances of ``frame``."""
+    n = len(seg.instances)
+    if n == 0:
+        raise ObjectNotFoundError(f"no object on the table to be the {object_name!r}")
+    if target_pixel is not None:
+        r, c = int(target_pixel[0]), int(target_pixel[1])
+        inst = seg.at_pixel(r, c, config.pick_radius_px)
+        if inst is None:
+            raise ObjectNotFoundError(
+                f"--target-pixel {c},{r} (u,v) is on no object: no instance within {config.pick_radius_px:.0f} px "
+                f"of it among {n}; point at the {object_name} itself")
+        return Grounding("target-pixel", object_name, (inst.id,), 1.0, 1.0, n,
+                         reason=f"the instance under pixel u={c}, v={r} ({inst.area} px)")
+    if n == 1:
+        return Grounding("single-instance", object_name, (seg.instances[0].id,), 1.0, 1.0, 1,
+                         reason="the only object on the table")
+    by_id = {i.id: i for i in seg.instances}
+    colour_image = np.asarray(frame.color, float)
+    known = object_name in CLASSES
+    rows = []
+    for cand in _candidates(seg):
+        pts = np.vstack([by_id[k].points_cam for k in cand])
+        if len(pts) < 10:
+            continue
+        px = np.vstack([by_id[k].pixels for k in cand])
+        post, f, clf = classify_cloud(pts, seg.table, config, colors=colour_image[px[:, 0], px[:, 1]] / 255.0)
+        top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
+        score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
+        rows.append({"instances": list(cand), "pixels": int(sum(by_id[k].area for k in cand)),
+                     "features": {k: round(float(v), 3) for k, v in zip(FEATURE_NAMES, f)},
+                     "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
+                     "classifier": clf})
+    if not rows:
+        raise ObjectNotFoundError(f"no instance on the table has enough depth to be recognised as the {object_name!r}")
+    rows.sort(key=lambda r: (-r["score"], -r["pixels"]))
+    best = rows[0]
+    # the runner-up that is a different object (shares no instance with the best)
+    rival = next((r for r in rows[1:] if not set(r["instances"]) & set(best["instances"])), None)
+    margin = best["score"] - (rival["score"] if rival else 0.0)
+    method = f"classifier:{BASELINE}" if known else "unknown-class"
+    desc = "; ".join(f"instance(s) {'+'.join(map(str, r['instances']))}: {r['score']:.2f} "
+                     f"(looks like {r['top_classes'][0][0]} {r['top_classes'][0][1]:.2f})" for r in rows[:4])
+    if known and best["score"] < config.min_posterior:
+        raise ObjectNotFoundError(
+            f"no object on the table looks like a {object_name} (best posterior {best['score']:.2f} < "
+            f"{config.min_posterior:.2f} among {n} instances: {desc}); is it in view? point at it with "
+            "--target-pixel u,v")
+    if rival is not None and rival["score"] >= config.ambiguity_ratio * best["score"]:
+        raise AmbiguousTargetError(
+            f"two objects are about equally likely to be the {object_name}: instance(s) "
+            f"{'+'.join(map(str, best['instances']))} ({best['score']:.2f}) and "
+            f"{'+'.join(map(str, rival['instances']))} ({rival['score']:.2f}); point at the one you mean with "
+            "--target-pixel u,v", candidates=rows)
+    how = (f"the {object_name} by its size and shape ({BASELINE}: posterior {best['score']:.2f}, "
+           f"next other object {0.0 if rival is None else rival['score']:.2f})" if known else
+           f"{object_name!r} is not one of the 12 known classes: the object least like any of them "
+           f"(unlike-known score {best['score']:.2f}, next {0.0 if rival is None else rival['score']:.2f})")
+    return Grounding(method, object_name, tuple(best["instances"]), float(best["score"]), float(margin), n,
+                     candidates=tuple(rows), reason=how)
+
+
+def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", scene: Any = None,
+                  target_pixel: tuple[int, int] | None = None, config: GroundingConfig = GroundingConfig()):
+    """The pipeline's stage 2 on a table with any number of objects: ``(ObjectSegmentation, Grounding)``.
+
+    Other backends than ``depth`` (``gt``, ``langsam``) segment the named object themselves and are
+    returned as they are. With the depth backend and one instance (and no ``target_pixel``) the result
+    is the single-object segmenter's, unchanged; else the grounded candidate's mask, with the other
+    instances' points (4 mm voxels) added to ``scene_points_cam`` for the grasp collision checks."""
+    from llm_handover.perception import object_segmentation as OS
+    from llm_handover.perception.instances import segment_instances
+
+    if backend != "depth":
+        objseg = OS.segment_object(frame, object_name=object_name, backend=backend, scene=scene)
+        return objseg, Grounding(f"segmenter:{backend}", object_name, (), 1.0, 1.0, 1,
+                                 reason=f"the {backend} segmenter's mask of the named object")
+    seg_impl = OS.make_object_segmenter("depth")
+    seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
+    if len(seg) <= 1 and target_pixel is None:
+        objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene)
+        return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
+                                 len(seg), reason="one object on the table: the single-object segmenter's choice")
+    g = ground_target(seg, frame, object_name, target_pixel, config)
+    cl = seg.clusters
+    half = np.zeros_like(cl.labels, bool)
+    for inst in seg.instances:
+        if inst.id in g.chosen:
+            half |= inst.half_mask
+    mask = seg_impl.full_resolution(frame, cl, half)
+    others = np.zeros(frame.shape, bool)
+    for inst in seg.instances:
+        if inst.id not in g.chosen:
+            others |= inst.mask.data
+    mask &= ~others
+    objseg = OS._finish(frame, mask, seg.table, "depth", g.reason, seg_impl.cfg, n_candidates=len(seg), cloud=cl.cloud)
+    pts = [inst.points_cam for inst in seg.instances if inst.id not in g.chosen]
+    if pts:
+        from llm_handover.perception.cloud import voxel_downsample
+
+        P = np.vstack(pts)
+        rep, _ = voxel_downsample(P, 0.004)
+        from dataclasses import replace
+
+        objseg = replace(objseg, scene_points_cam=np.vstack([objseg.scene_points_cam, P[rep]]))
+    log.info("grounding: %s", g.reason)
+    return objseg, g
+
+
+__all__ = ["BASELINE", "FEATURE_NAMES", "Grounding", "GroundingConfig", "classify_cloud", "cloud_features",
+           "ground_target", "load_priors", "locate_target"]

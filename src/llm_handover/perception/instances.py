@@ -1,0 +1,309 @@
+"""Instance segmentation of the table top: every object above the table, with its mask and cloud.
+
+Built on the depth segmenter's first step (:meth:`DepthSegmenter.clusters`: RANSAC table plane, pixels
+above it at half resolution), then
+
+1. **depth discontinuities**: the pixels above the table are connected 4-neighbour by 4-neighbour only
+   where the depth steps by less than ``max_step_px`` pixel footprints (a surface steeper than ~74 deg
+   to the view, i.e. the silhouette of one object in front of another, cuts the link); connected
+   components of at least the depth segmenter's minimum cluster size are segments;
+2. **fragments**: a segment linked to a larger one through missing-depth pixels (within ``bridge_px``)
+   or directly across a depth step, and within ``merge_distance_m`` in 3D, joins it when it is small
+   (< ``fragment_ratio`` of the larger) or of the same colour (its mean chromaticity within
+   ``colour_merge`` of the other's) -- a shaft cut off by a specular hole, a mug's handle in front of
+   its body -- while touching objects of different colours stay apart;
+3. **full resolution**: each instance's pixels at full resolution and its depth-less pixels filled by
+   colour (the depth segmenter's step 2), other instances' pixels excluded.
+
+Objects whose surfaces touch at the same depth and colour are not separated (a known limit, measured in
+docs/perception.md). With one instance the pipeline keeps the single-object segmenter's result.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from llm_handover.core.geometry import backproject
+from llm_handover.core.types import Mask, RGBDFrame, TablePlane
+from llm_handover.errors import ConfigError, InputError
+from llm_handover.perception.cloud import voxel_downsample
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class InstanceConfig:
+    """Parameters of :func:`segment_instances` (metres / pixels at half resolution)."""
+
+    max_step_px: float = 3.5  # depth step between neighbours, in pixel footprints (z / f per pixel)
+    min_step_m: float = 0.006  # ... but never below this (depth noise)
+    bridge_px: int = 8  # missing-depth links between segments, half-resolution pixels
+    merge_distance_m: float = 0.02  # segments farther apart in 3D never merge
+    fragment_ratio: float = 0.2  # a segment this much smaller than its neighbour is a fragment of it
+    colour_merge: float = 0.06  # mean-chromaticity distance under which linked segments merge
+    neighbour_voxel_m: float = 0.004  # other instances' points for collision checks
+    # neighbours whose colours (chromaticity r, g and brightness, 5x5-smoothed) differ by more than this
+    # are not linked either; 0 (default): depth steps only. Measured on a dev set: 0.06 splits a spoon
+    # from the scissor it touches only partly, 0.03 over-segments single tools; grounding scores unions
+    # of up to three touching instances, so a tool cut at its colour boundaries can be joined again
+    colour_edge: float = 0.0
+
+    @classmethod
+    def from_kwargs(cls, **cfg: Any) -> InstanceConfig:
+        bad = sorted(set(cfg) - set(cls.__dataclass_fields__))
+        if bad:
+            raise ConfigError(f"unknown instance-segmentation option(s) {bad}; known: {sorted(cls.__dataclass_fields__)}")
+        return cls(**cfg)
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One object on the table (camera frame). ``mask``: full-resolution mask; ``points_cam`` /
+    ``pixels``: one row per mask pixel with valid depth; ``half_mask``: the half-resolution mask the
+    depth segmenter's step 2 starts from; ``merged_from``: how many segments it was built of."""
+
+    id: int
+    mask: Mask
+    points_cam: np.ndarray
+    pixels: np.ndarray
+    half_mask: np.ndarray
+    merged_from: int = 1
+
+    @property
+    def area(self) -> int:
+        return int(self.mask.area)
+
+    @property
+    def centroid_px(self) -> tuple[float, float]:
+        r, c = np.nonzero(self.mask.data)
+        return float(r.mean()), float(c.mean())
+
+
+@dataclass(frozen=True)
+class InstanceSegmentation:
+    """Every instance above ``table``; ``clusters``: the depth segmenter's step 1 it was built on."""
+
+    instances: tuple[Instance, ...]
+    table: TablePlane
+    clusters: Any
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def label_image(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) int: 0 nothing, k the instance with ``id`` k."""
+        out = np.zeros(shape, np.int32)
+        for inst in self.instances:
+            out[inst.mask.data & (out == 0)] = inst.id
+        return out
+
+    def at_pixel(self, row: int, col: int, max_px: float = 12.0) -> Instance | None:
+        """The instance whose mask holds pixel (row, col), else the nearest within ``max_px``."""
+        best, best_d = None, float(max_px)
+        for inst in self.instances:
+            m = inst.mask.data
+            if 0 <= row < m.shape[0] and 0 <= col < m.shape[1] and m[row, col]:
+                return inst
+            r, c = np.nonzero(m)
+            d = float(np.min(np.hypot(r - row, c - col))) if len(r) else np.inf
+            if d <= best_d:
+                best, best_d = inst, d
+        return best
+
+
+def _segments(frame: RGBDFrame, cl: Any, cfg: InstanceConfig) -> tuple[np.ndarray, int]:
+    """Step 1: components of the above-table pixels linked across depth steps smaller than the threshold."""
+    st = cl.stride
+    above = cl.above
+    Hs, Ws = above.shape
+    z = frame.depth_m[::st, ::st][:Hs, :Ws].astype(np.float64)
+    fx = frame.intrinsics.fx
+    thr = np.maximum(cfg.min_step_m, cfg.max_step_px * st * z / fx)
+    idx = np.arange(Hs * Ws).reshape(Hs, Ws)
+    feat = None
+    if cfg.colour_edge > 0:
+        rgb = ndimage.uniform_filter(np.asarray(frame.color, np.float32), size=(5, 5, 1))[::st, ::st][:Hs, :Ws] / 255.0
+        ssum = rgb.sum(axis=2, keepdims=True) + 0.12
+        feat = np.concatenate([rgb[..., :2] / ssum, rgb.max(axis=2, keepdims=True) * 0.5], axis=2).reshape(-1, 3)
+    rows, cols = [], []
+    for a, b, za, zb, ta in (
+        (idx[:, :-1], idx[:, 1:], z[:, :-1], z[:, 1:], thr[:, :-1]),
+        (idx[:-1, :], idx[1:, :], z[:-1, :], z[1:, :], thr[:-1, :]),
+        (idx[:-1, :-1], idx[1:, 1:], z[:-1, :-1], z[1:, 1:], thr[:-1, :-1] * 1.42),
+        (idx[:-1, 1:], idx[1:, :-1], z[:-1, 1:], z[1:, :-1], thr[:-1, 1:] * 1.42),
+    ):
+        ok = above.ravel()[a.ravel()] & above.ravel()[b.ravel()] & (np.abs(za - zb).ravel() <= ta.ravel())
+        if feat is not None:
+            fa, fb = feat[a.ravel()], feat[b.ravel()]
+            ok &= np.sqrt(((fa - fb) ** 2).sum(axis=1)) <= cfg.colour_edge
+        rows.append(a.ravel()[ok])
+        cols.append(b.ravel()[ok])
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    g = coo_matrix((np.ones(len(r), bool), (r, c)), shape=(Hs * Ws, Hs * Ws))
+    _, comp = connected_components(g, directed=False)
+    comp = comp.reshape(Hs, Ws)
+    comp = np.where(above, comp + 1, 0)
+    # only the depth segmenter's surviving clusters count (the same speckle filter)
+    comp = np.where(cl.labels > 0, comp, 0)
+    ids, inv, counts = np.unique(comp.ravel(), return_inverse=True, return_counts=True)
+    keep = (ids > 0) & (counts >= max(cl.min_px // 2, 3))
+    remap = np.zeros(len(ids), np.int32)
+    remap[keep] = np.arange(1, int(keep.sum()) + 1)
+    seg = remap[inv].reshape(Hs, Ws)
+    # small components (below the size kept) join the segment they touch in the same cluster
+    small = (comp > 0) & (seg == 0)
+    if small.any() and seg.max() > 0:
+        _, (ir, ic) = ndimage.distance_transform_edt(seg == 0, return_indices=True)
+        near = seg[ir, ic]
+        same = cl.labels[ir, ic] == cl.labels
+        seg = np.where(small & same, near, seg)
+    return seg, int(seg.max())
+
+
+def _chroma_mean(frame: RGBDFrame, m: np.ndarray, st: int) -> np.ndarray:
+    r, c = np.nonzero(m)
+    rgb = frame.color[np.minimum(r * st, frame.shape[0] - 1), np.minimum(c * st, frame.shape[1] - 1)].astype(np.float64)
+    s = rgb.sum(axis=1, keepdims=True) + 30.0
+    return np.median(rgb / s, axis=0)
+
+
+def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
+    """Step 2: fragments and same-coloured linked segments join (union-find over segment pairs)."""
+    st = cl.stride
+    if n <= 1:
+        return seg, [1] * n
+    Hs, Ws = seg.shape
+    invalid = ~frame.valid_depth[::st, ::st][:Hs, :Ws]
+    areas = np.bincount(seg.ravel(), minlength=n + 1).astype(float)
+    # which segments meet: directly (across a depth step) or through a short band of missing depth
+    grown = ndimage.grey_dilation(seg, footprint=np.ones((3, 3)))
+    pairs: set[tuple[int, int]] = set()
+    touch = (seg > 0) & (grown > 0) & (grown != seg)
+    for a, b in zip(seg[touch], grown[touch]):
+        pairs.add((min(a, b), max(a, b)))
+    # bridges: each missing-depth pixel within bridge_px of two segments links them
+    if invalid.any():
+        dist, (ir, ic) = ndimage.distance_transform_edt(seg == 0, return_indices=True)
+        band = invalid & (dist <= cfg.bridge_px)
+        lab_band, nb = ndimage.label(band | (seg > 0), structure=np.ones((3, 3)))
+        for comp_id in range(1, nb + 1):
+            inside = np.unique(seg[(lab_band == comp_id) & (seg > 0)])
+            inside = inside[inside > 0]
+            for i in range(len(inside)):
+                for j in range(i + 1, len(inside)):
+                    pairs.add((int(inside[i]), int(inside[j])))
+    if not pairs:
+        return seg, [1] * n
+    depth = frame.depth_m[::st, ::st][:Hs, :Ws]
+    intr = frame.intrinsics
+    clouds: dict[int, np.ndarray] = {}
+
+    def cloud(k: int) -> np.ndarray:
+        if k not in clouds:
+            r, c = np.nonzero((seg == k) & (depth > 0))
+            zz = depth[r, c].astype(np.float64)
+            p = np.column_stack([(c * st - intr.cx) * zz / intr.fx, (r * st - intr.cy) * zz / intr.fy, zz])
+            rep, _ = voxel_downsample(p, 0.004) if len(p) else (np.zeros(0, int), None)
+            clouds[k] = p[rep]
+        return clouds[k]
+
+    parent = list(range(n + 1))
+
+    def find(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    chroma = {k: _chroma_mean(frame, seg == k, st) for k in range(1, n + 1)}
+    # fragments first (smallest pair member first), then same-coloured pairs
+    for a, b in sorted(pairs, key=lambda p: min(areas[p[0]], areas[p[1]])):
+        pa, pb = cloud(a), cloud(b)
+        if not len(pa) or not len(pb):
+            continue
+        gap = float(cKDTree(pa).query(pb, k=1)[0].min())
+        if gap > cfg.merge_distance_m:
+            continue
+        ra, rb = find(a), find(b)
+        if ra == rb:
+            continue
+        small, big = (a, b) if areas[a] <= areas[b] else (b, a)
+        fragment = areas[small] < cfg.fragment_ratio * areas[big]
+        same_colour = float(np.linalg.norm(chroma[a] - chroma[b])) < cfg.colour_merge
+        if fragment or same_colour:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([find(k) for k in range(n + 1)])
+    uniq = sorted(set(roots[1:].tolist()))
+    remap = np.zeros(n + 1, np.int32)
+    for new, r in enumerate(uniq, start=1):
+        remap[roots == r] = new
+    remap[0] = 0
+    merged_from = [int((roots[1:] == r).sum()) for r in uniq]
+    return remap[seg], merged_from
+
+
+def segment_instances(frame: RGBDFrame, segmenter: Any = None, full_resolution: bool = True,
+                      **cfg: Any) -> InstanceSegmentation:
+    """Every object above the table of ``frame`` (see the module docstring). ``segmenter``: a
+    :class:`~llm_handover.perception.object_segmentation.DepthSegmenter` whose table and cluster steps
+    are used (default: the embedded one). ``full_resolution=False`` skips step 3 (masks are the
+    half-resolution segments upsampled: ~0.3 s less per instance; what grounding needs). Raises
+    :class:`ObjectNotFoundError` when nothing stands above the table. Instances are ordered by image
+    area, largest first, ids 1..n."""
+    from llm_handover.perception.object_segmentation import DepthSegmenter
+
+    if not isinstance(frame, RGBDFrame):
+        raise InputError(f"frame must be an RGBDFrame, got {type(frame).__name__}")
+    c = InstanceConfig.from_kwargs(**cfg)
+    seg_impl = segmenter if segmenter is not None else DepthSegmenter()
+    cl = seg_impl.clusters(frame)
+    seg, n = _segments(frame, cl, c)
+    seg, merged_from = _merge_segments(frame, cl, seg, n, c)
+    n = int(seg.max())
+    H, W = frame.shape
+    st = cl.stride
+    core = np.zeros((H, W), np.int32)  # each instance's own half-resolution pixels, upsampled
+    up = np.kron(seg, np.ones((st, st), np.int32))[:H, :W]
+    core[: up.shape[0], : up.shape[1]] = up
+    order = sorted(range(1, n + 1), key=lambda k: -int((seg == k).sum()))
+    claimed = np.zeros(frame.shape, np.int32)
+    instances = []
+    for rank, k in enumerate(order, start=1):
+        if full_resolution:  # each instance's pixels leave the others'
+            m = seg_impl.full_resolution(frame, cl, seg == k) & ((core == 0) | (core == k)) & (claimed == 0)
+        else:
+            m = core == k
+        if m.sum() < 4:
+            continue
+        claimed[m] = rank
+        pts, px = backproject(frame.depth_m, frame.intrinsics, Mask(m, "instance"))
+        if len(pts) < 10:
+            continue
+        instances.append(Instance(id=len(instances) + 1, mask=Mask(m, name=f"instance {len(instances) + 1}"),
+                                  points_cam=pts, pixels=px, half_mask=seg == k, merged_from=merged_from[k - 1]))
+    notes = (f"{cl.n} cluster(s) above the table -> {n} instance(s) after the depth-step split and merging",)
+    log.info("instances: %s", notes[0])
+    return InstanceSegmentation(instances=tuple(instances), table=cl.table, clusters=cl, notes=notes)
+
+
+def neighbour_points(seg: InstanceSegmentation, exclude_id: int, voxel_m: float = 0.004) -> np.ndarray:
+    """The points of every instance but ``exclude_id``, voxel-downsampled (camera frame), for collision checks."""
+    pts = [inst.points_cam for inst in seg.instances if inst.id != exclude_id and len(inst.points_cam)]
+    if not pts:
+        return np.zeros((0, 3))
+    P = np.vstack(pts)
+    rep, _ = voxel_downsample(P, voxel_m)
+    return P[rep]
+
+
+__all__ = ["Instance", "InstanceConfig", "InstanceSegmentation", "neighbour_points", "segment_instances"]

@@ -1,0 +1,94 @@
+"""Instance segmentation and grounding on cluttered scenes; the typed errors of a missing or ambiguous target."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from llm_handover.core.types import Mask
+from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError
+from llm_handover.perception.grounding import cloud_features, classify_cloud, ground_target, locate_target
+from llm_handover.perception.instances import Instance, InstanceSegmentation, segment_instances
+
+
+@pytest.fixture(scope="module")
+def spoon_scene():
+    from llm_handover.datasets import make_scene
+
+    return make_scene("spoon", instance=0, pose=0, seed=3).scene
+
+
+@pytest.fixture(scope="module")
+def spoon_objseg(spoon_scene):
+    from llm_handover.perception.object_segmentation import segment_object
+
+    return segment_object(spoon_scene.frame, "spoon")
+
+
+def _instance(objseg, k, shift_cam=(0.0, 0.0, 0.0)):
+    return Instance(id=k, mask=Mask(objseg.mask.data.copy(), f"instance {k}"),
+                    points_cam=objseg.points_cam + np.asarray(shift_cam), pixels=objseg.pixels,
+                    half_mask=objseg.mask.data[::2, ::2])
+
+
+def test_features_are_finite_and_named(spoon_objseg):
+    f = cloud_features(spoon_objseg.points_cam, spoon_objseg.table, spoon_objseg.colors)
+    assert f.shape == (8,) and np.isfinite(f).all()
+    post, _, name = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table)
+    assert abs(sum(post.values()) - 1.0) < 1e-6 and name == "size-shape-trees"
+
+
+def test_two_equally_likely_instances_raise_ambiguous(spoon_scene, spoon_objseg):
+    # the same spoon twice, 15 cm apart along the camera's x axis (parallel to the table)
+    seg = InstanceSegmentation((_instance(spoon_objseg, 1), _instance(spoon_objseg, 2, (0.15, 0.0, 0.0))),
+                               spoon_objseg.table, None)
+    with pytest.raises(AmbiguousTargetError, match="point at the one you mean with --target-pixel") as e:
+        ground_target(seg, spoon_scene.frame, "spoon")
+    assert len(e.value.candidates) >= 2 and e.value.exit_code == 1
+
+
+def test_missing_target_raises_not_found(spoon_scene, spoon_objseg):
+    seg = InstanceSegmentation((_instance(spoon_objseg, 1), _instance(spoon_objseg, 2)), spoon_objseg.table, None)
+    with pytest.raises(ObjectNotFoundError, match="no object on the table looks like a pan"):
+        ground_target(seg, spoon_scene.frame, "pan")
+
+
+def test_target_pixel_picks_the_instance_under_it(spoon_scene, spoon_objseg):
+    seg = InstanceSegmentation((_instance(spoon_objseg, 1), _instance(spoon_objseg, 2)), spoon_objseg.table, None)
+    r, c = spoon_objseg.pixels[0]
+    g = ground_target(seg, spoon_scene.frame, "spoon", target_pixel=(int(r), int(c)))
+    assert g.method == "target-pixel" and g.chosen == (1,)
+    with pytest.raises(ObjectNotFoundError, match="is on no object"):
+        ground_target(seg, spoon_scene.frame, "spoon", target_pixel=(0, 0))
+
+
+def test_single_object_scene_keeps_the_single_object_segmenter(spoon_scene, spoon_objseg):
+    objseg, g = locate_target(spoon_scene.frame, "spoon")
+    assert g.method == "single-instance"
+    assert np.array_equal(objseg.mask.data, spoon_objseg.mask.data)
+    assert np.array_equal(objseg.points_cam, spoon_objseg.points_cam)
+
+
+def test_clutter_scene_instances_and_grounding():
+    from llm_handover.datasets.clutter import ClutterConfig, make_clutter_scene
+
+    # two objects a few centimetres apart (no touching): both found, the named one chosen
+    cs = make_clutter_scene(3, seed=5, classes=["mug"], config=ClutterConfig(n_objects=(2, 2), touch_p=0.0,
+                                                                             same_class_p=0.0))
+    sc = cs.gs.scene
+    seg = segment_instances(sc.frame, full_resolution=False)
+    assert len(seg) == 2
+    for k in (1, 2):
+        gt = cs.instance_image == k
+        best = max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances)
+        assert best > 0.6
+    objseg, g = locate_target(sc.frame, "mug")
+    gt = sc.object_mask.data
+    assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
+    assert g.n_instances == 2 and g.method.startswith("classifier:")
+    # the other object's points are collision points for the grasps
+    other = seg.instances[0] if (seg.instances[0].mask.data & gt).sum() < (seg.instances[1].mask.data & gt).sum() else seg.instances[1]
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(objseg.scene_points_cam).query(other.points_cam[::50])
+    assert np.median(d) < 0.01
