@@ -733,6 +733,8 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    if not getattr(r, "understood", True):  # the reasoner answered with the object's default
+        lines.append(f"task not understood: {r.understanding}; the parts are the object's default")
     gr = result.extras.get("grounding")
     if gr and gr.get("n_instances", 1) > 1:
         lines.append(f"target: {gr['method']}, confidence {gr['confidence']:.2f}, {gr['n_instances']} objects on "

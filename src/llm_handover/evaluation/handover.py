@@ -37,6 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, TablePlane
@@ -579,7 +580,7 @@ def evaluate(
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
-        for i, case in enumerate(cases):
+        for i, case in enumerate(progress_bar(cases, total=len(cases), desc="eval handover", unit="case")):
             loaded = case.load()
             for on in constraints:
                 try:
@@ -773,7 +774,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-task", type=int, default=5, help="handovers per object-task pair (paper: 5)")
     p.add_argument("--constraints", choices=("both", "on", "off"), default="both",
                    help="with and/or without the task-aware orientation constraints (default both)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the generated scenes, the pipeline and the simulation")
     p.add_argument("--every-scene", action="store_true",
                    help="each scene of --data once, with its class's first pair (cluttered sets; ignores --per-task)")
     p.add_argument("--human-hand", type=str, default=None,
