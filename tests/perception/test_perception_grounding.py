@@ -92,3 +92,18 @@ def test_clutter_scene_instances_and_grounding():
 
     d, _ = cKDTree(objseg.scene_points_cam).query(other.points_cam[::50])
     assert np.median(d) < 0.01
+
+
+@pytest.mark.realdata
+def test_spat_1_as_a_whisk_keeps_its_handle(real_rgbd):
+    """The whisk lying on a beaker (spat_1): an object outside the 12 classes; its shiny handle (image
+    columns ~420-600 on row ~278) and its wires (columns ~200-380) are one object."""
+    from llm_handover.io.scene import load_scene
+
+    sc = load_scene(real_rgbd / "spat_1")
+    objseg, g = locate_target(sc.frame, "whisk")
+    assert g.method == "unknown-class"
+    m = objseg.mask.data
+    assert m[270:290, 440:580].mean() > 0.5  # the handle
+    assert m[240:330, 190:380].sum() > 1500  # the wires
+    assert not m[:90, :40].any()  # not the bracket in the corner

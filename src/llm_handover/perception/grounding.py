@@ -13,8 +13,9 @@ instances that touch (a tool the depth steps cut in two) -- is scored by :func:`
   ``benchmarks/fit_class_priors.py`` on seeds 1000 / 2000, which no evaluation uses). 5-fold
   cross-validated instance accuracy on those samples: 0.87 (12 classes). When #19's learned shape classifier is available as
   ``llm_handover.perception.classify_object``, :func:`classify_cloud` is the place it replaces.
-* a class outside the 12 (``--object whisk``): no prior; the candidate chosen is the one least like
-  any known class (score 1 - its best known-class posterior), reported as ``unknown-class``.
+* a class outside the 12 (``--object whisk``): no prior; among the single instances of at least
+  ``min_rel_area`` of the largest one's area (fragments are not objects), the one least like any known
+  class (score 1 - its best known-class posterior), reported as ``unknown-class``.
 
 The target is the candidate with the highest posterior of the named class. Errors:
 :class:`~llm_handover.errors.ObjectNotFoundError` when no candidate reaches ``min_posterior``;
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -50,6 +51,7 @@ class GroundingConfig:
     min_posterior: float = 0.2  # below this, no candidate is the named object (an error, not a guess)
     ambiguity_ratio: float = 0.85  # a different object this close to the best -> ambiguous
     pick_radius_px: float = 12.0  # --target-pixel: nearest instance within this many pixels
+    min_rel_area: float = 0.2  # a class outside the 12: candidates with >= this share of the largest's area
 
 
 @dataclass(frozen=True)
@@ -211,7 +213,13 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
     colour_image = np.asarray(frame.color, float)
     known = object_name in CLASSES
     rows = []
-    for cand in _candidates(seg):
+    cands = _candidates(seg)
+    if not known:
+        # no shape prior: objects, not fragments -- single instances of at least ``min_rel_area`` of the
+        # largest (the single-object segmenter's rule for its candidates)
+        largest = max(i.area for i in seg.instances)
+        cands = [c for c in cands if len(c) == 1 and by_id[c[0]].area >= config.min_rel_area * largest]
+    for cand in cands:
         pts = np.vstack([by_id[k].points_cam for k in cand])
         if len(pts) < 10:
             continue
@@ -252,6 +260,11 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
                      candidates=tuple(rows), reason=how)
 
 
+def _covers(objseg: Any, inst: Any) -> bool:
+    """At least half of the instance's pixels lie in the segmentation's mask."""
+    return bool((objseg.mask.data & inst.mask.data).sum() >= 0.5 * max(inst.area, 1))
+
+
 def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", scene: Any = None,
                   target_pixel: tuple[int, int] | None = None, config: GroundingConfig = GroundingConfig()):
     """The pipeline's stage 2 on a table with any number of objects: ``(ObjectSegmentation, Grounding)``.
@@ -273,7 +286,32 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
         objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene)
         return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
                                  len(seg), reason="one object on the table: the single-object segmenter's choice")
-    g = ground_target(seg, frame, object_name, target_pixel, config)
+    old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
+                                                                    scene=scene)
+    try:
+        g = ground_target(seg, frame, object_name, target_pixel, config)
+    except ObjectNotFoundError as e:
+        # one object-sized instance (the rest fragments): the single-object segmenter's choice, unsure
+        largest = max(i.area for i in seg.instances)
+        sized = [i for i in seg.instances if i.area >= config.min_rel_area * largest]
+        if old is None or len(sized) != 1 or not _covers(old, sized[0]):
+            raise
+        log.info("grounding: %s; the only object-sized instance is taken", e)
+        return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
+                              reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
+                                     f"it does not look like a {object_name} to the classifier: {e}")
+    if old is not None and g.method.startswith("classifier:"):
+        # the single-object segmenter's choice (its cluster and the clusters near it) when it holds the
+        # chosen candidate and names the object about as well: a tool the depth steps cut stays whole
+        inside = tuple(sorted(i.id for i in seg.instances if _covers(old, i)))
+        if inside and set(g.chosen) <= set(inside):
+            post, _, _ = classify_cloud(old.points_cam, seg.table, config)
+            p_old = post.get(object_name, 0.0)
+            if p_old >= config.ambiguity_ratio * g.confidence:
+                log.info("grounding: the single-object segmenter's choice (instances %s, posterior %.2f)", inside, p_old)
+                return old, replace(g, method=f"{g.method}+single-object", chosen=inside, confidence=float(p_old),
+                                    reason=f"{g.reason}; the single-object segmenter's choice holds it and names the "
+                                           f"{object_name} as well (posterior {p_old:.2f})")
     cl = seg.clusters
     half = np.zeros_like(cl.labels, bool)
     for inst in seg.instances:
@@ -292,8 +330,6 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
 
         P = np.vstack(pts)
         rep, _ = voxel_downsample(P, 0.004)
-        from dataclasses import replace
-
         objseg = replace(objseg, scene_points_cam=np.vstack([objseg.scene_points_cam, P[rep]]))
     log.info("grounding: %s", g.reason)
     return objseg, g
