@@ -266,7 +266,8 @@ def _covers(objseg: Any, inst: Any) -> bool:
 
 
 def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", scene: Any = None,
-                  target_pixel: tuple[int, int] | None = None, config: GroundingConfig = GroundingConfig()):
+                  target_pixel: tuple[int, int] | None = None, config: GroundingConfig = GroundingConfig(),
+                  **seg_cfg: Any):
     """The pipeline's stage 2 on a table with any number of objects: ``(ObjectSegmentation, Grounding)``.
 
     Other backends than ``depth`` (``gt``, ``langsam``) segment the named object themselves and are
@@ -277,17 +278,17 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     from llm_handover.perception.instances import segment_instances
 
     if backend != "depth":
-        objseg = OS.segment_object(frame, object_name=object_name, backend=backend, scene=scene)
+        objseg = OS.segment_object(frame, object_name=object_name, backend=backend, scene=scene, **seg_cfg)
         return objseg, Grounding(f"segmenter:{backend}", object_name, (), 1.0, 1.0, 1,
                                  reason=f"the {backend} segmenter's mask of the named object")
-    seg_impl = OS.make_object_segmenter("depth")
+    seg_impl = OS.make_object_segmenter("depth", **seg_cfg)
     seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
     if len(seg) <= 1 and target_pixel is None:
-        objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene)
+        objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene, **seg_cfg)
         return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
                                  len(seg), reason="one object on the table: the single-object segmenter's choice")
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
-                                                                    scene=scene)
+                                                                    scene=scene, **seg_cfg)
     try:
         g = ground_target(seg, frame, object_name, target_pixel, config)
     except ObjectNotFoundError as e:
