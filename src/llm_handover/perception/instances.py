@@ -107,11 +107,12 @@ class InstanceSegmentation:
         return out
 
     def at_pixel(self, row: int, col: int, max_px: float = 12.0) -> Instance | None:
-        """The instance whose mask holds pixel (row, col), else the nearest within ``max_px``."""
+        """The instance whose mask (its holes filled: a pan's floor, too low above the table to count)
+        holds pixel (row, col), else the nearest within ``max_px``."""
         best, best_d = None, float(max_px)
         for inst in self.instances:
             m = inst.mask.data
-            if 0 <= row < m.shape[0] and 0 <= col < m.shape[1] and m[row, col]:
+            if 0 <= row < m.shape[0] and 0 <= col < m.shape[1] and ndimage.binary_fill_holes(m)[row, col]:
                 return inst
             r, c = np.nonzero(m)
             d = float(np.min(np.hypot(r - row, c - col))) if len(r) else np.inf
