@@ -7,6 +7,8 @@ The public API; the modules' other names are internals. Backends by name: :data:
 from llm_handover.perception.completion import Completion, CompletionConfig, mirror_completion
 from llm_handover.perception.config import PartSegmentationConfig, SegmentationConfig
 from llm_handover.perception.geometric_parts import GeometricConfig
+from llm_handover.perception.grounding import Grounding, GroundingConfig, locate_target
+from llm_handover.perception.instances import InstanceSegmentation, segment_instances
 from llm_handover.perception.object_segmentation import (
     OBJECT_SEGMENTERS,
     DepthConfig,
@@ -30,14 +32,19 @@ __all__ = [
     "CompletionConfig",
     "DepthConfig",
     "GeometricConfig",
+    "Grounding",
+    "GroundingConfig",
+    "InstanceSegmentation",
     "ObjectSegmentation",
     "PartSegmentationConfig",
     "SegmentationConfig",
+    "locate_target",
     "make_object_segmenter",
     "make_part_segmenter",
     "mirror_completion",
     "object_from_mask",
     "part_geometries",
+    "segment_instances",
     "resolve_part_names",
     "segment_object",
     "segment_parts",

@@ -25,6 +25,8 @@ class SegmentationConfig:
     # 231 either way and the best candidate's (benchmarks/replay_selection.py's oracle) 254 -> 255
     complete_back: bool = False
     completion: CompletionConfig = field(default_factory=CompletionConfig)
+    # (u, v) pixel of the object meant when several are on the table (run --target-pixel; docs/clutter.md)
+    target_pixel: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)

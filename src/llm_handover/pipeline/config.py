@@ -82,6 +82,7 @@ FLAT_ALIASES: dict[str, str] = {
     "llm_timeout_s": "reasoning.llm_timeout_s",
     "segmenter": "segmentation.backend",
     "complete_back": "segmentation.complete_back",
+    "target_pixel": "segmentation.target_pixel",
     "parts_backend": "parts.backend",
     "two_armed_fork": "part_reasoning.two_armed_fork",
     "hidden_parts": "part_reasoning.hidden_parts",

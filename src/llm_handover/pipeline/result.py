@@ -21,6 +21,7 @@ from llm_handover.part_reasoning.arms import ArmsDecision
 from llm_handover.part_reasoning.hidden import HiddenPart
 from llm_handover.part_reasoning.report import ReasoningStep
 from llm_handover.perception.completion import Completion
+from llm_handover.perception.grounding import Grounding
 from llm_handover.perception.object_segmentation import ObjectSegmentation
 from llm_handover.pipeline.checks import ObjectCheck
 from llm_handover.pipeline.config import PipelineConfig
@@ -84,6 +85,7 @@ class PipelineResult:
     human_region: RegionDecision | None = None
     hidden_part: HiddenPart | None = None  # a human part the camera did not see, placed from its layout
     arms: ArmsDecision | None = None
+    grounding: Grounding | None = None  # which object on the table is the target, how chosen, how sure
     artifacts: Mapping[str, str] = field(default_factory=dict)
     simulation: SimulationReport | None = None
     # the segmented object's size against its class's range (pipeline.checks.check_object_plausible)
@@ -197,6 +199,7 @@ class SimulationDoc(_Doc):
     retryable: bool | None = None
     slip_by_phase_m: dict[str, float] | None = None
     frames: str | None = None
+    neighbours: dict[str, float] | None = None  # a cluttered scene's other objects: n, max shift / turn
     reselections: list[dict[str, int | str]]
 
 
@@ -216,6 +219,8 @@ class RunDocument(_Doc):
     human_region: str | None
     hidden_part: HiddenPartDoc | None  # its "parts" entry is this hypothesis
     arms: str | None
+    # which object on the table is the target, how it was chosen and how sure (perception.grounding)
+    grounding: dict[str, object] | None = None
     timings_ms: dict[str, float]
     llm_calls: int
     artifacts: dict[str, str]
@@ -250,6 +255,7 @@ def result_document(r: PipelineResult) -> RunDocument:
         human_region=None if r.human_region is None else r.human_region.reason,
         hidden_part=None if r.hidden_part is None else HiddenPartDoc(**r.hidden_part.to_dict()),
         arms=None if r.arms is None or not r.arms.applied else r.arms.reason,
+        grounding=None if r.grounding is None else r.grounding.to_dict(),
         timings_ms={k: round(v, 2) for k, v in r.timings_ms.items()},
         llm_calls=r.llm_calls, artifacts=dict(r.artifacts),
         object_check=None if r.object_check is None else ObjectCheckDoc(**r.object_check.to_dict()),
