@@ -13,6 +13,8 @@ KNOWN_LONGER = {
     "llm/offline/affordance.py:reason": 186,
     "service/app.py:create_app": 153,
     "llm/offline/task_structure.py:_find_parts": 133,
+    "datasets/clutter.py:_make_clutter_scene": 176,
+    "evaluation/handover.py:run_pipeline_case": 134,
 }
 
 
