@@ -183,7 +183,7 @@ def test_the_run_summary_says_when_the_task_was_not_understood():
 
     def result(tr):
         return SimpleNamespace(
-            object_name="hammer", task=tr.task, reasoning=tr, parts=[], hidden_part=None, completion=None,
+            object_name="hammer", task=tr.task, reasoning=tr, parts=[], hidden_part=None, completion=None, grounding=None,
             selection=SimpleNamespace(part="handle", index=0), candidates=[],
             n_generated=0, grasp=SimpleNamespace(width=0.04, center=np.zeros(3)), handover=None, simulation=None,
             timings_ms={}, llm_calls=0, artifacts={},
