@@ -226,6 +226,7 @@ def fresh_case(root: Path, i: int) -> Path:
     from fuzz_corpus import write_base_scene
 
     d = root / f"c{i:04d}"
+    root.mkdir(parents=True, exist_ok=True)
     if d.exists():
         shutil.rmtree(d)
     d.mkdir()

@@ -78,15 +78,19 @@ def test_scene_corpus_through_the_cli(tmp_path):
     _report(failures, len(cases))
 
 
-def test_command_line_corpus(tmp_path):
-    """Hostile arguments, output paths and names through the CLI (in process)."""
+def test_command_line_corpus(tmp_path, monkeypatch):
+    """Hostile arguments, output paths and names through the CLI (in process), from an empty working
+    directory that must stay empty (``--out ''`` once wrote a run into it)."""
     from llm_handover.core.text import printable
 
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
     cases = cli_cases(VARIANT)
     assert len(cases) >= 60
     failures = []
     for i, case in enumerate(cases):
-        d = fresh_case(tmp_path, i)
+        d = fresh_case(tmp_path / "cases", i)
         argv = case.argv(d / "scene", d / "out")
         before = snapshot(d)
         res = run_cli(argv, env=case.env)
@@ -100,6 +104,11 @@ def test_command_line_corpus(tmp_path):
         tally("input:cli", outcome)
         if outcome not in EXPECT[case.expect]:
             failures.append(f"{case.id}: expected {case.expect}, got {outcome}: rc={res['rc']} {res['stderr'][-300:]!r} {bad[:3]}")
+        if any(cwd.iterdir()):
+            failures.append(f"{case.id}: wrote into the working directory: {sorted(p.name for p in cwd.iterdir())}")
+            tally("input:cli", "write_outside")
+            for p in cwd.iterdir():
+                p.unlink() if p.is_file() else None
     _report(failures, len(cases))
 
 

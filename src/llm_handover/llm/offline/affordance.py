@@ -292,7 +292,7 @@ def match_actions(task: str, nouns: Iterable[str] = ()) -> list[tuple[Action, st
     return out
 
 
-_DETERMINERS = frozenset(["the", "a", "an", "my", "your", "its", "his", "her", "our", "their", "this", "that", "these", "those", "some"])
+_DETERMINERS = frozenset("the a an my your its his her our their this that these those some".split())
 
 
 # ------------------------------------------------------------------------------------------------

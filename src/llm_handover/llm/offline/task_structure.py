@@ -38,16 +38,21 @@ log = logging.getLogger(__name__)
 # language identification by function words (general, short lists)
 FUNCTION_WORDS: dict[str, frozenset[str]] = {
     "en": frozenset(
-        ["the", "a", "an", "with", "using", "to", "of", "in", "on", "into", "for", "and", "is", "are", "it", "its", "my", "your", "this", "that", "i", "me", "you", "be", "by", "from", "at", "off", "out", "up", "down", "but", "so", "please", "need", "want", "will", "can", "could", "would", "should", "must", "have", "has", "some", "these", "those", "together", "all", "our", "their", "his", "her", "them", "they", "we", "he", "she", "what", "which", "when", "then", "now"]
+        "the a an with using to of in on into for and is are it its my your this that i me you be by from at "
+        "off out up down but so please need want will can could would should must have has some these those "
+        "together all our their his her them they we he she what which when then now".split()
     ),
     "fr": frozenset(
-        ["le", "la", "les", "un", "une", "des", "du", "de", "avec", "pour", "dans", "sur", "et", "est", "sont", "je", "tu", "il", "elle", "nous", "vous", "dois", "doit", "veux", "voudrais", "faut", "me", "moi", "mon", "ma", "mes", "ce", "cette", "au", "aux", "par", "en", "son", "sa", "ses", "pas", "ne", "lui", "leur", "l", "d", "j"]
+        "le la les un une des du de avec pour dans sur et est sont je tu il elle nous vous dois doit veux voudrais "
+        "faut me moi mon ma mes ce cette au aux par en son sa ses pas ne lui leur l d j".split()
     ),
     "de": frozenset(
-        ["der", "die", "das", "den", "dem", "des", "ein", "eine", "einen", "einem", "einer", "mit", "und", "ist", "sind", "ich", "du", "er", "sie", "wir", "ihr", "muss", "möchte", "will", "kann", "soll", "zu", "auf", "in", "im", "am", "an", "für", "von", "vom", "zum", "zur", "mich", "mir", "mein", "meine", "meinen", "nicht", "ihn", "es", "bitte"]
+        "der die das den dem des ein eine einen einem einer mit und ist sind ich du er sie wir ihr muss möchte "
+        "will kann soll zu auf in im am an für von vom zum zur mich mir mein meine meinen nicht ihn es bitte".split()
     ),
     "es": frozenset(
-        ["el", "la", "los", "las", "un", "una", "unos", "unas", "con", "para", "en", "y", "es", "son", "está", "están", "yo", "tú", "él", "ella", "quiero", "necesito", "debo", "tengo", "que", "de", "del", "al", "mi", "mis", "por", "lo", "le", "se", "su", "sus", "me", "esta", "este"]
+        "el la los las un una unos unas con para en y es son está están yo tú él ella quiero necesito debo tengo "
+        "que de del al mi mis por lo le se su sus me esta este".split()
     ),
 }
 
@@ -220,14 +225,16 @@ _DETACH_PHRASES = re.compile(r"\b(came|comes|come|fell|falls|fallen|has come|bro
 
 #: verbs whose object is worked *on* (the object is the target, not the tool)
 MAINTAIN = frozenset(
-    ["repair", "fix", "mend", "glue", "reglue", "stick", "attach", "reattach", "tape", "wrap", "sand", "file", "polish", "sharpen", "hone", "whet", "oil", "grease", "lubricate", "clean", "wash", "rinse", "wipe", "dry", "dust", "paint", "repaint", "varnish", "stain", "carve", "engrave", "decorate", "label", "peel", "tighten", "adjust", "replace", "disinfect", "sterilize", "sterilise", "descale", "restore", "refinish", "scrub", "inspect"]
+    "repair fix mend glue reglue stick attach reattach tape wrap sand file polish sharpen hone whet oil grease "
+    "lubricate clean wash rinse wipe dry dust paint repaint varnish stain carve engrave decorate label peel tighten "
+    "adjust replace disinfect sterilize sterilise descale restore refinish scrub inspect".split()
 )
 #: verbs that hold the object: "<verb> it by/at the <part>" names the part the hand takes
 HOLD = frozenset("hold holding grab grasp take carry lift pick pass hand give grip keep bring".split())
 #: verbs that move or store the object without using it
-NO_USE = frozenset(["put", "place", "take", "bring", "carry", "move", "store", "stow", "pass", "give", "hand", "return", "keep", "leave", "tidy", "pack", "set"])
-_LOCATIVE = frozenset(["end", "back", "flat", "side", "bottom", "top", "front", "underside", "base", "tip", "edge", "heel", "butt"])
-_DETS = frozenset(["the", "a", "an", "my", "your", "its", "his", "her", "our", "their", "this", "that", "these", "those", "some"])
+NO_USE = frozenset("put place take bring carry move store stow pass give hand return keep leave tidy pack set".split())
+_LOCATIVE = frozenset("end back flat side bottom top front underside base tip edge heel butt".split())
+_DETS = frozenset("the a an my your its his her our their this that these those some".split())
 _PREAMBLE = re.compile(
     r"^(?:(?:please|ok|okay|so|then|now|anyway|careful|hey|well|and|but|also|oh)\b[\s,]*"
     r"|(?:could|can|would|will) you (?:please )?(?:hand|pass|give) me (?:the |that |this |a |my )?\w+(?: \w+)?\b[\s,]*"
@@ -551,7 +558,8 @@ def _find_parts(
             ts.target_is_object = True
 
 
-_COPULA = frozenset(["is", "are", "was", "were", "s", "still", "very", "too", "so", "really", "quite", "a", "bit", "all", "completely", "slightly", "getting", "got", "become", "seems", "looks", "feels", "has", "been", "kind", "of"])
+_COPULA = frozenset("is are was were s still very too so really quite a bit all completely slightly getting got become "
+                    "seems looks feels has been kind of".split())
 
 
 def _verb_root(word: str) -> str:
