@@ -119,7 +119,7 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         reasoner = make_reasoner(config.reasoning.reasoner, run_dir=run_path, **({} if t is None else {"timeout_s": t}))
     calls_before = int(getattr(reasoner, "n_calls", 0))
 
-    reasoning, objseg, parts, geometries, report, reasoning_parts, object_check = _perceive_and_reason(
+    reasoning, objseg, grounding, parts, geometries, report, reasoning_parts, object_check = _perceive_and_reason(
         sc, task, obj, config, reasoner, timer)
     check_deadline("part reasoning")
     side = _human_side(frame, obj, reasoning, objseg, parts, geometries, report, config)
@@ -143,7 +143,7 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
     timer.ms["total"] = (time.perf_counter() - t_start) * 1e3
 
     result = PipelineResult(
-        object_name=obj, task=task, reasoning=reasoning, object_segmentation=objseg, parts=parts,
+        object_name=obj, task=task, reasoning=reasoning, object_segmentation=objseg, grounding=grounding, parts=parts,
         geometries=side.geometries, part_report=side.report, part_points_cam=side.part_points_cam,
         human_part=side.human_part, candidates=tuple(candidates), n_generated=len(gset.grasps),
         regenerations=regenerations, selection=sel, grasp=sel.grasp, handover=plan, config=config,
@@ -167,7 +167,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
     """Stages 1, 2, 3(a) and 3(b): task reasoning in a worker thread while perception runs."""
     from llm_handover.llm.chat import check_deadline
     from llm_handover.part_reasoning import refine_parts
-    from llm_handover.perception import segment_object, segment_parts
+    from llm_handover.perception import locate_target, segment_parts
     from llm_handover.pipeline.checks import check_object_plausible, import_heavy_modules
     from llm_handover.reasoning import reason_about_task, task_from_utterance
 
@@ -184,8 +184,11 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-reasoning") as pool:
         fut = pool.submit(contextvars.copy_context().run, _reason)  # the run's deadline goes along
         with timer("object_segmentation"):
-            objseg = segment_object(frame, object_name=obj, backend=seg_cfg.backend, scene=sc,
-                                    **backend_options(seg_cfg, seg_cfg.backend))
+            # the named object among those on the table (perception.grounding; one object: as segment_object)
+            tp = seg_cfg.target_pixel
+            objseg, grounding = locate_target(frame, obj, backend=seg_cfg.backend, scene=sc,
+                                              target_pixel=None if tp is None else (int(tp[1]), int(tp[0])),
+                                              **backend_options(seg_cfg, seg_cfg.backend))
         check_deadline("object segmentation")
         object_check = check_object_plausible(obj, objseg, frame)
         reasoning_parts = part_names
@@ -207,7 +210,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
             parts, geometries, report = tuple(pr.parts), dict(pr.geometries), tuple(pr.report)
         else:
             parts, geometries, report = tuple(p for p in proposals if p.name and not p.mask.empty), {}, ()
-    return reasoning, objseg, parts, geometries, report, reasoning_parts, object_check
+    return reasoning, objseg, grounding, parts, geometries, report, reasoning_parts, object_check
 
 
 def _human_side(frame: RGBDFrame, obj: str, reasoning: Any, objseg: Any, parts: tuple, geometries: dict,
