@@ -104,86 +104,9 @@ def _slide_in(xy: np.ndarray, placed: cKDTree, direction: np.ndarray, travel: fl
     return lo * direction, dist(lo)
 
 
-def make_clutter_scene(index: int, seed: int = 0, classes: Sequence[str] | None = None,
-                       config: ClutterConfig = ClutterConfig(),
-                       intrinsics: CameraIntrinsics = R.D455_INTRINSICS, alone: bool = False) -> ClutterScene:
-    """Cluttered scene ``index`` of the set drawn with ``seed``; deterministic in its arguments.
-    ``alone=True``: the same scene with the target only (same object, pose, camera, light and noise
-    draws; no distractors) -- the single-object counterpart for side-by-side evaluations."""
-    with R.single_threaded_blas():
-        return _make_clutter_scene(index, seed, classes, config, intrinsics, alone)
-
-
-def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, config: ClutterConfig,
-                        intrinsics: CameraIntrinsics, alone: bool = False) -> ClutterScene:
-    from llm_handover.datasets.generator import GeneratedScene, _model_part_meshes, _model_poses, instance_model
-
-    cls = list(classes) if classes else list(CLASSES)
-    rng = np.random.default_rng([int(seed), int(index), 31])
-    target_cls = cls[int(rng.integers(len(cls)))]
-    n_obj = int(rng.integers(config.n_objects[0], config.n_objects[1] + 1))
-    others = [c for c in CLASSES if c != target_cls]
-    picks = list(rng.choice(others, size=min(n_obj - 1, len(others)), replace=False))
-    if picks and rng.random() < config.same_class_p:
-        picks[int(rng.integers(len(picks)))] = target_cls
-    instance_ids = [int(rng.integers(0, 1000))] + [int(rng.integers(0, 1000)) for _ in picks]
-    models = [instance_model(c, i, seed) for c, i in zip([target_cls, *picks], instance_ids)]
-
-    # placement: the target near the origin, then each distractor slid in toward the group
-    o2w: list[np.ndarray] = []
-    placements: list[dict[str, Any]] = []
-    footprint = np.zeros((0, 2))
-    for k, m in enumerate(models):
-        rest = _model_poses(m)
-        group = int(rng.integers(len(rest)))
-        yaw = rng.uniform(0, 2 * np.pi)
-        T = P.place_on_table(rest[group], m.all_vertices(), yaw, rng.uniform(-0.03, 0.03, 2) if k == 0 else np.zeros(2))
-        xy = _surface_xy(m, T, seed=int(rng.integers(1 << 20)))
-        if k > 0:
-            ang = rng.uniform(0, 2 * np.pi)
-            d = np.array([np.cos(ang), np.sin(ang)])
-            touching = bool(rng.random() < config.touch_p)
-            gap = rng.uniform(0.0, TOUCH_M) if touching else rng.uniform(*config.gap_m)
-            # start far out along d, slide in until the gap is reached
-            start = d * 2.0
-            xy = xy + start
-            shift, got = _slide_in(xy, cKDTree(footprint), -d, 2.0, gap)
-            T[:2, 3] += start + shift
-            xy = xy + shift
-            placements.append({"instance": k + 1, "class": m.object_class, "gap_m": round(got, 4),
-                               "touching": bool(got <= TOUCH_M), "pose_group": group})
-        o2w.append(T)
-        footprint = np.vstack([footprint, xy])
-
-    # the camera frames the target and what lies within ``frame_radius_m`` of it (farther distractors
-    # may be cut by the image border, as on a real table)
-    all_w = np.vstack([m.all_vertices() @ T[:3, :3].T + T[:3, 3] for m, T in zip(models, o2w)])
-    tv = models[0].all_vertices() @ o2w[0][:3, :3].T + o2w[0][:3, 3]
-    c0 = (tv.min(0) + tv.max(0)) / 2
-    r = float(np.linalg.norm(np.ptp(tv[:, :2], axis=0))) / 2 + config.frame_radius_m
-    near = all_w[np.linalg.norm(all_w[:, :2] - c0[:2], axis=1) <= r]
-    cam2world, cam_info = P.camera_for(np.vstack([tv, near]), intrinsics, rng, fill=0.8)
-
-    if alone:
-        models, o2w, placements, instance_ids = models[:1], o2w[:1], [], instance_ids[:1]
-    geoms, geom_obj, geom_part, geom_piece = [], [], [], []
-    for k, (m, T) in enumerate(zip(models, o2w)):
-        for pi, name in enumerate(m.parts):
-            for piece in m.parts[name]:
-                geoms.append((piece.mesh.vertices @ T[:3, :3].T + T[:3, 3], piece.mesh.faces))
-                geom_obj.append(k)
-                geom_part.append(pi)
-                geom_piece.append(piece)
-    rc = R.raycast(geoms, intrinsics, cam2world)
-    obj_lut = np.array([-1, -1] + geom_obj, np.int32)
-    part_lut = np.array([-1, -1] + geom_part, np.int32)
-    inst_img = obj_lut[rc.label + 1] + 1  # 0 background/table, k + 1 the k-th object
-    part_img = np.where(inst_img == 1, part_lut[rc.label + 1], -1)
-    target_names = tuple(models[0].parts)
-    object_mask = inst_img == 1
-    part_masks = {n: Mask(part_img == i, name=n) for i, n in enumerate(target_names)}
-
-    # colour (as generator._render_model, with each piece's own object frame)
+def _shade(rc: Any, geom_piece: list, geom_obj: list[int], o2w: list[np.ndarray], intrinsics: CameraIntrinsics,
+           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Colour and measured depth of a render (as generator._render_model, each piece in its own object frame)."""
     light = R.random_lighting(rng)
     H, W = rc.depth.shape
     tex_seed = int(rng.integers(1 << 20))
@@ -216,7 +139,12 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     color = R.shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
     depth = R.realsense_depth(rc, intrinsics, rng)
 
-    # per instance: visible pixels, and the pixels it would cover alone (occlusion by the others)
+    return color, depth
+
+
+def _instance_records(models: list, o2w: list[np.ndarray], instance_ids: list[int], inst_img: np.ndarray,
+                      intrinsics: CameraIntrinsics, cam2world: np.ndarray) -> list[dict[str, Any]]:
+    """Per instance: visible pixels, and the pixels it would cover alone (occlusion by the others)."""
     records = []
     for k, (m, T) in enumerate(zip(models, o2w)):
         solo = R.raycast([(p.mesh.vertices @ T[:3, :3].T + T[:3, 3], p.mesh.faces) for n in m.parts for p in m.parts[n]],
@@ -231,6 +159,102 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
             "mesh_dir": "meshes" if k == 0 else f"instances/{k + 1}/meshes",
             "target": k == 0,
         })
+
+    return records
+
+
+def _place(models: list, config: ClutterConfig, rng: np.random.Generator) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
+    """object2world of every model -- the target near the origin, then each distractor slid in toward
+    the group -- and each distractor's placement record."""
+    from llm_handover.datasets.generator import _model_poses
+
+    o2w: list[np.ndarray] = []
+    placements: list[dict[str, Any]] = []
+    footprint = np.zeros((0, 2))
+    for k, m in enumerate(models):
+        rest = _model_poses(m)
+        group = int(rng.integers(len(rest)))
+        yaw = rng.uniform(0, 2 * np.pi)
+        T = P.place_on_table(rest[group], m.all_vertices(), yaw, rng.uniform(-0.03, 0.03, 2) if k == 0 else np.zeros(2))
+        xy = _surface_xy(m, T, seed=int(rng.integers(1 << 20)))
+        if k > 0:
+            ang = rng.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(ang), np.sin(ang)])
+            touching = bool(rng.random() < config.touch_p)
+            gap = rng.uniform(0.0, TOUCH_M) if touching else rng.uniform(*config.gap_m)
+            # start far out along d, slide in until the gap is reached
+            start = d * 2.0
+            xy = xy + start
+            shift, got = _slide_in(xy, cKDTree(footprint), -d, 2.0, gap)
+            T[:2, 3] += start + shift
+            xy = xy + shift
+            placements.append({"instance": k + 1, "class": m.object_class, "gap_m": round(got, 4),
+                               "touching": bool(got <= TOUCH_M), "pose_group": group})
+        o2w.append(T)
+        footprint = np.vstack([footprint, xy])
+
+    return o2w, placements
+
+
+def make_clutter_scene(index: int, seed: int = 0, classes: Sequence[str] | None = None,
+                       config: ClutterConfig = ClutterConfig(),
+                       intrinsics: CameraIntrinsics = R.D455_INTRINSICS, alone: bool = False) -> ClutterScene:
+    """Cluttered scene ``index`` of the set drawn with ``seed``; deterministic in its arguments.
+    ``alone=True``: the same scene with the target only (same object, pose, camera, light and noise
+    draws; no distractors) -- the single-object counterpart for side-by-side evaluations."""
+    with R.single_threaded_blas():
+        return _make_clutter_scene(index, seed, classes, config, intrinsics, alone)
+
+
+def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, config: ClutterConfig,
+                        intrinsics: CameraIntrinsics, alone: bool = False) -> ClutterScene:
+    from llm_handover.datasets.generator import GeneratedScene, _model_part_meshes, instance_model
+
+    cls = list(classes) if classes else list(CLASSES)
+    rng = np.random.default_rng([int(seed), int(index), 31])
+    target_cls = cls[int(rng.integers(len(cls)))]
+    n_obj = int(rng.integers(config.n_objects[0], config.n_objects[1] + 1))
+    others = [c for c in CLASSES if c != target_cls]
+    picks = list(rng.choice(others, size=min(n_obj - 1, len(others)), replace=False))
+    if picks and rng.random() < config.same_class_p:
+        picks[int(rng.integers(len(picks)))] = target_cls
+    instance_ids = [int(rng.integers(0, 1000))] + [int(rng.integers(0, 1000)) for _ in picks]
+    models = [instance_model(c, i, seed) for c, i in zip([target_cls, *picks], instance_ids)]
+
+    o2w, placements = _place(models, config, rng)
+
+    # the camera frames the target and what lies within ``frame_radius_m`` of it (farther distractors
+    # may be cut by the image border, as on a real table)
+    all_w = np.vstack([m.all_vertices() @ T[:3, :3].T + T[:3, 3] for m, T in zip(models, o2w)])
+    tv = models[0].all_vertices() @ o2w[0][:3, :3].T + o2w[0][:3, 3]
+    c0 = (tv.min(0) + tv.max(0)) / 2
+    r = float(np.linalg.norm(np.ptp(tv[:, :2], axis=0))) / 2 + config.frame_radius_m
+    near = all_w[np.linalg.norm(all_w[:, :2] - c0[:2], axis=1) <= r]
+    cam2world, cam_info = P.camera_for(np.vstack([tv, near]), intrinsics, rng, fill=0.8)
+
+    if alone:
+        models, o2w, placements, instance_ids = models[:1], o2w[:1], [], instance_ids[:1]
+    geoms, geom_obj, geom_part, geom_piece = [], [], [], []
+    for k, (m, T) in enumerate(zip(models, o2w)):
+        for pi, name in enumerate(m.parts):
+            for piece in m.parts[name]:
+                geoms.append((piece.mesh.vertices @ T[:3, :3].T + T[:3, 3], piece.mesh.faces))
+                geom_obj.append(k)
+                geom_part.append(pi)
+                geom_piece.append(piece)
+    rc = R.raycast(geoms, intrinsics, cam2world)
+    obj_lut = np.array([-1, -1] + geom_obj, np.int32)
+    part_lut = np.array([-1, -1] + geom_part, np.int32)
+    inst_img = obj_lut[rc.label + 1] + 1  # 0 background/table, k + 1 the k-th object
+    part_img = np.where(inst_img == 1, part_lut[rc.label + 1], -1)
+    target_names = tuple(models[0].parts)
+    object_mask = inst_img == 1
+    part_masks = {n: Mask(part_img == i, name=n) for i, n in enumerate(target_names)}
+
+    color, depth = _shade(rc, geom_piece, geom_obj, o2w, intrinsics, rng)
+    H, W = rc.depth.shape
+
+    records = _instance_records(models, o2w, instance_ids, inst_img, intrinsics, cam2world)
 
     # 3D ground truth of the target (as the single-object generator)
     from llm_handover.datasets.generator import GENERATOR_VERSION, GT_POINTS_TOTAL, MIN_POINTS_PER_PART, MIN_VISIBLE_PIXELS

@@ -393,6 +393,31 @@ _PIPELINE_CACHE: dict[tuple, Any] = {}
 WRONG_OBJECT_IOU = 0.3
 
 
+def _clutter_record(rec: Record, scene: Any) -> None:
+    """A cluttered scene's object count and the target's visible share into ``rec``."""
+    instances = (scene.meta or {}).get("instances") or []
+    rec.n_objects = max(len(instances), 1)
+    if instances:
+        rec.target_visible_fraction = float(instances[0].get("visible_fraction", 1.0))
+
+
+def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
+    """Record how the target was grounded; True (cause ``object_grounding``) when, on a cluttered scene,
+    the pipeline's target mask misses the true target (IoU < :data:`WRONG_OBJECT_IOU`)."""
+    gr = r.grounding.to_dict() if getattr(r, "grounding", None) is not None else {}
+    rec.grounding = str(gr.get("method", ""))
+    if scene.object_mask is None or rec.n_objects <= 1:
+        return False
+    gt_m, m = scene.object_mask.data, r.object_mask.data
+    rec.target_iou = round(float((gt_m & m).sum() / max((gt_m | m).sum(), 1)), 4)
+    if rec.target_iou >= WRONG_OBJECT_IOU:
+        return False
+    rec.cause = "object_grounding"
+    rec.detail = (f"the pipeline took another object for the {object_name} (target mask IoU "
+                  f"{rec.target_iou:.2f}; {gr.get('reason', '')})")
+    return True
+
+
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
                       record_dir: Path | None = None, max_fallbacks: int | None = None) -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
@@ -406,10 +431,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     rec = Record(case.scene_id, pair.object, pair.task, pair.group, constraints_on, False, None)
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
-    instances = (scene.meta or {}).get("instances") or []
-    rec.n_objects = max(len(instances), 1)
-    if instances:
-        rec.target_visible_fraction = float(instances[0].get("visible_fraction", 1.0))
+    _clutter_record(rec, scene)
     key = (case.scene_id, pair.task, seed)
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
@@ -435,19 +457,10 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
         rec.detail = f"{type(e).__name__}: {e}"
         if rec.cause == "object_grounding":
-            rec.grounding = type(e).__name__
-            rec.target_iou = 0.0
+            rec.grounding, rec.target_iou = type(e).__name__, 0.0
         return rec
-    gr = r.grounding.to_dict() if getattr(r, "grounding", None) is not None else {}
-    rec.grounding = str(gr.get("method", ""))
-    if scene.object_mask is not None and rec.n_objects > 1:
-        gt_m, m = scene.object_mask.data, r.object_mask.data
-        rec.target_iou = round(float((gt_m & m).sum() / max((gt_m | m).sum(), 1)), 4)
-        if rec.target_iou < WRONG_OBJECT_IOU:
-            rec.cause = "object_grounding"
-            rec.detail = (f"the pipeline took another object for the {pair.object} (target mask IoU "
-                          f"{rec.target_iou:.2f}; {gr.get('reason', '')})")
-            return rec
+    if _wrong_object(rec, scene, r, pair.object):
+        return rec
     human = r.human_part or r.reasoning.human_grasp_part
     rec.human_part, rec.robot_part = r.reasoning.human_grasp_part, r.reasoning.robot_grasp_part
     said = r.reasoning.human_grasp_part.split("+")
