@@ -590,7 +590,7 @@ def evaluate(
         raise ConfigError(f"unknown handover eval mode {mode!r}; use gt, pipeline or auto")
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
-    cases = build_cases(pairs, per_task, data, seed, every_scene=every_scene)
+    cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
     runner = run_gt_case if mode == "gt" else run_pipeline_case
     records: list[Record] = []
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
-    gr = result.grounding
+    gr = getattr(result, "grounding", None)
     if gr is not None and gr.n_instances > 1:
         lines.append(f"target: {gr.method}, confidence {gr.confidence:.2f}, {gr.n_instances} objects on the table "
                      f"-- {gr.reason}")
