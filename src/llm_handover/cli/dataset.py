@@ -19,6 +19,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from llm_handover.cli.common import out_path
+
 
 def _classes(text: str | None) -> list[str] | None:
     if text is None:
@@ -26,8 +28,25 @@ def _classes(text: str | None) -> list[str] | None:
     return [c.strip().replace("_", " ") for c in text.split(",") if c.strip()]
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """The counts and scale in range before anything is rendered, or InputError naming the flag."""
+    import math
+
+    from llm_handover.errors import InputError
+
+    for flag, value, lo, hi in (("--seed", args.seed, 0, 2**32 - 1), ("--instances", args.instances, 1, 10000),
+                                ("--poses", args.poses, 1, 1000), ("--workers", args.workers, 1, 256)):
+        if value is not None and not lo <= value <= hi:
+            raise InputError(f"{flag} {value}: give an integer from {lo} to {hi}")
+    scale = getattr(args, "scale", 1.0)
+    if not (math.isfinite(scale) and scale > 0):
+        raise InputError(f"--scale {scale}: give a positive factor (mesh units to metres)")
+
+
 def run_generate(args: argparse.Namespace) -> int:
     from llm_handover.datasets import generate_dataset
+
+    _check_counts(args)
 
     if getattr(args, "real_scans", None):
         from llm_handover.datasets.real_scans import generate_real_scans
@@ -93,7 +112,7 @@ def register(sub) -> None:
                         description="Render classes x instances x poses scenes (colour, depth, intrinsics, "
                                     "object and part masks, meshes) and index.json into --out; or a user mesh "
                                     "(--mesh), or the part-labelled real scans (--real-scans).")
-    g.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    g.add_argument("--out", type=out_path, required=True, help="dataset folder to write")
     g.add_argument("--classes", default=None,
                    help="comma-separated classes (default: all 12), e.g. hammer,mug; with --real-scans: scan names")
     g.add_argument("--instances", type=int, default=5, help="instances per class (default 5)")

@@ -27,6 +27,7 @@ Modes:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import os
@@ -419,7 +420,8 @@ def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
 
 
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
-                      record_dir: Path | None = None, max_fallbacks: int | None = None) -> Record:
+                      record_dir: Path | None = None, max_fallbacks: int | None = None,
+                      parts_backend: str | None = None) -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
@@ -432,14 +434,15 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
     _clutter_record(rec, scene)
-    key = (case.scene_id, pair.task, seed)
+    key = (case.scene_id, pair.task, seed, parts_backend)
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
             _PIPELINE_CACHE.clear()
             try:
                 _PIPELINE_CACHE[key] = run_pipeline(
                     scene, task_text(pair), pair.object,
-                    PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False),
+                    PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
+                                   **({"parts_backend": parts_backend} if parts_backend else {})),
                 )
             except HandoverError as e:
                 _PIPELINE_CACHE[key] = e
@@ -579,9 +582,11 @@ def evaluate(
     progress: Callable[[str], None] | None = None,
     every_scene: bool = False,
     rerun_dir: Path | None = None,
+    parts_backend: str | None = None,
 ) -> dict[str, Any]:
     """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
-    ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case."""
+    ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case.
+    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
     if mode == "auto":
@@ -591,7 +596,7 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
-    runner = run_gt_case if mode == "gt" else run_pipeline_case
+    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend)
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
@@ -619,7 +624,7 @@ def _failure_recording(rerun_dir: Path, case: Any, loaded: Any, constraints_on: 
     from llm_handover.pipeline import PipelineResult
     from llm_handover.viz.rerun_log import write_rerun
 
-    r = _PIPELINE_CACHE.get((case.scene_id, case.pair.task, seed))
+    r = next((v for k, v in _PIPELINE_CACHE.items() if k[:3] == (case.scene_id, case.pair.task, seed)), None)
     if not isinstance(r, PipelineResult):
         return
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
@@ -816,6 +821,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "--out/rerun); needs the [rerun] extra")
     p.add_argument("--pairs", type=str, default=None,
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
+    p.add_argument("--parts-backend", default=None,
+                   help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")
@@ -869,7 +876,7 @@ def run_cli(args: argparse.Namespace) -> int:
         seed=args.seed, sim_config=cfg, record_dir=(out / "frames") if getattr(args, "record", False) else None,
         pairs=select_pairs(getattr(args, "pairs", None)),
         progress=lambda s: log.info("%s", s), every_scene=bool(getattr(args, "every_scene", False)),
-        rerun_dir=_rerun_dir(args, out),
+        rerun_dir=_rerun_dir(args, out), parts_backend=getattr(args, "parts_backend", None),
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from llm_handover.perception.completion import CompletionConfig
 from llm_handover.perception.geometric_parts import GeometricConfig
+from llm_handover.perception.learned_parts import LearnedPartsConfig
 from llm_handover.perception.object_segmentation import DepthConfig
 
 
@@ -32,5 +33,6 @@ class SegmentationConfig:
 class PartSegmentationConfig:
     """Stage 3(a): which part segmenter and its options."""
 
-    backend: str = "geometric"  # geometric | gt | gt-degraded | vlpart
+    backend: str = "geometric"  # geometric | learned | gt | gt-degraded | vlpart
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
+    learned: LearnedPartsConfig = field(default_factory=LearnedPartsConfig)

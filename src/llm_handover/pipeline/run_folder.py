@@ -48,18 +48,28 @@ def write_config_json(run_dir: Path, config: PipelineConfig, object_name: str, t
     cfg = {"config": config.to_dict(), "versions": versions(), "prompt_hashes": prompt_hashes(),
            "seed": config.seed, "object": object_name, "task": task}
     path = run_dir / "config.json"
-    path.write_text(json.dumps(cfg, indent=1))
+    write_json_redacted(path, cfg)
     return path
 
 
 def write_result_json(run_dir: Path, result: PipelineResult) -> Path:
     path = run_dir / "result.json"
-    path.write_text(json.dumps(result.to_json(), indent=1))
+    write_json_redacted(path, result.to_json())
     return path
 
 
+def write_json_redacted(path: Path, obj: object) -> None:
+    """``obj`` as JSON at ``path`` with every secret redacted (a model may echo a key into its answer)."""
+    from llm_handover.llm.chat import redact, redact_obj
+
+    path.write_text(redact(json.dumps(redact_obj(obj), indent=1, default=str)))
+
+
 def write_run_folder(result: PipelineResult, frame: RGBDFrame, run_dir: Path, config: PipelineConfig) -> PipelineResult:
-    """Write result.json, config.json, overlay.png and scene3d.html; return the result with artifact paths."""
+    """Write result.json, config.json, overlay.png and scene3d.html (the JSON files with secrets redacted)
+    into ``run_dir``, which :func:`~llm_handover.pipeline.run_pipeline` claimed with
+    :func:`llm_handover.io.outputs.prepare_output_dir` (so it is this run's); return the result with
+    artifact paths."""
     from llm_handover.viz import draw_overlay, write_scene_html
 
     run_dir.mkdir(parents=True, exist_ok=True)
