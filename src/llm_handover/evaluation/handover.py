@@ -402,6 +402,19 @@ def _clutter_record(rec: Record, scene: Any) -> None:
         rec.target_visible_fraction = float(instances[0].get("visible_fraction", 1.0))
 
 
+def _upstream_failure(rec: Record, e: Exception) -> None:
+    """The cause of a pipeline run that raised: reasoning, grounding (a cluttered scene's target not
+    found or ambiguous), segmentation, else a motion failure."""
+    from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError
+
+    rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
+        "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
+        else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
+    rec.detail = f"{type(e).__name__}: {e}"
+    if rec.cause == "object_grounding":
+        rec.grounding, rec.target_iou = type(e).__name__, 0.0
+
+
 def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
     """Record how the target was grounded; True (cause ``object_grounding``) when, on a cluttered scene,
     the pipeline's target mask misses the true target (IoU < :data:`WRONG_OBJECT_IOU`)."""
@@ -453,14 +466,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         rec.cause, rec.detail = "no_diverse_grasps", str(e)
         return rec
     except HandoverError as e:
-        from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError
-
-        rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
-            "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
-            else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
-        rec.detail = f"{type(e).__name__}: {e}"
-        if rec.cause == "object_grounding":
-            rec.grounding, rec.target_iou = type(e).__name__, 0.0
+        _upstream_failure(rec, e)
         return rec
     if _wrong_object(rec, scene, r, pair.object):
         return rec
