@@ -163,7 +163,9 @@ def _image_size(data: bytes, field: str, settings: ServiceSettings) -> None:
         try:
             buf = io.BytesIO(data)
             version = np.lib.format.read_magic(buf)
-            shape = np.lib.format._read_array_header(buf, version)[0]  # header only
+            read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                           (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            shape = read_header(buf)[0] if read_header else ()  # the header only
             if len(shape) == 2:
                 h, w = shape
         except Exception:  # noqa: BLE001 - the loader will say what is wrong with it
