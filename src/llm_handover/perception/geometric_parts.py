@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from llm_handover.core.geometry import kasa_circle
+from llm_handover.core.geometry import pca, robust_circle
 from llm_handover.core.types import Mask, PartMask, RGBDFrame
 from llm_handover.errors import ConfigError
 from llm_handover.perception.cloud import bbox_of, voxel_downsample
@@ -66,6 +66,54 @@ class GeometricConfig:
     max_segments: int = 4
     fork_weight: float = 0.5  # profile feature: the slice crosses two or more separate prongs / a loop
     lying_axial: bool = True  # round objects on their side get the axial analysis too
+    # --- robust statistics of the points (percentiles 0-100, quantiles 0-1)
+    height_percentile: float = 98.0  # the object's height above the table
+    extent_percentiles: tuple[float, float] = (2.0, 98.0)  # a footprint's length; a footprint's box
+    length_percentiles: tuple[float, float] = (1.0, 99.0)  # a segment's (a body's) extent along the axis
+    cross_percentiles: tuple[float, float] = (5.0, 95.0)  # a lying segment's extent across the axis
+    cross_quantiles: tuple[float, float] = (0.05, 0.95)  # a lying object's per-slice width and thickness
+    profile_percentiles: tuple[float, float] = (0.5, 99.5)  # the profile's range along its axis
+    min_slices: int = 4
+    spike_factor: float = 1.5  # a one-slice spike this many times both neighbours is lowered to them
+    # --- which analysis: upright, lying round, stacked layers, lying
+    squat_height_ratio: float = 1.5  # an upright object lower than this times its length may lie round
+    lying_roundness_margin: float = 0.1  # ... when a lying axis is this much rounder than the vertical
+    layer_min_points: int = 50
+    # --- circle fits across an axis
+    circle_inlier_factor: float = 2.5  # inliers: residual <= this times the median residual ...
+    circle_inlier_floor_m: float = 0.004  # ... or this
+    roundness_band: float = 0.12  # a point lies on the circle within this share of the radius ...
+    roundness_band_floor_m: float = 0.003  # ... or this
+    round_min_points: int = 20
+    round_radius_range_m: tuple[float, float] = (0.01, 0.3)
+    lying_round_min_points: int = 50
+    lying_round_radius_range_m: tuple[float, float] = (0.015, 0.2)  # a bottle or mug on its side
+    lying_round_min_share: float = 0.6  # of the cross-section's points on the circle
+    lying_round_height_factor: float = 1.2  # its height (a percentile, next) at least this times the radius
+    lying_round_height_percentile: float = 95.0
+    # --- the axial analysis (objects round about an axis)
+    slice_min_points: int = 5  # a slice's radius needs this many points
+    fit_radius_percentile: float = 80.0  # a slice's radius among the circle fit's inliers
+    outer_radius_share: float = 0.6  # the profile radius: median of the points beyond this share ...
+    outer_radius_percentile: float = 90.0  # ... of this percentile of the slice's radii
+    protrusion_angle_scale_m: float = 0.05  # the angle around the axis as a length, to cluster protrusions
+    protrusion_cluster_m: float = 0.012  # single-linkage distance between protrusion clusters
+    protrusion_cluster_max_points: int = 800  # clustered on at most this many points (the rest: nearest)
+    cavity_radius_share: float = 0.6  # points inside this share of the radius are in a cavity ...
+    cavity_min_share: float = 0.05  # ... when at least this share of the body's points are
+    inner_wall_max_radial: float = -0.5  # an inner wall's normal . radial direction is at most this
+    inner_wall_radius_factor: float = 1.05  # ... within this times the fitted radius
+    open_end_band_share: float = 0.15  # of the length: the two ends whose depths are compared
+    open_end_min_depth_diff_m: float = 0.005  # the nearer end is the open one when they differ by this
+    deep_cavity_share: float = 0.2  # cavity points this far (share of the length) from the open end
+    rim_radius_share: float = 0.75  # the rim band's points lie beyond this share of the fitted radius
+    rim_min_share: float = 0.02  # of the object's points
+    body_cross_percentile: float = 90.0  # a body slice's diameter: twice this percentile of its radii
+    end_slice_max_ratio: float = 0.35  # a rounded end slice: shorter than this times its diameter
+    # --- naming cues
+    top_axis_pos: float = 0.75  # a protrusion this high along an upright axis is at the top
+    loop_min_holes: float = 0.05  # enclosed share of an end with finger loops
+    min_grip_size_m: float = 0.0065  # an end this thick (or wide) is a grip a hand can close on
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> GeometricConfig:
@@ -171,9 +219,9 @@ def _robust_extent(x: np.ndarray, lo: float = 3, hi: float = 97) -> float:
     return float(b - a)
 
 
-def _bin_profile(s: np.ndarray, cols: list[np.ndarray], slice_m: float, max_slices: int):
-    lo, hi = np.percentile(s, [0.5, 99.5])
-    nb = int(np.clip(np.ceil((hi - lo) / slice_m), 4, max_slices))
+def _bin_profile(s: np.ndarray, cfg: GeometricConfig):
+    lo, hi = np.percentile(s, list(cfg.profile_percentiles))
+    nb = int(np.clip(np.ceil((hi - lo) / cfg.slice_m), cfg.min_slices, cfg.max_slices))
     edges = np.linspace(lo, hi, nb + 1)
     b = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, nb - 1)
     return b, nb, edges
@@ -206,27 +254,26 @@ def propose_parts(
     N = None if normals_cam is None or len(normals_cam) != len(points_cam) else np.asarray(normals_cam, float)[rep]
     h = P @ n + table_offset
     flat = P - np.outer(h, n)
-    c0 = flat.mean(axis=0)
+    c0, evals, evecs = pca(flat)
     q = flat - c0
-    cov = q.T @ q / max(len(q) - 1, 1)
-    evals, evecs = np.linalg.eigh(cov)
     e1 = evecs[:, np.argmax(evals)]
     e1 = e1 - n * (e1 @ n)
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
     u, v = q @ e1, q @ e2
     nh, nu, nv = (N @ n, N @ e1, N @ e2) if N is not None else (None, None, None)
-    H = float(np.percentile(h, 98))
-    Lu = _robust_extent(u, 2, 98)
+    H = float(np.percentile(h, cfg.height_percentile))
+    Lu = _robust_extent(u, *cfg.extent_percentiles)
     upright = H >= cfg.upright_ratio * max(Lu, 1e-6)
     info: dict[str, Any] = {"upright": bool(upright), "height": H, "length": Lu}
     labels = -np.ones(len(P), int)
     segs: list[Segment] = []
     # squat and round about a lying axis, not the vertical: a mug on its side. When the mug is about as
     # long as it is wide its footprint is nearly square, so its axis may be either in-plane axis
-    round_u = _roundness(v, h) if upright and cfg.lying_axial and H < 1.5 * Lu else 0.0  # axis along u
-    round_v = _roundness(u, h) if upright and cfg.lying_axial and H < 1.5 * Lu else 0.0  # axis along v
-    if max(round_u, round_v) > 0.0 and max(round_u, round_v) > _roundness(u, v) + 0.1:
+    squat = upright and cfg.lying_axial and H < cfg.squat_height_ratio * Lu
+    round_u = _roundness(v, h, cfg) if squat else 0.0  # axis along u
+    round_v = _roundness(u, h, cfg) if squat else 0.0  # axis along v
+    if max(round_u, round_v) > 0.0 and max(round_u, round_v) > _roundness(u, v, cfg) + cfg.lying_roundness_margin:
         upright = False
         info["upright"] = False
         if round_v > round_u:
@@ -239,7 +286,7 @@ def propose_parts(
     elif (layers := _layers(h, u, cfg)) is not None:
         segs = layers
         info["profile_axis"] = "height layers (stacked parts)"
-    elif cfg.lying_axial and _is_round_about(v, h):
+    elif cfg.lying_axial and _is_round_about(v, h, cfg):
         segs = _axial(C, u, v, h, cfg, info, upright=False, nrm=(nv, nh), depth=P[:, 2])
     else:
         segs = _lying(C, h, u, v, cfg, info)
@@ -252,7 +299,7 @@ def _layers(h: np.ndarray, u: np.ndarray, cfg: GeometricConfig) -> list[Segment]
     """Stacked parts (a stapler's arm over its base): the heights fall into two levels at least
     ``layer_gap_m`` apart (Otsu split explaining ``layer_min_separation`` of the variance), and both levels
     run along most of the object (``layer_min_span`` of its length), so neither is an end piece."""
-    if len(h) < 50:
+    if len(h) < cfg.layer_min_points:
         return None
     hs = np.sort(h)
     n = len(hs)
@@ -269,13 +316,14 @@ def _layers(h: np.ndarray, u: np.ndarray, cfg: GeometricConfig) -> list[Segment]
     if var <= 0 or between[j - 1] / var < cfg.layer_min_separation or m1[j - 1] - m0[j - 1] < cfg.layer_gap_m:
         return None
     low = h <= thr
-    L = max(_robust_extent(u, 2, 98), 1e-6)
-    if min(_robust_extent(u[low], 2, 98), _robust_extent(u[~low], 2, 98)) < cfg.layer_min_span * L:
+    ext = cfg.extent_percentiles
+    L = max(_robust_extent(u, *ext), 1e-6)
+    if min(_robust_extent(u[low], *ext), _robust_extent(u[~low], *ext)) < cfg.layer_min_span * L:
         return None
     segs = []
     for order, sel in enumerate((low, ~low)):
         idx = np.flatnonzero(sel)
-        segs.append(Segment(idx=idx, kind="layer", order=order, n_chain=2, length=_robust_extent(u[sel], 1, 99),
+        segs.append(Segment(idx=idx, kind="layer", order=order, n_chain=2, length=_robust_extent(u[sel], *cfg.length_percentiles),
                             cross=_robust_extent(h[sel]), top=float(h[sel].mean())))
     return segs
 
@@ -301,7 +349,7 @@ def _chain_segments(
                 idx=idx,
                 kind="chain",
                 order=len(segs),
-                length=_robust_extent(s[sel], 1, 99),
+                length=_robust_extent(s[sel], *cfg.length_percentiles),
                 cross=extent_fn(sel),
                 top=float(hmean[sel].mean()),
             )
@@ -316,20 +364,20 @@ def _chain_segments(
 
 
 def _lying(C, h, u, v, cfg, info) -> list[Segment]:
-    bins, nb, _ = _bin_profile(u, [], cfg.slice_m, cfg.max_slices)
+    bins, nb, _ = _bin_profile(u, cfg)
     counts = np.bincount(bins, minlength=nb)
     width = np.zeros(nb)
     thick = np.zeros(nb)
     top = np.zeros(nb)
     col = np.zeros((nb, 3))
     forked = np.zeros(nb)
-    qv = _binned_quantiles(bins, v, nb, (0.05, 0.95))
-    qh = _binned_quantiles(bins, h, nb, (0.05, 0.95))
+    qv = _binned_quantiles(bins, v, nb, cfg.cross_quantiles)
+    qh = _binned_quantiles(bins, h, nb, cfg.cross_quantiles)
     width, thick, top = qv[:, 1] - qv[:, 0], qh[:, 1] - qh[:, 0], qh[:, 1]
     # a few stray silhouette points (mixed depth at the object's edge) widen a single slice: an isolated
     # one-slice spike is not a part (a part spans >= min_segment_share of the length), so it is lowered to
     # its neighbours; steps and tapers stay where they are
-    width_p, top_p = (_spike_free(x, counts) for x in (width, top))
+    width_p, top_p = (_spike_free(x, counts, cfg.spike_factor) for x in (width, top))
     for j in range(3):
         col[:, j] = np.bincount(bins, C[:, j], minlength=nb) / np.maximum(counts, 1)
     order = np.argsort(bins, kind="stable")
@@ -344,7 +392,7 @@ def _lying(C, h, u, v, cfg, info) -> list[Segment]:
     idx_all = np.arange(len(u))
 
     def cross(sel):
-        return max(_robust_extent(v[sel], 5, 95), float(np.percentile(h[sel], 95)))
+        return max(_robust_extent(v[sel], *cfg.cross_percentiles), float(np.percentile(h[sel], cfg.cross_percentiles[1])))
 
     def wt(sel):  # cross-section: median per-slice width across the axis and vertical extent (thickness)
         bs = np.unique(bins[sel])
@@ -353,7 +401,7 @@ def _lying(C, h, u, v, cfg, info) -> list[Segment]:
 
     segs = _chain_segments(u, bins, nb, feat, counts, cfg, idx_all, cross, h, wt, forked=forked > 0)
     for sg in segs:
-        sg.fill = _fill_ratio(u[sg.idx], v[sg.idx], 2 * cfg.voxel_m)
+        sg.fill = _fill_ratio(u[sg.idx], v[sg.idx], 2 * cfg.voxel_m, cfg.extent_percentiles)
         sg.holes = _enclosed_share(u[sg.idx], v[sg.idx], 2 * cfg.voxel_m)
     info["profile_axis"] = "in-plane major axis"
     return segs
@@ -416,53 +464,54 @@ def _enclosed_share(a: np.ndarray, b: np.ndarray, cell: float) -> float:
     return float((filled & ~occ).sum() / max(filled.sum(), 1))
 
 
-def _fill_ratio(a: np.ndarray, b: np.ndarray, cell: float) -> float:
-    """Occupied share of the footprint's bounding box on a ``cell`` grid (1 = solid, low = prongs/loops)."""
+def _fill_ratio(a: np.ndarray, b: np.ndarray, cell: float, percentiles: tuple[float, float] = (2.0, 98.0)) -> float:
+    """Occupied share of the footprint's bounding box (between ``percentiles``) on a ``cell`` grid (1 =
+    solid, low = prongs/loops)."""
     if len(a) < 4:
         return 1.0
-    lo_a, hi_a = np.percentile(a, [2, 98])
-    lo_b, hi_b = np.percentile(b, [2, 98])
+    lo_a, hi_a = np.percentile(a, list(percentiles))
+    lo_b, hi_b = np.percentile(b, list(percentiles))
     na, nb_ = max(int((hi_a - lo_a) / cell), 1), max(int((hi_b - lo_b) / cell), 1)
     ia = np.clip(((a - lo_a) / cell).astype(int), 0, na - 1)
     ib = np.clip(((b - lo_b) / cell).astype(int), 0, nb_ - 1)
     return float(len(np.unique(ia * nb_ + ib)) / (na * nb_))
 
 
-def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    c, r = kasa_circle(np.column_stack([x, y]))
-    return float(c[0]), float(c[1]), r
+def _robust_circle(a: np.ndarray, b: np.ndarray, cfg: GeometricConfig, iters: int = 3):
+    """Circle fit in the (a, b) plane, re-fitted without outliers (farther off than
+    ``circle_inlier_factor`` x the kept points' median, at least ``circle_inlier_floor_m``); returns
+    centre, radius, inlier mask."""
+    c, r, keep = robust_circle(
+        np.column_stack([a, b]), iterations=iters, until_settled=False,
+        cutoff=lambda median_dev: max(cfg.circle_inlier_factor * median_dev, cfg.circle_inlier_floor_m))
+    return float(c[0]), float(c[1]), r, keep
 
 
-def _robust_circle(a: np.ndarray, b: np.ndarray, iters: int = 3):
-    """Circle fit in the (a, b) plane, re-fitted without outliers; returns centre, radius, inlier mask."""
-    keep = np.ones(len(a), bool)
-    for _ in range(iters):
-        ca, cb, r = _fit_circle(a[keep], b[keep])
-        res = np.abs(np.hypot(a - ca, b - cb) - r)
-        keep = res <= max(2.5 * np.median(res[keep]), 0.004)
-    return ca, cb, r, keep
+def _on_circle(res: np.ndarray, r: float, cfg: GeometricConfig) -> np.ndarray:
+    return res <= max(cfg.roundness_band * r, cfg.roundness_band_floor_m)
 
 
-def _roundness(a: np.ndarray, b: np.ndarray) -> float:
-    """Share of points within 12 % of the radius of a robust circle fit in the (a, b) plane."""
-    if len(a) < 20:
+def _roundness(a: np.ndarray, b: np.ndarray, cfg: GeometricConfig) -> float:
+    """Share of points within ``roundness_band`` of the radius of a robust circle fit in the (a, b) plane."""
+    if len(a) < cfg.round_min_points:
         return 0.0
-    ca, cb, r, _ = _robust_circle(a, b)
-    if not (0.01 <= r <= 0.3):
+    ca, cb, r, _ = _robust_circle(a, b, cfg)
+    if not (cfg.round_radius_range_m[0] <= r <= cfg.round_radius_range_m[1]):
         return 0.0
-    return float(np.mean(np.abs(np.hypot(a - ca, b - cb) - r) <= max(0.12 * r, 0.003)))
+    return float(np.mean(_on_circle(np.abs(np.hypot(a - ca, b - cb) - r), r, cfg)))
 
 
-def _is_round_about(a: np.ndarray, b: np.ndarray) -> bool:
+def _is_round_about(a: np.ndarray, b: np.ndarray, cfg: GeometricConfig) -> bool:
     """Whether a lying object's cross-section (a = across, b = height) is mostly a circle of a real
     radius (a bottle or mug on its side) rather than flat or irregular (a knife, pliers, a hammer)."""
-    if len(a) < 50:
+    if len(a) < cfg.lying_round_min_points:
         return False
-    ca, cb, r, _ = _robust_circle(a, b)
-    if not (0.015 <= r <= 0.2):
+    ca, cb, r, _ = _robust_circle(a, b, cfg)
+    if not (cfg.lying_round_radius_range_m[0] <= r <= cfg.lying_round_radius_range_m[1]):
         return False
     res = np.abs(np.hypot(a - ca, b - cb) - r)
-    return bool(np.mean(res <= max(0.12 * r, 0.003)) >= 0.6 and np.percentile(b, 95) >= 1.2 * r)
+    return bool(np.mean(_on_circle(res, r, cfg)) >= cfg.lying_round_min_share
+                and np.percentile(b, cfg.lying_round_height_percentile) >= cfg.lying_round_height_factor * r)
 
 
 def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None) -> list[Segment]:
@@ -470,9 +519,9 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
     fitted radius, an open end's band when a cavity is visible, and the radius profile along the axis.
     ``depth``: the points' distance from the camera (which end of a lying vessel is open)."""
     h, u, v = s_ax, a, b  # names below: h = along the axis, (u, v) = the cross-section plane
-    bins, nb, _ = _bin_profile(h, [], cfg.slice_m, cfg.max_slices)
+    bins, nb, _ = _bin_profile(h, cfg)
     # axis: robust circle fit over all points, re-fitted without outliers (handles, triggers)
-    cx, cy, r, keep = _robust_circle(u, v)
+    cx, cy, r, keep = _robust_circle(u, v, cfg)
     rad = np.hypot(u - cx, v - cy)
 
     def smooth(x):
@@ -487,11 +536,11 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
     R = np.full(nb, np.nan)
     for k in range(nb):
         rr = rad[(bins == k) & keep]
-        if len(rr) >= 5:
-            R_fit[k] = np.percentile(rr, 80)
+        if len(rr) >= cfg.slice_min_points:
+            R_fit[k] = np.percentile(rr, cfg.fit_radius_percentile)
         rr = rad[bins == k]
-        if len(rr) >= 5:
-            R[k] = np.median(rr[rr >= 0.6 * np.percentile(rr, 90)])
+        if len(rr) >= cfg.slice_min_points:
+            R[k] = np.median(rr[rr >= cfg.outer_radius_share * np.percentile(rr, cfg.outer_radius_percentile)])
     R_fit, R = smooth(R_fit), smooth(R)
     out = rad > cfg.protrusion_factor * R_fit[bins] + cfg.protrusion_margin_m
     segs: list[Segment] = []
@@ -499,14 +548,16 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
     if out.sum() >= cfg.min_protrusion_share * len(u):
         # protrusion clusters by angle around the axis and height
         ang = np.arctan2(v - cy, u - cx)
-        pts = np.column_stack([np.cos(ang) * 0.05, np.sin(ang) * 0.05, h])[out]
+        scale = cfg.protrusion_angle_scale_m
+        pts = np.column_stack([np.cos(ang) * scale, np.sin(ang) * scale, h])[out]
         from scipy.cluster.hierarchy import fcluster, linkage
 
         sub = np.flatnonzero(out)
         if len(sub) > 1:
-            take = sub if len(sub) <= 800 else sub[np.linspace(0, len(sub) - 1, 800).astype(int)]
+            most = cfg.protrusion_cluster_max_points
+            take = sub if len(sub) <= most else sub[np.linspace(0, len(sub) - 1, most).astype(int)]
             Z = linkage(pts[np.searchsorted(sub, take)], "single")
-            lab_t = fcluster(Z, t=0.012, criterion="distance")
+            lab_t = fcluster(Z, t=cfg.protrusion_cluster_m, criterion="distance")
             from scipy.spatial import cKDTree
 
             tree = cKDTree(pts[np.searchsorted(sub, take)])
@@ -525,15 +576,15 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
             else:
                 body[idx] = True
     # open vessel: a visible cavity (points well inside the radius, away from the open end)
-    lo_s, hi_s = float(np.percentile(h[body], 1)), float(np.percentile(h[body], 99))
+    lo_s, hi_s = (float(np.percentile(h[body], q)) for q in cfg.length_percentiles)
     Ls = max(hi_s - lo_s, 1e-6)
-    inner = body & (rad < 0.6 * np.minimum(R_fit, R)[bins])  # a narrower end (a cap) is not a cavity
-    cavity = inner.sum() >= 0.05 * body.sum()
+    inner = body & (rad < cfg.cavity_radius_share * np.minimum(R_fit, R)[bins])  # a narrower end (a cap) is not a cavity
+    cavity = inner.sum() >= cfg.cavity_min_share * body.sum()
     by_wall = False
     if nrm[0] is not None:
         # an open vessel shows its inner wall: surface whose normal points toward the axis
         radial = (nrm[0] * (u - cx) + nrm[1] * (v - cy)) / np.maximum(rad, 1e-6)
-        inward = body & (radial < -0.5) & (rad < 1.05 * R_fit[bins])
+        inward = body & (radial < cfg.inner_wall_max_radial) & (rad < cfg.inner_wall_radius_factor * R_fit[bins])
         if inward.sum() >= cfg.min_inner_wall_share * body.sum():
             inner, cavity, by_wall = inner | inward, True, True
     band = np.zeros(len(u), bool)
@@ -545,16 +596,16 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
         if not upright and by_wall and depth is not None:
             # an inner wall is seen through the opening, so the open end faces the camera: of the two axis
             # ends, the one whose points are nearer the camera (its inner wall and far bottom are deeper)
-            near_hi = float(np.median(depth[body & (h >= hi_s - 0.15 * Ls)]))
-            near_lo = float(np.median(depth[body & (h <= lo_s + 0.15 * Ls)]))
-            if abs(near_hi - near_lo) > 0.005:
+            near_hi = float(np.median(depth[body & (h >= hi_s - cfg.open_end_band_share * Ls)]))
+            near_lo = float(np.median(depth[body & (h <= lo_s + cfg.open_end_band_share * Ls)]))
+            if abs(near_hi - near_lo) > cfg.open_end_min_depth_diff_m:
                 top_end = near_hi < near_lo
         d_end = (hi_s - h) if top_end else (h - lo_s)
-        deep = inner & (d_end > 0.2 * Ls)
-        cavity = by_wall or (upright and deep.sum() >= 0.05 * body.sum()) or (not upright)
+        deep = inner & (d_end > cfg.deep_cavity_share * Ls)
+        cavity = by_wall or (upright and deep.sum() >= cfg.cavity_min_share * body.sum()) or (not upright)
         if cavity:
-            band = body & (d_end <= cfg.rim_band_share * Ls) & (rad >= 0.75 * R_fit[bins])
-        if band.sum() >= 0.02 * len(u):
+            band = body & (d_end <= cfg.rim_band_share * Ls) & (rad >= cfg.rim_radius_share * R_fit[bins])
+        if band.sum() >= cfg.rim_min_share * len(u):
             segs.append(Segment(idx=np.flatnonzero(band), kind="band", length=cfg.rim_band_share * Ls, cross=2 * float(np.median(R)), top=hi_s))
         else:
             band[:] = False
@@ -573,11 +624,11 @@ def _axial(C, s_ax, a, b, cfg, info, upright: bool, nrm=(None, None), depth=None
         br = bins[rest]
 
         def cross(sel):
-            return 2 * float(np.percentile(rad[rest][sel], 90))
+            return 2 * float(np.percentile(rad[rest][sel], cfg.body_cross_percentile))
 
         chain = _chain_segments(h[rest], br, nb, feat, cb, cfg, idx_all, cross, h[rest])
         if not upright:  # seen side-on, a round body's rounded end shows as a thin slice of smaller radius
-            chain = _merge_end_slices(chain)
+            chain = _merge_end_slices(chain, cfg.end_slice_max_ratio)
         segs = chain + segs
     info["profile_axis"] = "table normal" if upright else "lying axis of a round object"
     info["axis_radius"] = float(np.median(R))
@@ -627,7 +678,7 @@ def _section(seg: Segment) -> float:
     return max(seg.width, seg.thick) if max(seg.width, seg.thick) > 0 else seg.cross
 
 
-def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float:
+def _score(seg: Segment, name: str, segs: list[Segment], upright: bool, cfg: GeometricConfig) -> float:
     role = _role(name)
     words = name.lower().split()
     last = words[-1] if words else ""
@@ -646,7 +697,7 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
         if role in ("grip",) or last in PROTRUSION_WORDS:
             score = 2.5 + (0.5 if role == "grip" and seg.cross == max(s.cross for s in segs if s.kind == "protrusion") else 0.0)
             if upright:  # a spout or nozzle sticks out at the top; a handle or trigger lower down
-                at_top = seg.axis_pos >= 0.75
+                at_top = seg.axis_pos >= cfg.top_axis_pos
                 score += (1.5 if at_top else -0.5) if last in TOP_PROTRUSION_WORDS else (-2.0 if at_top else 0.5)
             return score
         return -1.0
@@ -669,7 +720,7 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
         if name.lower().endswith("s") and len(ends) > 1:
             # a plural grip ("handles") is a pair of prongs or loops: the end with the most gaps
             # finger loops enclose holes; when no end does, the end with the most gaps (spread arms)
-            looped = [s for s in ends if s.holes >= 0.05]
+            looped = [s for s in ends if s.holes >= cfg.loop_min_holes]
             pick = max(looped, key=lambda s: s.holes) if looped else min(ends, key=lambda s: s.fill)
             if is_end and seg is pick:
                 score += 1.5
@@ -679,7 +730,7 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
         # mug's whole body when its handle is out of view)
         if seg.length < GRIP_MIN_ELONGATION * max(seg.width, seg.thick):
             return -0.5
-        graspable = [s for s in ends if max(s.width, s.thick) >= 0.0065] or ends
+        graspable = [s for s in ends if max(s.width, s.thick) >= cfg.min_grip_size_m] or ends
         if is_end and seg is max(graspable, key=slender):
             score += 1.0
         if _section(seg) == min(_section(s) for s in chain):
@@ -704,13 +755,14 @@ def _score(seg: Segment, name: str, segs: list[Segment], upright: bool) -> float
     return score
 
 
-def name_segments(segs: list[Segment], part_names: list[str], upright: bool) -> None:
+def name_segments(segs: list[Segment], part_names: list[str], upright: bool, cfg: GeometricConfig | None = None) -> None:
     """Give each segment at most one name, each name at most once, maximising the summed cue score
     (exhaustive over assignments; only positive-scoring pairs are kept)."""
     if not segs or not part_names:
         return
     m = len(segs)
-    S = np.array([[_score(s, nm, segs, upright) for nm in part_names] for s in segs])
+    cfg = cfg or GeometricConfig()
+    S = np.array([[_score(s, nm, segs, upright, cfg) for nm in part_names] for s in segs])
     best, best_assign = -np.inf, None
     names = list(range(len(part_names))) + [-1] * m
     for perm in set(itertools.permutations(names, m)):
@@ -734,7 +786,7 @@ class GeometricPartSegmenter:
             objseg.points_cam, objseg.colors, objseg.table.normal, objseg.table.offset, self.cfg,
             normals_cam=getattr(objseg, "normals_cam", None),
         )
-        name_segments(segs, list(part_names), info["upright"])
+        name_segments(segs, list(part_names), info["upright"], self.cfg)
         lab_img = _label_image(frame.shape, objseg.pixels, labels, objseg.mask.data)
         out: list[PartMask] = []
         for i, sg in enumerate(segs):

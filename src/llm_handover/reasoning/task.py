@@ -9,10 +9,10 @@ import logging
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from llm_handover.core.catalog import CLASS_PARTS
+from llm_handover.core.catalog import CLASS_PARTS, CLASSES
+from llm_handover.core.text import printable
 from llm_handover.errors import InputError
-from llm_handover.llm.queries.task_reasoning import TaskReasoningQuery
-from llm_handover.llm.reasoner import Reasoner, make_reasoner
+from llm_handover.llm import Reasoner, TaskReasoningQuery, ask_with_fallback, make_reasoner
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,8 @@ class TaskReasoning:
     #: does not need the object's use) and answered with the object's default; ``understanding`` says why
     understood: bool = True
     understanding: str = ""
+    #: set when the model failed and the embedded offline reasoner answered instead (why), else None
+    fallback: str | None = None
 
     def __post_init__(self) -> None:
         if self.human_grasp_part == self.robot_grasp_part:
@@ -79,7 +81,7 @@ def task_from_utterance(text: str) -> str:
 
 
 def _states_condition(text: str) -> bool:
-    from llm_handover.llm.offline.task_structure import CONDITIONS
+    from llm_handover.llm import CONDITIONS
 
     return any(w in CONDITIONS for w in re.findall(r"[a-z]+", text.lower()))
 
@@ -96,7 +98,7 @@ def candidate_parts(object_name: str, parts: list[str] | tuple[str, ...] | None 
     key = object_name.strip().lower()
     if key in CLASS_PARTS:
         return tuple(CLASS_PARTS[key]), "catalog"
-    from llm_handover.llm.offline.affordance import infer_parts
+    from llm_handover.llm import infer_parts
 
     return tuple(infer_parts(object_name)), "inferred"
 
@@ -118,12 +120,12 @@ def reason_about_task(
     cand, source = candidate_parts(object_name, parts)
     query = TaskReasoningQuery(object_name=object_name.strip(), task=task_text.strip(), parts=list(cand))
     before = reasoner.n_calls
-    ans = reasoner.ask(query)
+    ans, fallback = ask_with_fallback(reasoner, query)  # a failed model: the offline reasoner, and it says so
     v = ans.value
     return TaskReasoning(
         object_name=object_name.strip(),
         task=task_text.strip(),
-        post_handover_task=v.post_handover_task,
+        post_handover_task=printable(v.post_handover_task),  # model text: no terminal escapes
         object_parts=tuple(v.object_parts),
         human_grasp_part=v.human_grasp_part,
         robot_grasp_part=v.robot_grasp_part,
@@ -137,4 +139,39 @@ def reason_about_task(
         cached=ans.cached,
         understood=bool(ans.meta.get("understood", True)),
         understanding=str(ans.meta.get("understanding", "")),
+        fallback=fallback,
     )
+
+
+_HAND_ME = re.compile(
+    r"\b(?:hand|pass|give|bring|get|fetch)\s+(?:me\s+)?(?:the|a|an|that|this|your)\s+([a-z][a-z \-]*?)"
+    r"(?=\s*(?:,|\.|;|!|\?|$|\bso\b|\bto\b|\bbecause\b|\bi\b|\bplease\b|\bfor\b|\band\b))",
+    re.IGNORECASE,
+)
+
+
+def object_from_task(task: str) -> str:
+    """The object a task text asks for: a known class name in it, else the noun after "hand me the".
+
+    Raises :class:`InputError` when neither is found (pass ``--object``).
+    """
+    low = task.lower()
+    aliases = {c: [c, c + "s", c + "es"] for c in CLASSES}
+    aliases["scissor"] += ["pair of scissors"]
+    aliases["plier"] += ["pair of pliers"]
+    aliases["spraying bottle"] += ["spray bottle", "sprayer"]
+    aliases["mug"] += ["cup"]
+    best = None
+    for cls in sorted(CLASSES, key=len, reverse=True):  # "spraying bottle" before "bottle"
+        for a in aliases[cls]:
+            m = re.search(rf"\b{re.escape(a)}\b", low)
+            if m and (best is None or m.start() < best[1]):
+                best = (cls, m.start())
+        if best and best[0] == cls:
+            break
+    if best:
+        return best[0]
+    m = _HAND_ME.search(task)
+    if m:
+        return m.group(1).strip().lower()
+    raise InputError(f"cannot tell which object the task {task!r} asks for; pass --object NAME")
