@@ -113,7 +113,23 @@ def test_probes_info_and_openapi(server):
     assert "HandoverResult" in spec["components"]["schemas"]
 
 
+def test_the_light_models_name_the_run_documents_fields():
+    from llm_handover.pipeline.result import GeometryDoc, GraspDoc, ReasoningDoc, RunDocument, SimulationDoc
+    from llm_handover.service import models as M
+
+    for light, doc in ((M.HandoverResult, RunDocument), (M.GraspOut, GraspDoc), (M.Reasoning, ReasoningDoc),
+                       (M.PartGeometryOut, GeometryDoc), (M.SimulationOut, SimulationDoc)):
+        assert set(light.model_fields) <= set(doc.model_fields), (light.__name__, set(light.model_fields) - set(doc.model_fields))
+    assert set(RunDocument.model_fields) <= set(M.HandoverResult.model_fields) | {"simulation"}
+
+
 def test_good_handover_matches_the_run_json_model(server, scenes):
+    from llm_handover.pipeline import RunDocument
+
+    files, data = _form(scenes["hammer"], TASKS["hammer"], object="hammer")
+    raw = httpx.post(server["url"] + "/v1/handover", files=files, data=data, headers=_auth(), timeout=60)
+    assert raw.status_code == 200, raw.text
+    RunDocument.model_validate(raw.json())  # the pipeline's own (strict) run --json model
     r = server["client"].handover_scene(scenes["hammer"], TASKS["hammer"], "hammer")
     assert isinstance(r, HandoverResult)
     pose = np.asarray(r.grasp.pose)
@@ -178,9 +194,10 @@ def test_422_image_size_and_bad_inputs_with_the_cli_message(server, scenes, tmp_
         ({"intrinsics": "{not json"}, "SceneIOError", "JSON"),
         ({"intrinsics": json.dumps({"fx": 500})}, "SceneIOError", "missing keys"),
         ({"task": "do it now"}, "InputError", "--object"),  # the CLI's own hint: no object named
-        ({"config": json.dumps({"no_such_setting": 1})}, "ConfigError", "unknown pipeline setting"),
+        ({"config": json.dumps({"no_such_setting": 1})}, "ConfigError", "unknown key"),
         ({"config": json.dumps({"reasoner": "openai:gpt-4o"})}, "ConfigError", "only be set by the server"),
-        ({"config": json.dumps({"k_diverse": "ten"})}, "ConfigError", "must be int"),
+        ({"config": json.dumps({"k_diverse": "ten"})}, "ConfigError", "k_diverse must be an integer"),
+        ({"config": json.dumps({"grasping": {"vn_edgegrasp": {"checkpoint": "/etc"}}})}, "ConfigError", "server"),
         ({"simulate": "maybe"}, "InputError", "simulate"),
     ]
     for change, etype, word in cases:

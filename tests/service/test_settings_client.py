@@ -20,13 +20,16 @@ def test_settings_file_service_table_and_pipeline_overrides(tmp_path):
     s = load_settings(f, port=9001, workers=None)
     assert (s.workers, s.deadline_s, s.port) == (2, 5.5, 9001)
     assert s.pipeline == {"k_diverse": 6, "selector": "heuristic"}
+    nested = tmp_path / "nested.toml"  # run --config's nested sections work the same
+    nested.write_text("[selection]\nk_diverse = 4\n")
+    assert load_settings(nested).pipeline == {"selection": {"k_diverse": 4}}
     run_cfg = tmp_path / "config.json"  # a run folder's config.json serves as it is
     run_cfg.write_text(json.dumps({"config": {"seed": 3}, "versions": {}, "task": "x"}))
     assert load_settings(run_cfg).pipeline == {"seed": 3}
 
 
 @pytest.mark.parametrize("text, word", [
-    ('{"no_such": 1}', "unknown pipeline setting"),
+    ('{"no_such": 1}', "unknown key"),
     ('{"service": {"workers": 0}}', "workers"),
     ('{"service": {"bogus": 1}}', "bogus"),
     ("{not json", "not valid JSON"),
@@ -39,9 +42,12 @@ def test_bad_settings_files_say_what_is_wrong(tmp_path, text, word):
 
 
 def test_request_overrides_are_checked_by_name_type_and_owner():
-    assert check_pipeline_overrides({"k_diverse": 4, "clearance_target_m": 0}, "config", request=True)
-    with pytest.raises(ConfigError, match="must be int"):
+    cfg = check_pipeline_overrides({"k_diverse": 4, "clearance_target_m": 0.0}, "config", request=True)
+    assert cfg.selection.k_diverse == 4
+    with pytest.raises(ConfigError, match="must be an integer"):
         check_pipeline_overrides({"k_diverse": True}, "config")
+    with pytest.raises(ConfigError, match="only be set by the server"):
+        check_pipeline_overrides({"reasoning": {"reasoner": "openai:gpt-4o"}}, "config", request=True)
     with pytest.raises(ConfigError, match="only be set by the server"):
         check_pipeline_overrides({"hold_model": "/etc/passwd"}, "config", request=True)
 

@@ -19,7 +19,6 @@ import shutil
 import tempfile
 import time
 from collections.abc import Mapping
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +53,11 @@ class Worker:
     def __init__(self, pipeline_overrides: Mapping[str, Any], warmup: bool = True, warmup_simulate: bool = True):
         t0 = time.perf_counter()
         from llm_handover.llm import make_reasoner
-        from llm_handover.pipeline import PipelineConfig
+        from llm_handover.service.settings import check_pipeline_overrides
 
         self.tmp_root = Path(tempfile.mkdtemp(prefix="llm-handover-service-"))
-        self.base_config = replace(PipelineConfig(), **dict(pipeline_overrides), write_artifacts=False)
+        self.base_config = check_pipeline_overrides({**dict(pipeline_overrides), "write_artifacts": False},
+                                                    "serve --config")
         self.reasoner = make_reasoner(self.base_config.reasoner)
         self.timings_ms: dict[str, float] = {"imports": (time.perf_counter() - t0) * 1e3}
         if warmup:
@@ -212,8 +212,7 @@ class Worker:
     def _config(self, overrides: Mapping[str, Any]):
         from llm_handover.service.settings import check_pipeline_overrides
 
-        over = check_pipeline_overrides(overrides or {}, "config", request=True)
-        return replace(self.base_config, **over) if over else self.base_config
+        return check_pipeline_overrides(overrides or {}, "config", request=True, base=self.base_config)
 
     def _handover(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
         from llm_handover.io.jsonio import dumps
@@ -242,8 +241,12 @@ class Worker:
         config = self._config(job.get("config") or {})
         frame = self._frame(job)
         t1 = time.perf_counter()
-        res = perceive(frame, job["object"], job.get("parts"), segmenter=config.segmenter,
-                       parts_backend=config.parts_backend, seed=config.seed)
+        from llm_handover.core.text import check_object_name, check_part_names  # the CLI's checks
+
+        obj = check_object_name(job["object"])
+        names = check_part_names(job["parts"]) if job.get("parts") else None
+        res = perceive(frame, obj, names, segmenter=config.segmenter, parts_backend=config.parts_backend,
+                       seed=config.seed)
         t2 = time.perf_counter()
         out = res.to_dict()
         out["masks"] = {"encoding": "png_base64", "object": _png_b64(res.objseg.mask.to_uint8()),
@@ -256,8 +259,12 @@ class Worker:
         from llm_handover.io.jsonio import dumps
         from llm_handover.reasoning.task import reason_about_task, task_from_utterance
 
+        from llm_handover.core.text import check_object_name, check_part_names, check_task_text  # the CLI's checks
+
         t0 = time.perf_counter()
-        r = reason_about_task(job["object"], task_from_utterance(job["task"]), job.get("parts"), self.reasoner)
+        obj, task = check_object_name(job["object"]), check_task_text(job["task"])
+        parts = check_part_names(job["parts"]) if job.get("parts") else None
+        r = reason_about_task(obj, task_from_utterance(task), parts, self.reasoner)
         return dumps(r.to_dict(), indent=None), {"pipeline": (time.perf_counter() - t0) * 1e3}
 
     def close(self) -> None:

@@ -1,8 +1,11 @@
 """Typed request and response models of the HTTP API (the OpenAPI schema is generated from them).
 
-:class:`HandoverResult` is the ``llm-handover run --json`` object (DESIGN.md's contract: the same field
-names, produced by the same serializer, ``PipelineResult.to_json()``); a test validates real answers
-against it. Models allow extra fields so that a pipeline that reports more stays compatible.
+:class:`HandoverResult` is the ``llm-handover run --json`` object: the service answers with the pipeline's
+one serializer (``PipelineResult.to_json()``, i.e. :class:`llm_handover.pipeline.RunDocument`, whose JSON
+Schema is ``docs/run_result.schema.json``). These light models (no pipeline import, for the HTTP process
+and the client) name a subset of its fields with the same names and types; a test checks the names against
+``RunDocument`` and validates real answers with ``RunDocument`` itself. Extra fields are allowed, so a
+pipeline that reports more stays compatible.
 """
 
 from __future__ import annotations
@@ -33,6 +36,9 @@ class Reasoning(_Open):
     object_parts: list[str]
     human_grasp_part: str
     robot_grasp_part: str
+    understood: bool = True
+    understanding: str = ""
+    fallback: str | None = None
 
 
 class PartGeometryOut(_Open):
@@ -77,10 +83,15 @@ class HandoverResult(_Open):
     grasp: GraspOut
     handover_pose: Matrix4 | None = Field(None, description="4x4 gripper2world, null without a camera_pose")
     handover_constraints: list[str] = []
+    container_axis: dict[str, Any] | None = None
     part_report: list[Any] = []
+    human_region: str | None = None
+    hidden_part: dict[str, Any] | None = None
+    arms: str | None = None
     timings_ms: dict[str, float]
     llm_calls: int
     artifacts: dict[str, str] = Field({}, description="always empty: the service writes no run folder")
+    object_check: dict[str, Any] | None = None
     simulation: SimulationOut | None = Field(None, description="only with simulate=true")
 
 

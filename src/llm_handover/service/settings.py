@@ -20,9 +20,9 @@ from llm_handover.errors import ConfigError
 #: Environment variable holding the optional bearer token (never read from a file or a flag).
 TOKEN_ENV = "LLM_HANDOVER_API_TOKEN"
 
-#: Pipeline fields a request's ``config`` may not change: the reasoner (a server-side choice that may
-#: reach a paid API or read a server file), files on the server, and writing run folders (stateless).
-SERVER_ONLY_FIELDS = frozenset({"reasoner", "write_artifacts", "hold_model"})
+#: Pipeline settings a request's ``config`` may not change: the reasoner (a server-side choice that may
+#: reach a paid API or read a server file), the hold model (a file), writing run folders (stateless).
+SERVER_ONLY_PATHS = frozenset({"reasoning.reasoner", "grasping.hold_model", "write_artifacts"})
 
 
 class ServiceSettings(BaseModel):
@@ -47,51 +47,47 @@ class ServiceSettings(BaseModel):
 
 
 def threads_per_worker(settings: ServiceSettings) -> int:
+    """BLAS/OpenMP threads each worker may use."""
     return settings.threads_per_worker or max(1, (os.cpu_count() or 1) // settings.workers)
 
 
-def pipeline_defaults() -> dict[str, Any]:
-    """The :class:`~llm_handover.pipeline.PipelineConfig` settings a server or a request may set (its flat
-    aliases, ``part_reasoning`` on/off, ``seed``, ``write_artifacts``) and their defaults."""
-    from llm_handover.pipeline import FLAT_ALIASES, PipelineConfig
+#: Words of setting names that point at files on the server (checkpoints, model files): server-only too.
+_PATH_WORDS = ("path", "checkpoint", "dir", "file", "model")
 
-    default = PipelineConfig()
-    out = {name: getattr(default, name) for name in FLAT_ALIASES}
-    out.update(part_reasoning=default.part_reasoning.enabled, seed=default.seed, write_artifacts=default.write_artifacts)
+
+def _leaves(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, Mapping):
+            out.update(_leaves(v, key))
+        else:
+            out[key] = v
     return out
 
 
-def _type_ok(value: Any, default: Any) -> bool:
-    if default is None:
-        return value is None or isinstance(value, str)
-    if isinstance(default, bool):
-        return isinstance(value, bool)
-    if isinstance(default, int):
-        return isinstance(value, int) and not isinstance(value, bool)
-    if isinstance(default, float):
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, type(default))
+def check_pipeline_overrides(overrides: Mapping[str, Any], where: str, request: bool = False, base: Any = None):
+    """Validate ``PipelineConfig`` overrides (nested sections or the flat names, as ``run --config`` takes
+    them) and return the config they give over ``base`` (default: the defaults). ``request``: the
+    overrides come from a request, which may not change :data:`SERVER_ONLY_PATHS` nor any setting that
+    names a file (the server's choices)."""
+    from llm_handover.pipeline import PipelineConfig
 
-
-def check_pipeline_overrides(overrides: Mapping[str, Any], where: str, request: bool = False) -> dict[str, Any]:
-    """Validate a mapping of :class:`PipelineConfig` overrides (names only; values are checked by the
-    config and the stages). ``request``: the overrides come from a request, which may not set
-    :data:`SERVER_ONLY_FIELDS`."""
     if not isinstance(overrides, Mapping):
         raise ConfigError(f"{where} must be a JSON object of pipeline settings, got {type(overrides).__name__}")
-    defaults = pipeline_defaults()
-    unknown = sorted(k for k in overrides if k not in defaults)
-    if unknown:
-        raise ConfigError(f"{where}: unknown pipeline setting(s) {unknown}; known: {', '.join(defaults)}")
-    for k, v in overrides.items():
-        if not _type_ok(v, defaults[k]):
-            want = "a string or null" if defaults[k] is None else type(defaults[k]).__name__
-            raise ConfigError(f"{where}: pipeline setting {k!r} must be {want}, got {v!r}")
-    if request:
-        barred = sorted(k for k in overrides if k in SERVER_ONLY_FIELDS)
+    base = base if base is not None else PipelineConfig()
+    try:
+        config = base.with_overrides(dict(overrides)) if overrides else base
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    if request and overrides:
+        before, after = _leaves(base.to_dict()), _leaves(config.to_dict())
+        changed = sorted(k for k in after if after[k] != before.get(k))
+        leaf = {k: k.rsplit(".", 1)[-1] for k in changed}
+        barred = [k for k in changed if k in SERVER_ONLY_PATHS or set(leaf[k].split("_")) & set(_PATH_WORDS)]
         if barred:
             raise ConfigError(f"{where}: {barred} can only be set by the server (serve --config), not per request")
-    return dict(overrides)
+    return config
 
 
 def _read_config_file(path: Path) -> dict[str, Any]:
@@ -123,7 +119,8 @@ def load_settings(config_file: str | os.PathLike | None = None, **flags: Any) ->
         service = raw.pop("service", {}) or {}
         if not isinstance(service, dict):
             raise ConfigError(f"{path}: 'service' must be a table of service settings")
-        pipeline = check_pipeline_overrides(raw.pop("config", None) or raw, str(path))
+        pipeline = raw.pop("config", None) if "config" in raw and "versions" in raw else raw  # a run's config.json
+        check_pipeline_overrides(pipeline, str(path))
         data.update(service)
     data.update({k: v for k, v in flags.items() if v is not None})
     data["pipeline"] = {**pipeline, **dict(data.get("pipeline") or {})}
