@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from llm_handover.perception.completion import CompletionConfig
 from llm_handover.perception.geometric_parts import GeometricConfig
+from llm_handover.perception.learned_parts import LearnedPartsConfig
 from llm_handover.perception.object_segmentation import DepthConfig
 
 
@@ -24,11 +25,14 @@ class SegmentationConfig:
     # 231 either way and the best candidate's (benchmarks/replay_selection.py's oracle) 254 -> 255
     complete_back: bool = False
     completion: CompletionConfig = field(default_factory=CompletionConfig)
+    # (u, v) pixel of the object meant when several are on the table (run --target-pixel; docs/clutter.md)
+    target_pixel: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
 class PartSegmentationConfig:
     """Stage 3(a): which part segmenter and its options."""
 
-    backend: str = "geometric"  # geometric | gt | gt-degraded | vlpart
+    backend: str = "geometric"  # geometric | learned | gt | gt-degraded | vlpart
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
+    learned: LearnedPartsConfig = field(default_factory=LearnedPartsConfig)
