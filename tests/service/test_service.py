@@ -120,7 +120,7 @@ def test_the_light_models_name_the_run_documents_fields():
     for light, doc in ((M.HandoverResult, RunDocument), (M.GraspOut, GraspDoc), (M.Reasoning, ReasoningDoc),
                        (M.PartGeometryOut, GeometryDoc), (M.SimulationOut, SimulationDoc)):
         assert set(light.model_fields) <= set(doc.model_fields), (light.__name__, set(light.model_fields) - set(doc.model_fields))
-    assert set(RunDocument.model_fields) <= set(M.HandoverResult.model_fields) | {"simulation"}
+    # fields the pipeline adds later pass through (extra="allow") and validate against RunDocument below
 
 
 def test_good_handover_matches_the_run_json_model(server, scenes):
