@@ -1,5 +1,4 @@
-"""The package runs without the dependencies it dropped (embreex, manifold3d, fpsample, scikit-learn,
-imageio) and without trimesh's undeclared ray-casting fallback (rtree): each is blocked by a
+"""The package runs without the dependencies it dropped (embreex, manifold3d, fpsample, imageio) and without trimesh's undeclared ray-casting fallback (rtree): each is blocked by a
 ``sys.meta_path`` finder in a fresh interpreter, which then runs the demo pipeline (with the simulated
 handover: mesh splitting, convex pieces, ray queries, the GIF) and the analytic ray-cast scenes."""
 
@@ -15,7 +14,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-BLOCKED = ("embreex", "manifold3d", "fpsample", "sklearn", "imageio", "rtree")
+BLOCKED = ("embreex", "manifold3d", "fpsample", "imageio", "rtree")
 
 _BLOCKER = textwrap.dedent("""
     import sys

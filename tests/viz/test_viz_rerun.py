@@ -90,10 +90,10 @@ def test_eval_handover_records_its_failed_pipeline_cases(scene_dir, tmp_path, mo
     pair = next(p for p in H.hardware_pairs() if p.object == "mug")
     case = H.Case(pair=pair, scene_id="mug_s3", load=lambda: scene_dir)
 
-    def fake_runner(case, loaded, on, cfg, kin, seed, record_dir):
+    def fake_runner(case, loaded, on, cfg, kin, seed, record_dir, **kwargs):
         from llm_handover.io.scene import load_scene
 
-        key = (case.scene_id, case.pair.task, seed)
+        key = (case.scene_id, case.pair.task, seed, kwargs.get("parts_backend"))  # run_pipeline_case's key
         if key not in H._PIPELINE_CACHE:
             H._PIPELINE_CACHE[key] = run_pipeline(load_scene(loaded), H.task_text(case.pair), "mug",
                                                   PipelineConfig(seed=seed, write_artifacts=False))
@@ -101,7 +101,7 @@ def test_eval_handover_records_its_failed_pipeline_cases(scene_dir, tmp_path, mo
                         None if not on else "motion_failure")
 
     monkeypatch.setattr(H, "run_pipeline_case", fake_runner)
-    monkeypatch.setattr(H, "build_cases", lambda pairs, per_task, data, seed: [case])
+    monkeypatch.setattr(H, "build_cases", lambda *args, **kwargs: [case])
     rep = H.evaluate(mode="pipeline", per_task=1, pairs=[pair], rerun_dir=tmp_path / "rr")
     assert rep is not None
     written = sorted(p.name for p in (tmp_path / "rr").iterdir())
