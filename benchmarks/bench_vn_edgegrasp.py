@@ -33,7 +33,7 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +45,16 @@ def _median(v):
     return round(statistics.median(v), 3) if v else None
 
 
-def _pipeline_config_with(backend: str):
-    import llm_handover.pipeline as P
+def _run_pipeline_with(backend: str, real_run):
+    """``run_pipeline`` with the grasp backend set to ``backend`` (everything else as the caller asks)."""
 
-    @dataclass(frozen=True)
-    class Cfg(P.PipelineConfig):
-        grasp_backend: str = backend
+    def run(scene, task, object_name=None, config=None, *a, **kw):
+        from llm_handover.pipeline import PipelineConfig
 
-    return Cfg
+        return real_run(scene, task, object_name, (config or PipelineConfig()).with_overrides({"grasp_backend": backend}),
+                        *a, **kw)
+
+    return run
 
 
 def run_sim_set(data: Path, backend: str, per_task: int, seed: int, execute_first: int = 4) -> dict[str, Any]:
@@ -60,7 +62,7 @@ def run_sim_set(data: Path, backend: str, per_task: int, seed: int, execute_firs
     import llm_handover.pipeline as P
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
-    real_cfg, real_exec = P.PipelineConfig, P.execute_with_reselection
+    real_run, real_exec = P.run_pipeline, P.execute_with_reselection
     current: dict[str, Any] = {}
 
     def execute_all(result, execute, motion_failure, max_reselections=None, replan=True):
@@ -92,7 +94,7 @@ def run_sim_set(data: Path, backend: str, per_task: int, seed: int, execute_firs
             classes.add(json.loads((d / "meta.json").read_text()).get("object"))
     pairs = [p for p in H.hardware_pairs() if p.object in classes]
     rows = []
-    P.PipelineConfig, P.execute_with_reselection = _pipeline_config_with(backend), execute_all
+    P.run_pipeline, P.execute_with_reselection = _run_pipeline_with(backend, real_run), execute_all
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         cfg = SimulationConfig()
@@ -107,7 +109,7 @@ def run_sim_set(data: Path, backend: str, per_task: int, seed: int, execute_firs
                       f"{'ok' if rec.success else rec.cause}  cands={current.get('n_generated')} "
                       f"hold={sum(current.get('holds', []))}/{len(current.get('holds', []))}", flush=True)
     finally:
-        P.PipelineConfig, P.execute_with_reselection = real_cfg, real_exec
+        P.run_pipeline, P.execute_with_reselection = real_run, real_exec
     holds = [h for r in rows for h in r.get("holds", [])]
     return {
         "cases": len(rows),
@@ -126,14 +128,14 @@ def run_sim_set(data: Path, backend: str, per_task: int, seed: int, execute_firs
 def run_captures(root: Path, backend: str, seed: int) -> dict[str, Any]:
     from llm_handover.errors import HandoverError
     from llm_handover.io import load_scene
-    from llm_handover.pipeline import run_pipeline
+    from llm_handover.pipeline import PipelineConfig, run_pipeline
 
     tasks = {"mug": "drink", "pan": "cook", "spatula": "flip a pancake"}
     rows = []
     for d in sorted(p for p in root.iterdir() if (p / "meta.json").exists()):
         sc = load_scene(d)
         obj = json.loads((d / "meta.json").read_text()).get("object", d.name.split("_")[0])
-        cfg = _pipeline_config_with(backend)(seed=seed, write_artifacts=False)
+        cfg = PipelineConfig(seed=seed, write_artifacts=False).with_overrides({"grasp_backend": backend})
         c0 = time.process_time()
         try:
             r = run_pipeline(sc, f"Hand me the {obj}, I need to {tasks.get(obj, 'use it')}.", obj, cfg)
