@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from llm_handover.cli.common import add_llm_arguments, out_path, print_lines
+
 HELP = "run the pipeline on one RGB-D image"
 
 
@@ -14,7 +16,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--task", required=True, help='task text, e.g. "hand me the hammer, I want to hit a nail"')
     p.add_argument("--object", dest="object_name", help="object name (default: read from the task text)")
-    p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>)")
+    p.add_argument("--out", type=out_path, help="run folder (default: runs/<timestamp>)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
     p.add_argument("--config", type=Path, default=None,
                    help="TOML / YAML / JSON file of config overrides, or a run folder's config.json (reruns it); "
@@ -32,6 +34,7 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help=SEED_HELP + " (default: 0)")
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
+    add_llm_arguments(p)
     p.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd", type=str,
                    help="also write a Rerun recording of the run (RGB, depth, cloud, parts, grasps, handover "
                         "pose with their frames; open with `rerun FILE.rrd`); FILE defaults to <run folder>/run.rrd; "
@@ -70,25 +73,38 @@ def config_from_args(args: argparse.Namespace):
         over["constraints"] = False
     if getattr(args, "complete_back", False):
         over["complete_back"] = True
+    if getattr(args, "deadline", None) is not None:
+        over["deadline_s"] = args.deadline
+    if getattr(args, "llm_timeout", None) is not None:
+        over["llm_timeout_s"] = args.llm_timeout
     return base.with_overrides(over) if over else base
 
 
 def default_run_dir() -> Path:
+    """``runs/<timestamp>``; two runs in the same second get ``-2``, ``-3`` ... (io.outputs)."""
     import time
 
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
 
 
+def _inputs(args: argparse.Namespace) -> list:
+    return [getattr(args, k, None) for k in ("scene", "color", "depth", "intrinsics", "camera_pose")]
+
+
 def execute(scene, args: argparse.Namespace) -> int:
+    from llm_handover.io.outputs import prepare_output_dir
     from llm_handover.pipeline import run_pipeline, summary_lines
 
-    out = args.out or default_run_dir()
-    rerun_path = rerun_target(args, out)
+    if args.out is not None:  # a folder the user named: refused when taken
+        out = prepare_output_dir(args.out, inputs=_inputs(args))
+    else:  # the default runs/<timestamp>: a new numbered folder when taken (same second)
+        out = prepare_output_dir(default_run_dir(), inputs=_inputs(args), on_taken="new")
+    rerun_path = rerun_target(args, out.path)
     result = run_pipeline(scene, args.task, args.object_name, config_from_args(args), run_dir=out)
     if args.simulate:
         from llm_handover.pipeline import simulate_result
 
-        result = simulate_result(result, scene, out)
+        result = simulate_result(result, scene, out.path)
     if rerun_path is not None:
         from llm_handover.viz.rerun_log import write_rerun
 
@@ -98,8 +114,7 @@ def execute(scene, args: argparse.Namespace) -> int:
 
         print_json(result.to_json())
     else:
-        for line in summary_lines(result):
-            print(line)
+        print_lines(summary_lines(result))
     return 0
 
 
