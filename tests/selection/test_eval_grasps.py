@@ -37,3 +37,33 @@ def test_human_part_labels_cover_the_paper_pairs():
     for p in PAPER_PAIRS:
         assert table[(p.object, p.task)] in CLASS_PARTS[p.object]
     assert source
+
+
+def test_edgegrasp_only_row_scores_the_generators_best_grasp(tmp_path, monkeypatch):
+    """The EdgeGrasp-only row takes what ``edgegrasp_best`` returns (here a stand-in: the antipodal
+    generator's best, so no parameters are needed) and scores it; no grasp is a counted failure."""
+    pytest.importorskip("llm_handover.datasets")
+    from llm_handover import grasping
+    from llm_handover.errors import NoFeasibleGraspError
+
+    calls = []
+
+    def stand_in(points, normals, table, seed=0, key=None):
+        calls.append(key)
+        return grasping.generate_grasps(points, normals, table, seed=seed).best
+
+    monkeypatch.setattr(E, "edgegrasp_best", stand_in)
+    res = E.run_eval(tmp_path / "a", data=None, classes=["hammer"], instances=1, poses=1, seed=0, end_to_end=False,
+                     gt_methods=("planner", E.EDGEGRASP_ONLY))
+    row = res["ground_truth_inputs"][E.EDGEGRASP_ONLY]["all"]
+    assert row["n"] == 1 and calls and calls[0][1] == "gt"
+    assert "EdgeGrasp only" in (tmp_path / "a" / "grasps.md").read_text()
+
+    def none(*a, **k):
+        raise NoFeasibleGraspError("stand-in: nothing", reason="vn_edgegrasp_low_score")
+
+    monkeypatch.setattr(E, "edgegrasp_best", none)
+    res = E.run_eval(tmp_path / "b", data=None, classes=["hammer"], instances=1, poses=1, seed=0, end_to_end=False,
+                     gt_methods=("planner", E.EDGEGRASP_ONLY))
+    out = [o for o in res["outcomes"] if o["method"] == E.EDGEGRASP_ONLY]
+    assert len(out) == 1 and not out[0]["success"] and out[0]["reason"] == "no_feasible_grasp: vn_edgegrasp_low_score"
