@@ -53,10 +53,11 @@ def test_edgegrasp_only_row_scores_the_generators_best_grasp(tmp_path, monkeypat
         return grasping.generate_grasps(points, normals, table, seed=seed).best
 
     monkeypatch.setattr(E, "edgegrasp_best", stand_in)
-    res = E.run_eval(tmp_path / "a", data=None, classes=["hammer"], instances=1, poses=1, seed=0, end_to_end=False,
-                     gt_methods=("planner", E.EDGEGRASP_ONLY))
+    res = E.run_eval(tmp_path / "a", data=None, classes=["hammer"], instances=1, poses=1, seed=0, end_to_end=True,
+                     gt_methods=("planner", E.EDGEGRASP_ONLY), e2e_methods=("llm", E.EDGEGRASP_ONLY))
     row = res["ground_truth_inputs"][E.EDGEGRASP_ONLY]["all"]
-    assert row["n"] == 1 and calls and calls[0][1] == "gt"
+    assert row["n"] == 1 and sorted(c[1] for c in calls) == ["e2e", "gt"]
+    assert res["end_to_end"][E.EDGEGRASP_ONLY]["all"]["n"] == 1
     assert "EdgeGrasp only" in (tmp_path / "a" / "grasps.md").read_text()
 
     def none(*a, **k):

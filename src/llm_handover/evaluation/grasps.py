@@ -342,7 +342,8 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
     for m in methods:
         if m == EDGEGRASP_ONLY:  # the network on the pipeline's perceived object cloud
             try:
-                g = edgegrasp_best(objseg.points_cam, objseg.normals_cam, objseg.table, seed=seed, key=(case.name, "e2e", seed))
+                ob = res.object_segmentation
+                g = edgegrasp_best(ob.points_cam, ob.normals_cam, ob.table, seed=seed, key=(case.name, "e2e", seed))
             except NoFeasibleGraspError as e:
                 out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}",
                                    predicted_human_part=pred_h))
