@@ -35,6 +35,8 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-constraints", action="store_true", help="paper's handover rule only (no task-aware constraints)")
     p.add_argument("--simulate", action="store_true", help="also execute the grasp and handover in PyBullet")
     add_llm_arguments(p)
+    p.add_argument("--target-pixel", default=None, metavar="U,V",
+                   help="pixel (column u, row v) on the object meant, when several objects are on the table")
     p.add_argument("--rerun", nargs="?", const="", default=None, metavar="FILE.rrd", type=str,
                    help="also write a Rerun recording of the run (RGB, depth, cloud, parts, grasps, handover "
                         "pose with their frames; open with `rerun FILE.rrd`); FILE defaults to <run folder>/run.rrd; "
@@ -77,7 +79,24 @@ def config_from_args(args: argparse.Namespace):
         over["deadline_s"] = args.deadline
     if getattr(args, "llm_timeout", None) is not None:
         over["llm_timeout_s"] = args.llm_timeout
+    if getattr(args, "target_pixel", None) is not None:
+        over["target_pixel"] = parse_target_pixel(args.target_pixel)
     return base.with_overrides(over) if over else base
+
+
+def parse_target_pixel(text: str | None) -> tuple[int, int] | None:
+    """``"u,v"`` -> (u, v) integers; :class:`InputError` naming the value otherwise."""
+    from llm_handover.errors import InputError
+
+    if text is None:
+        return None
+    parts = [t.strip() for t in str(text).split(",")]
+    if len(parts) != 2 or not all(t.lstrip("-").isdigit() for t in parts):
+        raise InputError(f"--target-pixel must be two integers u,v (column, row), got {text!r}")
+    u, v = (int(t) for t in parts)
+    if u < 0 or v < 0:
+        raise InputError(f"--target-pixel {text!r} is outside the image; u and v must be >= 0")
+    return u, v
 
 
 def default_run_dir() -> Path:

@@ -18,6 +18,10 @@ def summary_lines(result: PipelineResult) -> list[str]:
         f"functional parts: {', '.join(r.object_parts)}",
         "parts found: " + ", ".join(f"{p.name} ({p.mask.area} px)" for p in result.parts),
     ]
+    gr = result.grounding
+    if gr is not None and gr.n_instances > 1:
+        lines.append(f"target: {gr.method}, confidence {gr.confidence:.2f}, {gr.n_instances} objects on the table "
+                     f"-- {gr.reason}")
     if not r.understood:  # the reasoner answered with the object's default
         lines.append(f"task not understood: {r.understanding}; the parts are the object's default")
     check = getattr(result, "object_check", None)
