@@ -13,8 +13,6 @@ KNOWN_LONGER = {
     "llm/offline/affordance.py:reason": 186,
     "service/app.py:create_app": 153,
     "llm/offline/task_structure.py:_find_parts": 133,
-    "datasets/clutter.py:_make_clutter_scene": 176,
-    "evaluation/handover.py:run_pipeline_case": 134,
 }
 
 
@@ -26,5 +24,8 @@ def _lengths():
 
 
 def test_no_function_is_longer_than_about_120_lines():
-    too_long = {k: n for k, n in _lengths() if n > KNOWN_LONGER.get(k, MAX_LINES)}
+    lengths = dict(_lengths())
+    too_long = {k: n for k, n in lengths.items() if n > KNOWN_LONGER.get(k, MAX_LINES)}
     assert not too_long, f"split these (limit {MAX_LINES} lines): {too_long}"
+    split = [k for k in KNOWN_LONGER if lengths.get(k, 0) <= MAX_LINES]
+    assert not split, f"{split} are within {MAX_LINES} lines now: drop them from KNOWN_LONGER"
