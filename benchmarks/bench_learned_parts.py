@@ -46,27 +46,33 @@ def main(argv: list[str] | None = None) -> int:
             items.append((gs.scene.frame, gs.scene.object_mask, cls))
     learned, geo = LearnedPartSegmenter(), GeometricPartSegmenter()
     t_net, t_learned, t_geo, npts = [], [], [], []
+    c_net, c_learned, c_geo = [], [], []
     for frame, mask, cls in items:
         objseg = object_from_mask(frame, mask)
         names = list(CLASS_PARTS[cls])
         npts.append(len(objseg.points_cam))
         for _ in range(args.repeats):
             with _one_blas_thread():
-                t = time.perf_counter()
-                predict_parts(learned.net, objseg.points_cam, objseg.normals_cam, objseg.table.normal, objseg.table.offset, cls)
+                t, c = time.perf_counter(), time.process_time()
+                predict_parts(learned.net, objseg.points_cam, objseg.normals_cam, objseg.table.normal, objseg.table.offset, cls,
+                              dense=learned.dense)
                 t_net.append(time.perf_counter() - t)
-            t = time.perf_counter()
+                c_net.append(time.process_time() - c)
+            t, c = time.perf_counter(), time.process_time()
             learned.segment(frame, objseg, cls, names)
             t_learned.append(time.perf_counter() - t)
-            t = time.perf_counter()
+            c_learned.append(time.process_time() - c)
+            t, c = time.perf_counter(), time.process_time()
             geo.segment(frame, objseg, cls, names)
             t_geo.append(time.perf_counter() - t)
+            c_geo.append(time.process_time() - c)
     ms = lambda v: f"{1000 * np.median(v):.1f} ms (p90 {1000 * np.percentile(v, 90):.1f})"
     print(f"{len(items)} objects x {args.repeats}, median {int(np.median(npts))} object points; arch {learned.net.arch}, "
           f"{learned.net.n_points} sampled points")
-    print(f"predict_parts (sample + forward + labels to all points): {ms(t_net)}")
-    print(f"learned backend (+ masks):                             {ms(t_learned)}")
-    print(f"geometric backend:                                     {ms(t_geo)}")
+    print("wall time, then CPU time of this process (the wall time grows with the machine's load):")
+    print(f"predict_parts (sample + forward + labels to all points): {ms(t_net)}; CPU {ms(c_net)}")
+    print(f"learned backend (+ masks):                             {ms(t_learned)}; CPU {ms(c_learned)}")
+    print(f"geometric backend:                                     {ms(t_geo)}; CPU {ms(c_geo)}")
     print(f"load average {tuple(round(x, 2) for x in os.getloadavg())} on {os.cpu_count()} cores")
     if args.real_captures:
         real_captures(args.real_captures, learned)

@@ -56,12 +56,12 @@ def test_geometric_finds_a_mug_handle_as_a_protrusion(mug_scene):
 
 
 def test_geometric_is_deterministic_and_rejects_unknown_options(hammer_scene, hammer_seg):
-    a = segment_parts(hammer_scene.frame, hammer_seg, "hammer")
-    b = segment_parts(hammer_scene.frame, hammer_seg, "hammer")
+    a = segment_parts(hammer_scene.frame, hammer_seg, "hammer", backend="geometric")
+    b = segment_parts(hammer_scene.frame, hammer_seg, "hammer", backend="geometric")
     assert [p.name for p in a] == [p.name for p in b]
     assert all(np.array_equal(x.mask.data, y.mask.data) for x, y in zip(a, b))
     with pytest.raises(ConfigError, match="unknown geometric part option"):
-        segment_parts(hammer_scene.frame, hammer_seg, "hammer", slices=3)
+        segment_parts(hammer_scene.frame, hammer_seg, "hammer", backend="geometric", slices=3)
 
 
 def test_gt_backend_returns_ground_truth(hammer_scene, hammer_seg):
