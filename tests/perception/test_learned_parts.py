@@ -100,6 +100,36 @@ def test_shipped_parameters_are_small_and_load():
     assert net.arch in ("pointnet", "edge") and net.n_points >= 64
 
 
+def test_inference_runs_without_torch(tmp_path):
+    """The shipped network runs on numpy alone: torch blocked in a fresh interpreter."""
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    code = textwrap.dedent("""
+        import sys
+        class Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in ("torch", "onnxruntime"):
+                    raise ImportError("blocked: " + name)
+                return None
+        sys.meta_path.insert(0, Block())
+        import numpy as np
+        from llm_handover.perception.part_net import load_part_net, predict_parts
+        rng = np.random.default_rng(0)
+        pts = np.column_stack([rng.uniform(-0.1, 0.1, 500), rng.uniform(-0.01, 0.01, 500), 0.5 - rng.uniform(0, 0.02, 500)])
+        nrm = np.tile([0.0, 0.0, -1.0], (500, 1))
+        pred = predict_parts(load_part_net(), pts, nrm, np.array([0, 0, -1.0]), 0.5, "screwdriver", dense=1024)
+        assert "torch" not in sys.modules
+        print("ok", len(pred.labels))
+    """)
+    src = Path(__file__).resolve().parents[2] / "src"
+    r = subprocess.run([sys.executable, "-c", code], env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"},
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.startswith("ok 500"), r.stderr[-2000:]
+
+
 # ------------------------------------------------------------------------------------------------ torch
 torch = pytest.importorskip("torch", reason="torch (the training extra) is not installed")
 
