@@ -125,7 +125,7 @@ def test_inference_runs_without_torch(tmp_path):
         print("ok", len(pred.labels))
     """)
     src = Path(__file__).resolve().parents[2] / "src"
-    r = subprocess.run([sys.executable, "-c", code], env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"},
+    r = subprocess.run([sys.executable, "-c", code], env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"}, check=False,
                        capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0 and r.stdout.startswith("ok 500"), r.stderr[-2000:]
 

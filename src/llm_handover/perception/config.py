@@ -31,6 +31,6 @@ class SegmentationConfig:
 class PartSegmentationConfig:
     """Stage 3(a): which part segmenter and its options."""
 
-    backend: str = "learned"  # learned (geometric for other classes) | geometric | gt | gt-degraded | vlpart
+    backend: str = "geometric"  # geometric | learned | gt | gt-degraded | vlpart
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
     learned: LearnedPartsConfig = field(default_factory=LearnedPartsConfig)

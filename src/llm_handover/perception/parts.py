@@ -2,10 +2,10 @@
 
 Backends, chosen by name (:func:`make_part_segmenter`):
 
-- ``learned`` (embedded default): the point network trained on generated objects of the 12 classes
-  (:mod:`llm_handover.perception.learned_parts`); ``geometric`` for other objects and low confidence;
-- ``geometric``: proposals from the object's 3D shape and colour
+- ``geometric`` (embedded default): proposals from the object's 3D shape and colour
   (:mod:`llm_handover.perception.geometric_parts`), tentatively named from general cues;
+- ``learned``: the point network trained on generated objects of the 12 classes
+  (:mod:`llm_handover.perception.learned_parts`); ``geometric`` for other objects and low confidence;
 - ``gt``: the scene's ground-truth part masks (ablations);
 - ``gt-degraded``: ground truth corrupted the way VLPart fails — a part missed, two parts merged, a part
   labelled as its neighbour, a mask spilling outside the object — seeded and configurable, so later
@@ -177,7 +177,7 @@ PART_SEGMENTERS.register("vlpart", "llm_handover.perception.vlpart:VLPartSegment
 PART_SEGMENTERS.register("learned", "llm_handover.perception.learned_parts:LearnedPartSegmenter")
 
 
-def make_part_segmenter(name: str = "learned", **cfg: Any) -> PartSegmenter:
+def make_part_segmenter(name: str = "geometric", **cfg: Any) -> PartSegmenter:
     """Build a stage-(a) part segmenter by name; :class:`ConfigError` lists the names on a miss."""
     return PART_SEGMENTERS.get(name)(**cfg)
 
@@ -202,7 +202,7 @@ def segment_parts(
     objseg: ObjectSegmentation,
     object_name: str | None,
     part_names: Sequence[str] | None = None,
-    backend: str | PartSegmenter = "learned",
+    backend: str | PartSegmenter = "geometric",
     scene: Any = None,
     seed: int = 0,
     **cfg: Any,
