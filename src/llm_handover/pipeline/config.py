@@ -46,6 +46,9 @@ class PipelineConfig:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)  # stage 7 (--simulate)
     seed: int = 0
     write_artifacts: bool = True
+    # the whole run's deadline in seconds (None: LLM_HANDOVER_DEADLINE_S, else none): every model call ends
+    # by then (a failed call falls back to the offline reasoner) and no stage starts after it
+    deadline_s: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Every field of every stage, JSON-able (what ``config.json`` holds under ``"config"``)."""
@@ -76,8 +79,10 @@ class PipelineConfig:
 #: the flat keywords of earlier versions -> the nested field they stand for
 FLAT_ALIASES: dict[str, str] = {
     "reasoner": "reasoning.reasoner",
+    "llm_timeout_s": "reasoning.llm_timeout_s",
     "segmenter": "segmentation.backend",
     "complete_back": "segmentation.complete_back",
+    "target_pixel": "segmentation.target_pixel",
     "parts_backend": "parts.backend",
     "two_armed_fork": "part_reasoning.two_armed_fork",
     "hidden_parts": "part_reasoning.hidden_parts",

@@ -21,7 +21,9 @@ from llm_handover.part_reasoning.arms import ArmsDecision
 from llm_handover.part_reasoning.hidden import HiddenPart
 from llm_handover.part_reasoning.report import ReasoningStep
 from llm_handover.perception.completion import Completion
+from llm_handover.perception.grounding import Grounding
 from llm_handover.perception.object_segmentation import ObjectSegmentation
+from llm_handover.pipeline.checks import ObjectCheck
 from llm_handover.pipeline.config import PipelineConfig
 from llm_handover.reasoning.task import TaskReasoning
 from llm_handover.selection.regions import RegionDecision
@@ -83,8 +85,11 @@ class PipelineResult:
     human_region: RegionDecision | None = None
     hidden_part: HiddenPart | None = None  # a human part the camera did not see, placed from its layout
     arms: ArmsDecision | None = None
+    grounding: Grounding | None = None  # which object on the table is the target, how chosen, how sure
     artifacts: Mapping[str, str] = field(default_factory=dict)
     simulation: SimulationReport | None = None
+    # the segmented object's size against its class's range (pipeline.checks.check_object_plausible)
+    object_check: ObjectCheck | None = None
 
     @property
     def object_mask(self) -> Mask:
@@ -111,6 +116,16 @@ class ReasoningDoc(_Doc):
     object_parts: list[str]
     human_grasp_part: str
     robot_grasp_part: str
+    understood: bool = True  # False: the reasoner did not understand the task and answered with the default
+    understanding: str = ""  # why not
+    fallback: str | None = None  # the model failed and the embedded offline reasoner answered (why)
+
+
+class ObjectCheckDoc(_Doc):
+    known_class: bool  # false: only the size of a handheld object was checked
+    size_m: float | None  # the segmented object's largest extent
+    expected_size_m: list[float]
+    note: str
 
 
 class GeometryDoc(_Doc):
@@ -122,16 +137,6 @@ class GeometryDoc(_Doc):
     length: float
     n_points: int
     frame: str
-
-
-class ClearanceMoveDoc(_Doc):
-    index: int
-    shift_x_m: float
-    shift_z_m: float
-    clearance_before_m: float
-    clearance_m: float
-    contacts: int
-    relaxed_overlap_m: float | None = None
 
 
 class CompletionDoc(_Doc):
@@ -154,7 +159,8 @@ class GraspDoc(_Doc):
     n_candidates: int
     n_generated: int
     selector: str
-    clearance_refinement: list[ClearanceMoveDoc]
+    fallback: str | None = None  # the model failed and the embedded offline selector chose (why)
+    clearance_refinement: list[ClearanceMove]  # the stage's own type: its fields are the JSON's
     completion: CompletionDoc | None  # the mirrored back the generator used, or why there was none
     hold_probabilities: list[float] | None  # the hold model's estimate per candidate, in candidate order
 
@@ -163,14 +169,6 @@ class ContainerAxisDoc(_Doc):
     up_world: list[float]
     wall_fraction: float
     sign_cue: str
-
-
-class PartStepDoc(_Doc):
-    step: str
-    part: str
-    change: str
-    why: str
-    decided_by: str
 
 
 class HiddenPartDoc(_Doc):
@@ -201,6 +199,7 @@ class SimulationDoc(_Doc):
     retryable: bool | None = None
     slip_by_phase_m: dict[str, float] | None = None
     frames: str | None = None
+    neighbours: dict[str, float] | None = None  # a cluttered scene's other objects: n, max shift / turn
     reselections: list[dict[str, int | str]]
 
 
@@ -216,13 +215,16 @@ class RunDocument(_Doc):
     handover_pose: list[list[float]] | None  # gripper2world
     handover_constraints: list[str]
     container_axis: ContainerAxisDoc | None  # a mug's up axis from its body's normals (else from the parts)
-    part_report: list[PartStepDoc]
+    part_report: list[ReasoningStep]
     human_region: str | None
     hidden_part: HiddenPartDoc | None  # its "parts" entry is this hypothesis
     arms: str | None
+    # which object on the table is the target, how it was chosen and how sure (perception.grounding)
+    grounding: dict[str, object] | None = None
     timings_ms: dict[str, float]
     llm_calls: int
     artifacts: dict[str, str]
+    object_check: ObjectCheckDoc | None = None
     simulation: SimulationDoc | None = None
 
 
@@ -234,25 +236,29 @@ def result_document(r: PipelineResult) -> RunDocument:
         reasoning=ReasoningDoc(post_handover_task=reasoning.post_handover_task,
                                object_parts=list(reasoning.object_parts),
                                human_grasp_part=reasoning.human_grasp_part,
-                               robot_grasp_part=reasoning.robot_grasp_part),
+                               robot_grasp_part=reasoning.robot_grasp_part,
+                               understood=reasoning.understood, understanding=reasoning.understanding,
+                               fallback=getattr(reasoning, "fallback", None)),
         parts=[GeometryDoc(**g.to_dict()) for name, g in r.geometries.items() if name != "object"],
         object_geometry=GeometryDoc(**r.geometries["object"].to_dict()) if "object" in r.geometries else None,
         grasp=GraspDoc(
             pose=np.asarray(r.grasp.pose).tolist(), frame="grasp2cam", width=r.grasp.width, score=r.grasp.score,
             part=sel.part, index=sel.index, n_candidates=len(r.candidates), n_generated=r.n_generated,
-            selector=sel.selector, clearance_refinement=[ClearanceMoveDoc(**m.to_dict()) for m in r.clearance_refinement],
+            selector=sel.selector, fallback=(sel.details or {}).get("fallback"), clearance_refinement=list(r.clearance_refinement),
             completion=None if r.completion is None else CompletionDoc(**r.completion.to_dict()),
             hold_probabilities=(None if r.hold_probabilities is None
                                 else [round(float(v), 3) for v in r.hold_probabilities])),
         handover_pose=None if r.handover is None else np.asarray(r.handover.gripper2world).tolist(),
         handover_constraints=[] if r.handover is None else list(r.handover.constraints),
         container_axis=None if r.container_axis is None else ContainerAxisDoc(**r.container_axis.to_dict()),
-        part_report=[PartStepDoc(**s.to_dict()) for s in r.part_report],
+        part_report=list(r.part_report),
         human_region=None if r.human_region is None else r.human_region.reason,
         hidden_part=None if r.hidden_part is None else HiddenPartDoc(**r.hidden_part.to_dict()),
         arms=None if r.arms is None or not r.arms.applied else r.arms.reason,
+        grounding=None if r.grounding is None else r.grounding.to_dict(),
         timings_ms={k: round(v, 2) for k, v in r.timings_ms.items()},
         llm_calls=r.llm_calls, artifacts=dict(r.artifacts),
+        object_check=None if r.object_check is None else ObjectCheckDoc(**r.object_check.to_dict()),
         simulation=None if r.simulation is None else SimulationDoc(**r.simulation.to_json()),
     )
 

@@ -10,8 +10,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from llm_handover.core.catalog import CLASS_PARTS, CLASSES
+from llm_handover.core.text import printable
 from llm_handover.errors import InputError
-from llm_handover.llm import Reasoner, TaskReasoningQuery, make_reasoner
+from llm_handover.llm import Reasoner, TaskReasoningQuery, ask_with_fallback, make_reasoner
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +44,8 @@ class TaskReasoning:
     #: does not need the object's use) and answered with the object's default; ``understanding`` says why
     understood: bool = True
     understanding: str = ""
+    #: set when the model failed and the embedded offline reasoner answered instead (why), else None
+    fallback: str | None = None
 
     def __post_init__(self) -> None:
         if self.human_grasp_part == self.robot_grasp_part:
@@ -117,12 +120,12 @@ def reason_about_task(
     cand, source = candidate_parts(object_name, parts)
     query = TaskReasoningQuery(object_name=object_name.strip(), task=task_text.strip(), parts=list(cand))
     before = reasoner.n_calls
-    ans = reasoner.ask(query)
+    ans, fallback = ask_with_fallback(reasoner, query)  # a failed model: the offline reasoner, and it says so
     v = ans.value
     return TaskReasoning(
         object_name=object_name.strip(),
         task=task_text.strip(),
-        post_handover_task=v.post_handover_task,
+        post_handover_task=printable(v.post_handover_task),  # model text: no terminal escapes
         object_parts=tuple(v.object_parts),
         human_grasp_part=v.human_grasp_part,
         robot_grasp_part=v.robot_grasp_part,
@@ -136,6 +139,7 @@ def reason_about_task(
         cached=ans.cached,
         understood=bool(ans.meta.get("understood", True)),
         understanding=str(ans.meta.get("understanding", "")),
+        fallback=fallback,
     )
 
 
