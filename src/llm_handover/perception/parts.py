@@ -4,6 +4,8 @@ Backends, chosen by name (:func:`make_part_segmenter`):
 
 - ``geometric`` (embedded default): proposals from the object's 3D shape and colour
   (:mod:`llm_handover.perception.geometric_parts`), tentatively named from general cues;
+- ``learned``: the point network trained on generated objects of the 12 classes
+  (:mod:`llm_handover.perception.learned_parts`); ``geometric`` for other objects and low confidence;
 - ``gt``: the scene's ground-truth part masks (ablations);
 - ``gt-degraded``: ground truth corrupted the way VLPart fails — a part missed, two parts merged, a part
   labelled as its neighbour, a mask spilling outside the object — seeded and configurable, so later
