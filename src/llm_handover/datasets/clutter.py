@@ -256,31 +256,12 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
 
     records = _instance_records(models, o2w, instance_ids, inst_img, intrinsics, cam2world)
 
-    # 3D ground truth of the target (as the single-object generator)
-    from llm_handover.datasets.generator import GENERATOR_VERSION, GT_POINTS_TOTAL, MIN_POINTS_PER_PART, MIN_VISIBLE_PIXELS
+    # 3D ground truth of the target: the single-object generator's sampling (the same draws from ``rng``)
+    from llm_handover.datasets.generator import GENERATOR_VERSION, MIN_VISIBLE_PIXELS, _gt_points
 
-    model = models[0]
-    part_meshes, areas = _model_part_meshes(model)
-    counts = np.maximum(MIN_POINTS_PER_PART, np.round(GT_POINTS_TOTAL * areas / areas.sum())).astype(int)
-    pts_obj, labels = [], []
-    sample_seed = int(rng.integers(1 << 30))
-    for i, n in enumerate(target_names):
-        pts, _ = trimesh.sample.sample_surface(part_meshes[n], int(counts[i]), seed=sample_seed + i)
-        pts_obj.append(pts)
-        labels.append(np.full(len(pts), i, np.int32))
-    pts_obj = np.vstack(pts_obj)
-    labels = np.concatenate(labels)
-    T0 = o2w[0]
-    pts_w = pts_obj @ T0[:3, :3].T + T0[:3, 3]
-    pc = (pts_w - cam2world[:3, 3]) @ cam2world[:3, :3]
-    uv = intrinsics.project(pc)
-    col = np.round(uv[:, 0]).astype(int)
-    row = np.round(uv[:, 1]).astype(int)
-    inside = (pc[:, 2] > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
-    visible = np.zeros(len(pc), bool)
-    idx = np.flatnonzero(inside)
-    zr = rc.depth[row[idx], col[idx]]
-    visible[idx] = (part_img[row[idx], col[idx]] == labels[idx]) & (np.abs(zr - pc[idx, 2]) < np.maximum(0.004, 0.01 * pc[idx, 2]))
+    model, T0 = models[0], o2w[0]
+    part_meshes, pts_w, labels, visible = _gt_points(model, tuple(target_names), T0, cam2world, intrinsics, rc,
+                                                     part_img, rng)
 
     pix = {n: int(part_masks[n].area) for n in target_names}
     name = f"{'alone' if alone else 'clutter'}_{index:03d}_{target_cls.replace(' ', '_')}"
