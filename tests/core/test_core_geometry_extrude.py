@@ -55,3 +55,17 @@ def test_the_shell_gives_the_same_distances_from_outside_as_the_whole_volume():
     d_full = cKDTree(full).query(probe)[0]
     d_shell = cKDTree(shell).query(probe)[0]
     assert np.max(np.abs(d_shell - d_full)) < 0.004  # voxel means differ by a fraction of a voxel
+
+
+def test_an_extrusion_thinner_than_one_step_is_one_layer_at_its_depth():
+    # a part whose width is below step_m (seen as an IndexError in an evaluation): one back layer, no crash
+    import numpy as np
+
+    from llm_handover.core.geometry import extrude_along_view
+
+    xs, ys = np.meshgrid(np.linspace(-0.02, 0.02, 9), np.linspace(-0.02, 0.02, 9))
+    P = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.5)])
+    for shell_only in (True, False):
+        Q = extrude_along_view(P, depth_m=0.001, step_m=0.003, voxel_m=0.0, shell_only=shell_only)
+        assert len(Q) == 2 * len(P)
+        assert np.isclose(np.linalg.norm(Q, axis=1).max() - np.linalg.norm(P, axis=1).max(), 0.001, atol=1e-6)

@@ -148,6 +148,8 @@ def extrude_along_view(
     n = np.linalg.norm(P, axis=1, keepdims=True)
     d = P / np.maximum(n, 1e-9)
     ts = np.arange(step_m, depth_m + 1e-9, step_m)
+    if not len(ts):  # thinner than one step (0 < depth_m < step_m): one layer at depth_m
+        ts = np.array([float(depth_m)])
     if shell_only and len(P) >= 8:
         # the volume's interior never holds the point nearest to anything outside it: keep its boundary --
         # the back layer of every point, the side walls swept by the surface's rim points only
