@@ -301,3 +301,66 @@ def test_points_beyond_the_wall_do_not_sign_the_container_axis():
             assert res.sign_cue == cue and angle_between_deg(res.up_world, axis) < 3.0, res
         else:  # seen square-on: no inside, no bottom in view; the handle must not decide
             assert res.sign_cue != "inner wall", res
+
+
+def test_batched_scoring_matches_the_one_by_one_score():
+    """The solver scores every candidate at once; each key equals :func:`_score`'s on that rotation, and
+    the batched Rodrigues / levelling equal their one-matrix versions."""
+    from scipy.spatial.transform import Rotation
+
+    from llm_handover.core.transforms import matrix_from_axis_angle, rotation_between
+    from llm_handover.handover.constraints import (
+        DEFAULT_CONSTRAINTS,
+        _levelling,
+        _rodrigues,
+        _score,
+        _scores,
+        candidate_stack,
+    )
+
+    rng = np.random.default_rng(5)
+    axes, angles = rng.normal(size=(20, 3)), rng.uniform(-4, 4, 20)
+    axes[3] = 0.0
+    assert np.allclose(_rodrigues(axes, angles), [matrix_from_axis_angle(a, t) for a, t in zip(axes, angles)],
+                       atol=1e-13)
+    U = np.vstack([rng.normal(size=(8, 3)), [[0, 0, 2.0], [0, 0, -1.0]]])
+    assert np.allclose(_levelling(U), [rotation_between(u, [0, 0, 1.0]) for u in U], atol=1e-13)
+    for cls, parts, human in (("mug", ("body", "rim", "handle"), "handle"), ("knife", ("handle", "blade"), "handle")):
+        R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
+        G = transform_from(R, [0.0, 0.02, 0.05])
+        centers = {p: rng.normal(0, 0.05, 3) for p in parts}
+        ctx = HandoverContext(cls, G, centers, human, LOC, HAND, up_world=rng.normal(size=3))
+        Ds = candidate_stack(ctx)
+        assert len(Ds) == (384 if cls == "mug" else 192)
+        violated, soft = _scores(ctx, DEFAULT_CONSTRAINTS, Ds, R)
+        want = [_score(ctx, DEFAULT_CONSTRAINTS, D, R)[0] for D in Ds]
+        assert np.array_equal(violated, [w[0] for w in want])
+        assert np.allclose(soft, [w[1] for w in want], rtol=0, atol=1e-9)
+
+
+def test_a_constraint_without_batched_evaluation_is_scored_one_by_one():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class HandleLeft:  # a user's own constraint: only ``evaluate``
+        priority: int = 2
+        name: str = "handle_left"
+
+        def applies(self, ctx):
+            return True
+
+        def evaluate(self, ctx, D):
+            from llm_handover.handover.constraints import ConstraintResult
+
+            v = D @ (ctx.part_centers_world["handle"] - ctx.grasp_center)
+            ang = angle_between_deg(v, [0.0, 1.0, 0.0])
+            return [ConstraintResult(self.name, ang <= 30.0, ang, 30.0)]
+
+    grasp = Grasp(_top_down([0.0, 0.0, 0.02]), width=0.03, frame="world")
+    centers = {"handle": np.array([-0.1, 0.0, 0.02]), "head": np.array([0.1, 0.0, 0.02])}
+    ctx = HandoverContext("hammer", grasp.pose, centers, "head", LOC, HAND)
+    ch = constrained_handover_pose(grasp, ctx, constraints=(HandleLeft(), HumanPartFacing()))
+    assert [c.name for c in ch.checks] == ["handle_left", "human_part_facing"]
+    handle = _apply(ch.plan, ctx, centers["handle"] - ctx.grasp_center)
+    assert ch.checks[0].satisfied and angle_between_deg(handle, [0, 1, 0]) <= 30.0  # wins over facing
+    assert not ch.checks[1].satisfied

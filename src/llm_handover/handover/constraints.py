@@ -108,6 +108,13 @@ class HandoverContext:
 
 
 # ------------------------------------------------------------------------------------------ constraints
+def _angles_deg(V: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`angle_between_deg` of each row of ``V`` (n, 3) with the direction ``b``, degrees."""
+    b = np.asarray(b, float)
+    c = (V @ b) / (np.sqrt(np.einsum("ij,ij->i", V, V)) * np.sqrt(float(b @ b)))
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
 @dataclass(frozen=True)
 class ConstraintResult:
     """One constraint evaluated on one orientation."""
@@ -133,6 +140,11 @@ class Upright:
     def evaluate(self, ctx: HandoverContext, D: np.ndarray) -> list[ConstraintResult]:
         tilt = angle_between_deg(D @ ctx.up_world, [0.0, 0.0, 1.0])
         return [ConstraintResult(self.name, tilt <= self.max_tilt_deg, tilt, self.max_tilt_deg)]
+
+    def evaluate_many(self, ctx: HandoverContext, Ds: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+        """:meth:`evaluate` on a stack of rotations ``Ds`` (n, 3, 3): (name, satisfied, value_deg, limit)."""
+        tilt = _angles_deg(Ds @ ctx.up_world, [0.0, 0.0, 1.0])
+        return [(self.name, tilt <= self.max_tilt_deg, tilt, self.max_tilt_deg)]
 
 
 @dataclass(frozen=True)
@@ -161,6 +173,16 @@ class SharpAway:
             out.append(ConstraintResult(f"{self.name}:{p}", ang >= self.min_angle_deg, ang, self.min_angle_deg))
         return out
 
+    def evaluate_many(self, ctx: HandoverContext, Ds: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+        """:meth:`evaluate` on a stack of rotations ``Ds`` (n, 3, 3): (name, satisfied, value_deg, limit)."""
+        hc = ctx.human_center()
+        out = []
+        for p in self.parts(ctx):
+            V = Ds @ (ctx.part_centers_world[p] - hc)
+            ang = np.where(np.linalg.norm(V, axis=1) > 1e-6, _angles_deg(V, ctx.to_human), 180.0)
+            out.append((f"{self.name}:{p}", ang >= self.min_angle_deg, ang, self.min_angle_deg))
+        return out
+
 
 @dataclass(frozen=True)
 class HumanPartFacing:
@@ -177,6 +199,12 @@ class HumanPartFacing:
         v = D @ (ctx.human_center() - ctx.grasp_center)
         ang = angle_between_deg(v, ctx.to_human) if np.linalg.norm(v) > 1e-6 else 180.0
         return [ConstraintResult(self.name, ang <= self.max_angle_deg, ang, self.max_angle_deg)]
+
+    def evaluate_many(self, ctx: HandoverContext, Ds: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+        """:meth:`evaluate` on a stack of rotations ``Ds`` (n, 3, 3): (name, satisfied, value_deg, limit)."""
+        V = Ds @ (ctx.human_center() - ctx.grasp_center)
+        ang = np.where(np.linalg.norm(V, axis=1) > 1e-6, _angles_deg(V, ctx.to_human), 180.0)
+        return [(self.name, ang <= self.max_angle_deg, ang, self.max_angle_deg)]
 
 
 Constraint = Upright | SharpAway | HumanPartFacing
@@ -222,39 +250,77 @@ class ConstrainedHandover:
     n_reachability_checks: int
 
 
-def candidate_rotations(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> list[np.ndarray]:
-    """Object rotations ``D`` to try: the paper's axis rule with every roll about the human axis, tilts of
-    it up to 40 deg, and the resting orientation turned about the vertical (with small tilts)."""
+def _rodrigues(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """:func:`~llm_handover.core.transforms.matrix_from_axis_angle` for many axes (n, 3) and angles (n,):
+    (n, 3, 3); an axis shorter than 1e-12 gives the identity."""
+    axes = np.asarray(axes, float).reshape(-1, 3)
+    angles = np.broadcast_to(np.asarray(angles_rad, float), (len(axes),))
+    n = np.linalg.norm(axes, axis=1)
+    ok = n >= 1e-12
+    x, y, z = (axes / np.where(ok, n, 1.0)[:, None]).T
+    c, s = np.cos(angles), np.sin(angles)
+    C = 1.0 - c
+    R = np.stack([
+        np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], axis=-1),
+        np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], axis=-1),
+        np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], axis=-1),
+    ], axis=1)
+    R[~ok] = np.eye(3)
+    return R
+
+
+def _levelling(U: np.ndarray) -> np.ndarray:
+    """:func:`~llm_handover.core.transforms.rotation_between` from each row of ``U`` (n, 3) to world +z."""
+    a = U / np.linalg.norm(U, axis=1, keepdims=True)
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(a, z)
+    c = a @ z
+    nv = np.linalg.norm(v, axis=1)
+    out = _rodrigues(v, np.arctan2(nv, c))
+    for i in np.flatnonzero(nv < 1e-9):  # parallel (identity) or opposite (a half turn)
+        out[i] = rotation_between(a[i], z)
+    return out
+
+
+def candidate_stack(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> np.ndarray:
+    """Object rotations ``D`` to try, as one (n, 3, 3) array: the paper's axis rule with every roll about
+    the human axis, tilts of it up to 40 deg, and the resting orientation turned about the vertical (with
+    small tilts); for containers each again levelled exactly."""
     d = ctx.to_human
     a = ctx.human_center() - ctx.grasp_center
-    out: list[np.ndarray] = []
     D0 = rotation_between(a, d) if np.linalg.norm(a) > 1e-6 else np.eye(3)
     perp = np.cross(d, [0.0, 0.0, 1.0])
     if np.linalg.norm(perp) < 1e-6:
         perp = np.cross(d, [1.0, 0.0, 0.0])
     perp /= np.linalg.norm(perp)
     rolls = np.linspace(0.0, 2 * np.pi, n_roll, endpoint=False)
-    for psi in rolls:
-        out.append(matrix_from_axis_angle(d, psi) @ D0)
-    for phi in (np.radians(20.0), np.radians(38.0)):
-        for k in range(4):
-            axis = matrix_from_axis_angle(d, k * np.pi / 2) @ perp
-            T = matrix_from_axis_angle(axis, phi)
-            for psi in rolls[::2]:
-                out.append(T @ matrix_from_axis_angle(d, psi) @ D0)
+    about_d = _rodrigues(np.tile(d, (n_roll, 1)), rolls)
+    aligned = about_d @ D0  # the paper's rule, every roll
+    # tilts of every second roll by 20 and 38 deg about four axes perpendicular to the human axis
+    tilt_axes = _rodrigues(np.tile(d, (4, 1)), np.arange(4) * np.pi / 2) @ perp
+    phis = np.repeat(np.radians([20.0, 38.0]), 4)
+    T = _rodrigues(np.tile(tilt_axes, (2, 1)), phis)
+    tilted = (T[:, None] @ aligned[None, ::2]).reshape(-1, 3, 3)
+    # the resting orientation turned about the vertical, and tilted 10 deg either way about the
+    # horizontal perpendicular to the grasp->human-part direction
     z = np.array([0.0, 0.0, 1.0])
-    for theta in np.linspace(0.0, 2 * np.pi, n_yaw, endpoint=False):
-        Rz = matrix_from_axis_angle(z, theta)
-        out.append(Rz)
-        for tilt in (np.radians(10.0), -np.radians(10.0)):
-            horiz = Rz @ np.cross(z, a if np.linalg.norm(np.cross(z, a)) > 1e-6 else [1.0, 0, 0])
-            out.append(matrix_from_axis_angle(horiz, tilt) @ Rz)
+    Rz = _rodrigues(np.tile(z, (n_yaw, 1)), np.linspace(0.0, 2 * np.pi, n_yaw, endpoint=False))
+    h0 = np.cross(z, a if np.linalg.norm(np.cross(z, a)) > 1e-6 else [1.0, 0, 0])
+    horiz = Rz @ h0
+    up10 = _rodrigues(horiz, np.full(n_yaw, np.radians(10.0))) @ Rz
+    down10 = _rodrigues(horiz, np.full(n_yaw, -np.radians(10.0))) @ Rz
+    yawed = np.stack([Rz, up10, down10], axis=1).reshape(-1, 3, 3)
+    out = np.concatenate([aligned, tilted, yawed])
     if ctx.object_name in CONTAINER_CLASSES:
         # each orientation also levelled exactly: the smallest extra rotation that brings the container's
         # up axis to world +z (the rolls above come in 15 deg steps, so the best is up to 7.5 deg off)
-        z = np.array([0.0, 0.0, 1.0])
-        out += [rotation_between(D @ ctx.up_world, z) @ D for D in list(out)]
+        out = np.concatenate([out, _levelling(out @ ctx.up_world) @ out])
     return out
+
+
+def candidate_rotations(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> list[np.ndarray]:
+    """:func:`candidate_stack` as a list of 3x3 rotations."""
+    return list(candidate_stack(ctx, n_roll, n_yaw))
 
 
 #: weight of a container's tilt (per its 15 deg limit) among the solver's soft preferences, against
@@ -264,6 +330,7 @@ UPRIGHT_SOFT_WEIGHT = 1.0
 
 def _score(ctx: HandoverContext, constraints: Sequence[Any], D: np.ndarray, R_pick: np.ndarray
            ) -> tuple[tuple[float, ...], list[ConstraintResult]]:
+    """One orientation's sort key ``(violated, soft)`` and its constraint results (what is reported)."""
     results: list[ConstraintResult] = []
     violated = 0.0
     for c in constraints:
@@ -284,6 +351,35 @@ def _score(ctx: HandoverContext, constraints: Sequence[Any], D: np.ndarray, R_pi
     return (violated, facing / 45.0 + wrist / 90.0 + tilt), results
 
 
+def _evaluate_many(c: Any, ctx: HandoverContext, Ds: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+    """A constraint on a stack of rotations: its ``evaluate_many``, or :meth:`evaluate` one by one for a
+    constraint that has none (a user's own)."""
+    if hasattr(c, "evaluate_many"):
+        return c.evaluate_many(ctx, Ds)
+    per_d = [c.evaluate(ctx, D) for D in Ds]
+    return [(r0.name, np.array([rs[j].satisfied for rs in per_d]), np.array([rs[j].value_deg for rs in per_d]),
+             r0.limit_deg) for j, r0 in enumerate(per_d[0])] if per_d else []
+
+
+def _scores(ctx: HandoverContext, constraints: Sequence[Any], Ds: np.ndarray, R_pick: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_score`'s ``(violated, soft)`` for every rotation of ``Ds`` (n, 3, 3), as two (n,) arrays."""
+    violated = np.zeros(len(Ds))
+    tilt = np.zeros(len(Ds))
+    for c in constraints:
+        if not c.applies(ctx):
+            continue
+        for name, ok, value, limit in _evaluate_many(c, ctx, Ds):
+            violated += np.where(ok, 0.0, 10.0 ** c.priority)
+            if name == "upright":
+                tilt += value / max(limit, 1e-6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        facing = _angles_deg(Ds @ (ctx.human_center() - ctx.grasp_center), ctx.to_human)
+        to_base = ctx.robot_base_world + np.array([0.0, 0.0, 0.35]) - ctx.location_world
+        wrist = _angles_deg(-(Ds @ R_pick[:, 2]), to_base)
+    return violated, facing / 45.0 + wrist / 90.0 + UPRIGHT_SOFT_WEIGHT * tilt
+
+
 def constrained_handover_pose(
     grasp_world: Grasp,
     ctx: HandoverContext,
@@ -294,45 +390,47 @@ def constrained_handover_pose(
 ) -> ConstrainedHandover:
     """Search the handover orientation that satisfies ``constraints`` (plus the paper's axis rule) and is
     reachable. With ``constraints=()`` this is the paper's rule alone (facing by construction; the roll
-    about the human axis is chosen for reachability and a wrist that points back at the robot)."""
+    about the human axis is chosen for reachability and a wrist that points back at the robot).
+
+    Every candidate is scored at once (:func:`_scores`); they are tried best first -- fewest violated
+    constraints by priority, then the soft preferences, ties in candidate order -- and the first that
+    ``reachable`` accepts is chosen."""
     if grasp_world.frame != "world":
         raise InputError(f"grasp_world.frame is {grasp_world.frame!r}; the handover pose needs a world-frame grasp")
     R_pick = np.asarray(ctx.grasp2world[:3, :3])
-    cands = candidate_rotations(ctx)
+    cands = candidate_stack(ctx)
     if not constraints:  # paper rule: only the exact-alignment family
         cands = cands[:24]
-    scored = []
-    for D in cands:
-        key, res = _score(ctx, constraints, D, R_pick)
-        scored.append((key, D, res))
-    scored.sort(key=lambda t: t[0])
-    n_checks = 0
-    chosen = None
-    for key, D, res in scored:
+    violated, soft = _scores(ctx, constraints, cands, R_pick)
+    order = np.lexsort((soft, violated))  # stable: equal keys keep the candidate order
+
+    def gripper2world(D: np.ndarray) -> np.ndarray:
         G = np.eye(4)
         G[:3, :3] = D @ R_pick
         G[:3, 3] = ctx.location_world
+        return G
+
+    n_checks = 0
+    chosen = None
+    for i in order:
+        G = gripper2world(cands[i])
         if reachable is not None:
             if n_checks >= max_reachability_checks:
                 break
             n_checks += 1
             if not reachable(G):
                 continue
-        chosen = (key, D, res, G, True)
+        chosen = (cands[i], G, True)
         break
     if chosen is None:  # nothing reachable: return the best-scoring orientation, flagged
-        key, D, res = scored[0]
-        G = np.eye(4)
-        G[:3, :3] = D @ R_pick
-        G[:3, 3] = ctx.location_world
-        chosen = (key, D, res, G, False)
+        chosen = (cands[order[0]], gripper2world(cands[order[0]]), False)
         log.info("no reachable handover orientation among %d checked; returning the best unreachable one", n_checks)
-    key, D, res, G, ok_reach = chosen
-    object2world = None
+    D, G, ok_reach = chosen
+    _, res = _score(ctx, constraints, D, R_pick)
     plan = HandoverPlan(
         grasp=grasp_world,
         gripper2world=G,
-        object2world=object2world,
+        object2world=None,
         human_part=ctx.human_part,
         robot_part=robot_part,
         constraints=tuple(r.name for r in res),
