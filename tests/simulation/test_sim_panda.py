@@ -107,6 +107,36 @@ def test_ik_raises_typed_error_and_reaches_within_tolerance():
         assert not kin.reachable(_top_down([2.0, 0.0, 0.2]))
 
 
+
+def test_quick_ik_is_confirmed_by_forward_kinematics_and_loses_no_reachable_pose():
+    """The reachability check tries Panda.quick_ik first: what it returns is within the joint limits and
+    the IK tolerances by forward kinematics; it may find nothing where ik() finds a solution (then the
+    check asks ik()), so the check never calls a pose unreachable that ik() reaches."""
+    from scipy.spatial.transform import Rotation
+
+    from llm_handover.simulation import PandaKinematics
+    from llm_handover.simulation.panda import LOWER, UPPER
+
+    rng = np.random.default_rng(11)
+    with PandaKinematics() as kin:
+        pa = kin.panda
+        n_quick = 0
+        for R in Rotation.random(8, random_state=3).as_matrix():
+            T = transform_from(R, [0.05 + rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.1), 0.30])
+            sol = pa.quick_ik(T)
+            if sol is not None:
+                n_quick += 1
+                assert np.all(sol.q >= LOWER) and np.all(sol.q <= UPPER)
+                q0 = pa.arm_q()
+                pa.set_arm(sol.q)
+                E = pa.ee_pose()
+                pa.set_arm(q0)
+                assert np.linalg.norm(E[:3, 3] - T[:3, 3]) <= pa.config.ik_position_tol_m
+                assert np.degrees(Rotation.from_matrix(E[:3, :3] @ T[:3, :3].T).magnitude()) <= pa.config.ik_rotation_tol_deg
+            assert kin.reachable(T) >= pa.reachable(T)
+        assert n_quick >= 2  # it does find solutions at the handover location
+        assert pa.quick_ik(_top_down([2.0, 0.0, 0.2])) is None
+
 def test_camera_frame_grasp_is_rejected():
     from llm_handover.simulation import simulate_handover
 

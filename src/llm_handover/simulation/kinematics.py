@@ -36,8 +36,12 @@ class PandaKinematics:
         return self.panda.ik(np.asarray(gripper2world, float), seed=seed).q
 
     def reachable(self, gripper2world: np.ndarray) -> bool:
+        """Whether the Panda reaches ``gripper2world`` within its joint limits: :meth:`Panda.quick_ik`
+        (a few ms), and only when that finds nothing the full :meth:`Panda.ik` (its least-squares
+        restarts). Either way the answer is a configuration that forward kinematics confirmed."""
         self.n_queries += 1
-        return self.panda.reachable(np.asarray(gripper2world, float))
+        T = np.asarray(gripper2world, float)
+        return self.panda.quick_ik(T) is not None or self.panda.reachable(T)
 
     __call__ = reachable
 

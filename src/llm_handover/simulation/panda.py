@@ -195,6 +195,60 @@ class Panda:
         except MotionPlanningError:
             return False
 
+    def quick_ik(self, gripper2world: np.ndarray, max_iterations: int = 40, damping: float = 0.05) -> IKSolution | None:
+        """A joint configuration within limits that forward kinematics confirms reaches ``gripper2world``
+        within the configured tolerances (as :meth:`ik` accepts), found cheaply -- or None, which proves
+        nothing (ask :meth:`ik`). PyBullet's IK from the ready pose (the first step of :meth:`ik`); when its
+        answer violates a joint limit or misses, damped least squares projected onto the joint limits
+        (each step clipped), started from that answer clipped, for ``max_iterations`` steps. A few ms where
+        :meth:`ik`'s bounded least-squares restarts take 20-500 ms; for the reachability check, where only
+        whether a solution exists matters. The robot's state is restored."""
+        from scipy.spatial.transform import Rotation
+
+        T_goal = np.asarray(gripper2world, float)
+        target_p, target_R = T_goal[:3, 3], T_goal[:3, :3]
+        pos_tol, rot_tol = self.config.ik_position_tol_m, self.config.ik_rotation_tol_deg
+        w_rot = 0.1  # metres per radian, as in ik()
+        lower9, upper9 = list(LOWER) + [0.0, 0.0], list(UPPER) + [FINGER_MAX, FINGER_MAX]
+        zeros9 = [0.0] * 9
+        saved_q, saved_f = self.arm_q(), self.finger_q()
+
+        def check(q: np.ndarray, scale: float = 1.0) -> IKSolution | None:
+            self.set_arm(q)
+            T = self.ee_pose()
+            perr = float(np.linalg.norm(T[:3, 3] - target_p))
+            rerr = _rotation_error_deg(T[:3, :3], target_R)
+            ok = perr <= pos_tol * scale and rerr <= rot_tol * scale
+            return IKSolution(q=q, position_error_m=perr, rotation_error_deg=rerr) if ok else None
+
+        try:
+            q = READY.copy()
+            for _ in range(3):
+                self.set_arm(q)
+                sol = self.pb.calculateInverseKinematics(
+                    self.robot, EE_LINK, target_p.tolist(), quat_from_matrix(target_R), lowerLimits=lower9,
+                    upperLimits=upper9, jointRanges=[u - lo for u, lo in zip(upper9, lower9)],
+                    restPoses=list(q) + [FINGER_MAX, FINGER_MAX], maxNumIterations=60, residualThreshold=1e-6,
+                    physicsClientId=self.client,
+                )
+                q = np.asarray(sol[:7], float)
+            if np.all(q >= LOWER) and np.all(q <= UPPER) and (found := check(q)) is not None:
+                return found
+            q = np.clip(q, LOWER, UPPER)
+            for _ in range(max_iterations):
+                if (found := check(q, 0.5)) is not None:  # half the tolerance: stop well inside it
+                    return found
+                E = self.ee_pose()
+                err = np.concatenate([target_p - E[:3, 3], w_rot * Rotation.from_matrix(target_R @ E[:3, :3].T).as_rotvec()])
+                lin, ang = self.pb.calculateJacobian(self.robot, EE_LINK, [0.0, 0.0, 0.0], list(q) + [FINGER_MAX, FINGER_MAX],
+                                                     zeros9, zeros9, physicsClientId=self.client)
+                J = np.vstack([np.asarray(lin)[:, :7], w_rot * np.asarray(ang)[:, :7]])
+                q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(6), err), LOWER, UPPER)
+            return check(q)
+        finally:
+            self.set_arm(saved_q)
+            self.set_fingers(saved_f[0])
+
     # ------------------------------------------------------------------ collision checks
     def collisions(self, body_ids: Sequence[int], margin: float) -> list[tuple[int, int, float]]:
         """(link, body, distance) of every robot link 4..fingers that penetrates a body deeper than ``margin``."""
