@@ -1,9 +1,11 @@
 """The real service on 127.0.0.1 (a subprocess on a free port) over real HTTP: every endpoint, every
-bound (401, 413, 422, 503 under a burst, 504 on a deadline), a malformed body, a crashed worker,
-concurrent requests each with its own answer -- and the service still healthy after all of them.
+bound (401, 413 by Content-Length and streamed, 422, 503 under a burst, 504 on a deadline both inside the
+pipeline and with the worker killed), a malformed body, a crashed worker, concurrent requests each with
+its own answer -- and the service still healthy after all of them.
 
-One worker process (warm-up without the simulator, to keep the file short); every request loop is
-bounded in count and time.
+Two services of one worker each start side by side (warm-up without the simulator): the main one warms
+up as in production; the one whose worker the crash and kill test replaces twice starts without warm-up,
+so that its replacements are ready in seconds. Every request loop is bounded in count and time.
 """
 
 from __future__ import annotations
@@ -52,34 +54,64 @@ def scenes(tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    port = _free_port()
-    cfg = tmp_path_factory.mktemp("service_cfg") / "serve.json"
-    cfg.write_text(json.dumps({"service": {"workers": 1, "max_queue": 1, "max_body_bytes": MAX_BODY,
-                                           "warmup_simulate": False, "deadline_s": 60}}))
-    env = {**os.environ, "PYTHONPATH": str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "LLM_HANDOVER_API_TOKEN": TOKEN, "LLM_HANDOVER_SERVICE_TEST_CRASH": "1"}
-    log = tmp_path_factory.mktemp("service_log") / "serve.log"
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", "llm_handover.cli.main", "serve", "--port", str(port),
-                                 "--config", str(cfg)], env=env, stdout=fh, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
-    client = _StartingClient(url, token=TOKEN, timeout_s=60)
-    try:
+class _Service:
+    """``llm-handover serve`` in a subprocess on a free port, started at once and waited for on first use."""
+
+    def __init__(self, root: Path, name: str, service: dict):
+        self.port = _free_port()
+        cfg = root / f"{name}.json"
+        cfg.write_text(json.dumps({"service": {"workers": 1, "max_queue": 1, "max_body_bytes": MAX_BODY,
+                                               "warmup_simulate": False, "deadline_s": 60, **service}}))
+        env = {**os.environ, "PYTHONPATH": str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               "LLM_HANDOVER_API_TOKEN": TOKEN, "LLM_HANDOVER_SERVICE_TEST_CRASH": "1"}
+        self.log = root / f"{name}.log"
+        with open(self.log, "wb") as fh:
+            self.proc = subprocess.Popen([sys.executable, "-m", "llm_handover.cli.main", "serve", "--port",
+                                          str(self.port), "--config", str(cfg)], env=env, stdout=fh,
+                                         stderr=subprocess.STDOUT)
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.client = _StartingClient(self.url, token=TOKEN, timeout_s=60)
+        self._ready = False
+
+    def wait(self) -> dict:
         end = time.monotonic() + 180
-        while not client.ready():
-            if proc.poll() is not None or time.monotonic() > end:
-                pytest.fail(f"the service did not start; its log:\n{log.read_text()[-3000:]}")
+        while not self._ready and not self.client.ready():
+            if self.proc.poll() is not None or time.monotonic() > end:
+                pytest.fail(f"the service did not start; its log:\n{self.log.read_text()[-3000:]}")
             time.sleep(0.25)
-        yield {"url": url, "client": client, "log": log, "proc": proc}
-    finally:
-        client.close()
-        proc.terminate()
+        self._ready = True
+        return {"url": self.url, "client": self.client, "log": self.log, "proc": self.proc}
+
+    def stop(self) -> None:
+        self.client.close()
+        self.proc.terminate()
         try:
-            proc.wait(15)
+            self.proc.wait(15)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            self.proc.kill()
+
+
+@pytest.fixture(scope="module")
+def services(tmp_path_factory):
+    """Two services, starting side by side: the main one warms up at start (as in production); the one
+    whose worker the crash / deadline test kills does not, so that its replacements are ready in seconds."""
+    root = tmp_path_factory.mktemp("service")
+    out = {"main": _Service(root, "main", {}), "fragile": _Service(root, "fragile", {"warmup": False})}
+    try:
+        yield out
+    finally:
+        for svc in out.values():
+            svc.stop()
+
+
+@pytest.fixture(scope="module")
+def server(services, scenes):  # the scenes are generated while the services start
+    return services["main"].wait()
+
+
+@pytest.fixture(scope="module")
+def fragile_server(services, scenes):
+    return services["fragile"].wait()
 
 
 class _StartingClient(HandoverClient):
@@ -167,6 +199,34 @@ def test_413_body_over_the_limit(server, scenes):
     assert str(MAX_BODY) in r.json()["error"]["message"]
 
 
+
+def test_413_streamed_body_without_content_length(server, scenes):
+    """A chunked upload (no Content-Length) is counted as it arrives and refused once over the limit."""
+    boundary = "llmhandoverbnd"
+    head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"intrinsics\"\r\n\r\n"
+            f"{(scenes['hammer'] / 'intrinsics.json').read_text()}\r\n"
+            f"--{boundary}\r\nContent-Disposition: form-data; name=\"task\"\r\n\r\n{TASKS['hammer']}\r\n"
+            f"--{boundary}\r\nContent-Disposition: form-data; name=\"color\"; filename=\"color.png\"\r\n"
+            "Content-Type: image/png\r\n\r\n").encode()
+    sent = {"bytes": 0}
+
+    def chunks():
+        yield head
+        chunk = os.urandom(64 * 1024)
+        while sent["bytes"] < MAX_BODY + 512 * 1024:
+            sent["bytes"] += len(chunk)
+            yield chunk
+        yield f"\r\n--{boundary}--\r\n".encode()
+
+    req = httpx.Request("POST", server["url"] + "/v1/handover", content=chunks(),
+                        headers={**_auth(), "Content-Type": f"multipart/form-data; boundary={boundary}"})
+    assert "content-length" not in req.headers and req.headers["transfer-encoding"] == "chunked"
+    with httpx.Client(timeout=60) as http:
+        r = http.send(req)
+    assert r.status_code == 413 and r.json()["error"]["type"] == "PayloadTooLarge", r.text
+    assert str(MAX_BODY) in r.json()["error"]["message"]
+    assert httpx.get(server["url"] + "/healthz").json() == {"status": "ok"}
+
 def test_422_image_size_and_bad_inputs_with_the_cli_message(server, scenes, tmp_path):
     from llm_handover.errors import HandoverError
     from llm_handover.io import load_frame
@@ -252,14 +312,33 @@ def test_503_with_retry_after_under_a_burst(server):
     assert all(int(r.headers["Retry-After"]) >= 1 and r.json()["error"]["type"] == "Overloaded" for r in busy)
 
 
-def test_crash_and_504_deadline_then_still_healthy(server, scenes):
+
+def test_504_when_the_pipeline_passes_its_deadline_keeps_the_worker(server, scenes):
+    """The request's deadline goes into the worker: the pipeline stops between stages and answers 504
+    itself, so the worker is not killed (no restart, the next request is answered at once)."""
+    before = httpx.get(server["url"] + "/readyz").json()["restarts"]
+    messages = []
+    for deadline_s in (0.12, 0.25, 0.5):  # short enough to pass mid-pipeline, long enough to start it
+        with pytest.raises(ServiceRequestError) as e:
+            server["client"].handover_scene(scenes["mug"], TASKS["mug"], "mug", deadline_s=deadline_s)
+        assert e.value.status == 504 and e.value.type == "DeadlineExceeded"
+        messages.append(e.value.message)
+        if "stopped after" in e.value.message:
+            break
+    assert "stopped after" in messages[-1], messages
+    ready = httpx.get(server["url"] + "/readyz").json()
+    assert ready["status"] == "ready" and ready["restarts"] == before
+    assert server["client"].reason("mug", "drink").human_grasp_part == "handle"
+
+def test_crash_and_504_deadline_then_still_healthy(fragile_server, scenes):
+    server = fragile_server
     c, url = server["client"], server["url"]
     r = httpx.post(url + "/v1/_crash", headers=_auth(), timeout=60)  # the worker process dies
     assert r.status_code == 500 and r.json()["error"]["type"] == "WorkerCrashed"
     assert httpx.get(url + "/healthz").status_code == 200
     c.wait_ready(timeout_s=120)
     with cf.ThreadPoolExecutor(1) as ex:  # a handover with a tiny deadline while the worker is busy
-        busy = ex.submit(httpx.post, url + "/v1/_sleep?seconds=2", headers=_auth(), timeout=60)
+        busy = ex.submit(httpx.post, url + "/v1/_sleep?seconds=1", headers=_auth(), timeout=60)
         time.sleep(0.3)
         with pytest.raises(ServiceRequestError) as e:
             c.handover_scene(scenes["hammer"], TASKS["hammer"], "hammer", deadline_s=0.2)
@@ -271,8 +350,7 @@ def test_crash_and_504_deadline_then_still_healthy(server, scenes):
     c.wait_ready(timeout_s=120)
     ready = httpx.get(url + "/readyz").json()
     assert ready["status"] == "ready" and ready["restarts"] >= 2
-    r = c.handover_scene(scenes["mug"], TASKS["mug"], "mug")  # and it still answers
-    assert r.object == "mug"
+    assert c.reason("mug", "drink").human_grasp_part == "handle"  # and the replacement answers
     assert server["proc"].poll() is None
 
 

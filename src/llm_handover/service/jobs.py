@@ -33,7 +33,7 @@ def error_status(exc: BaseException) -> int:
     """The HTTP status of a :class:`~llm_handover.errors.HandoverError` (see docs/service.md)."""
     from llm_handover import errors as E
 
-    if isinstance(exc, E.LLMTimeoutError):
+    if isinstance(exc, (E.LLMTimeoutError, E.DeadlineExceededError)):
         return 504
     if isinstance(exc, E.ReasoningError):
         return 502  # the model behind the reasoner failed
@@ -157,26 +157,19 @@ class Worker:
     # ------------------------------------------------------------------------------------------- jobs
     def handle(self, job: Mapping[str, Any]) -> dict[str, Any]:
         """Answer one job; every exception becomes an error answer (the worker keeps running)."""
-        from llm_handover.errors import HandoverError
+        from llm_handover.errors import DeadlineExceededError, HandoverError
+        from llm_handover.llm.chat import deadline_scope
 
         t0, c0 = time.perf_counter(), time.process_time()
+        left = job.get("deadline_s")
         try:
-            kind = job["kind"]
-            if kind == "handover":
-                body, timings = self._handover(job)
-            elif kind == "perceive":
-                body, timings = self._perceive(job)
-            elif kind == "reason":
-                body, timings = self._reason(job)
-            elif kind == "crash":  # tests: a request that kills its worker process
-                import os
-
-                os._exit(70)
-            elif kind == "sleep":  # tests: a request that keeps its worker busy
-                time.sleep(float(job.get("seconds", 1.0)))
-                body, timings = "{}", {}
-            else:
-                raise ValueError(f"unknown job kind {kind!r}")
+            with deadline_scope(max(float(left), 1e-3) if left is not None else None):
+                body, timings = self._dispatch(job)
+        except DeadlineExceededError as e:  # the pipeline stopped itself between stages: the worker stays warm
+            return {"ok": False, "status": 504, "type": "DeadlineExceeded",
+                    "message": f"the request did not finish within its deadline of {float(left or 0):.3g} s (stopped "
+                               f"after {getattr(e, 'stage', '') or 'a stage'}); send a longer X-Deadline-S, up to the "
+                               "server's deadline_s"}
         except HandoverError as e:
             return {"ok": False, "status": error_status(e), "type": type(e).__name__, "message": one_line(e)}
         except Exception as e:  # a bug: answered as 500, logged with its traceback, the worker survives
@@ -186,6 +179,23 @@ class Worker:
         timings["worker_total"] = (time.perf_counter() - t0) * 1e3
         timings["worker_cpu"] = (time.process_time() - c0) * 1e3  # every thread of the worker process
         return {"ok": True, "body": body, "timings_ms": timings}
+
+    def _dispatch(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
+        kind = job["kind"]
+        if kind == "handover":
+            return self._handover(job)
+        if kind == "perceive":
+            return self._perceive(job)
+        if kind == "reason":
+            return self._reason(job)
+        if kind == "crash":  # tests: a request that kills its worker process
+            import os
+
+            os._exit(70)
+        if kind == "sleep":  # tests: a request that keeps its worker busy (and does not check its deadline)
+            time.sleep(float(job.get("seconds", 1.0)))
+            return "{}", {}
+        raise ValueError(f"unknown job kind {kind!r}")
 
     def _frame(self, job: Mapping[str, Any]):
         """The uploaded frame, decoded by the CLI's loaders from files in a private temporary folder."""

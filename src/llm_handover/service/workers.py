@@ -43,6 +43,12 @@ class WorkerCrashed(Exception):
     """The worker process died while answering."""
 
 
+#: A worker is killed this long after its request's deadline: the pipeline inside checks the same deadline
+#: between stages (the job's ``deadline_s``, :func:`llm_handover.llm.chat.deadline_scope`) and answers 504
+#: itself when it can, which keeps the worker warm; the kill is for work that does not stop.
+KILL_GRACE_S = 0.5
+
+
 # ------------------------------------------------------------------------------------------------ child side
 def worker_main(conn: Any, payload: Mapping[str, Any]) -> None:  # pragma: no cover - runs in the child
     """Entry point of a worker process: warm up, report ready, answer jobs until the pipe closes."""
@@ -105,9 +111,10 @@ class WorkerProcess:
         return self.info
 
     def call(self, job: Mapping[str, Any], timeout_s: float) -> dict[str, Any]:
-        """Send ``job``, wait at most ``timeout_s`` for the answer; on timeout the worker is killed."""
-        self.conn.send(dict(job))
-        if not self.conn.poll(max(timeout_s, 0.0)):
+        """Send ``job`` with ``timeout_s`` as its deadline (``deadline_s``: the pipeline stops itself between
+        stages when it passes); wait at most ``KILL_GRACE_S`` longer for the answer, then kill the worker."""
+        self.conn.send({**job, "deadline_s": max(timeout_s, 0.0)})
+        if not self.conn.poll(max(timeout_s, 0.0) + KILL_GRACE_S):
             self.kill()
             raise DeadlineExceeded(f"the request did not finish within its deadline; worker {self.index} was "
                                    "stopped and is being replaced")
@@ -219,6 +226,9 @@ class WorkerPool:
             raise DeadlineExceeded("the request's deadline passed while it waited for a free worker",
                                    queued=True) from None
         t1 = time.monotonic()
+        if deadline - t1 <= 0:  # got a worker just as the deadline passed: do not start the job
+            self._idle.put_nowait(w)
+            raise DeadlineExceeded("the request's deadline passed while it waited for a free worker", queued=True)
         try:
             answer = await self._loop.run_in_executor(self._threads, w.call, job, deadline - t1)
         except (DeadlineExceeded, WorkerCrashed):
