@@ -17,11 +17,13 @@ import shutil
 import threading
 from collections import Counter
 from collections.abc import Callable
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# the fake OpenAI server lives in tests/fake_openai.py (shared with the llm and reasoning tests)
+from fake_openai import FakeOpenAI, completion, send  # noqa: F401
 
 VARIANT = int(os.environ.get("LLM_HANDOVER_FUZZ_VARIANT", "0"))
 #: seconds any single case may take before it counts as a hang
@@ -145,78 +147,6 @@ def write_violations(before: dict[str, str], after: dict[str, str], allowed_pref
     bad = [f"overwrite:{k}" for k, v in before.items() if after.get(k) != v]
     bad += [f"write_outside:{k}" for k in after if k not in before and not allowed(k)]
     return bad
-
-
-# ------------------------------------------------------------------------------------------------ the fake server
-class FakeOpenAI:
-    """An OpenAI-compatible /v1/chat/completions server on 127.0.0.1 with injectable faults.
-
-    ``behave(handler, body)`` (set per case) writes the response. Bounded: at most ``max_requests``
-    requests in all (then 503), each connection with a socket timeout; stopped by the fixture."""
-
-    def __init__(self, max_requests: int = 3000):
-        self.max_requests = max_requests
-        self.n_requests = 0
-        self.behave: Callable[[BaseHTTPRequestHandler, dict], None] | None = None
-        self.bodies: list[dict] = []
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            timeout = 20
-
-            def log_message(self, *a):
-                pass
-
-            def do_POST(self):
-                outer.n_requests += 1
-                try:
-                    n = int(self.headers.get("Content-Length", "0"))
-                    body = json.loads(self.rfile.read(n) or b"{}")
-                except Exception:  # noqa: BLE001
-                    body = {}
-                outer.bodies.append(body)
-                if outer.n_requests > outer.max_requests or outer.behave is None:
-                    return send(self, 503, b'{"error": {"message": "request budget spent"}}')
-                try:
-                    outer.behave(self, body)
-                except (BrokenPipeError, ConnectionResetError):
-                    pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.server.daemon_threads = True
-        self.thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.server.server_address[1]}/v1"
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.server.shutdown()
-        self.server.server_close()
-
-
-def send(h: BaseHTTPRequestHandler, code: int, data: bytes, ctype: str = "application/json",
-         headers: dict[str, str] | None = None) -> None:
-    h.send_response(code)
-    h.send_header("Content-Type", ctype)
-    h.send_header("Content-Length", str(len(data)))
-    for k, v in (headers or {}).items():
-        h.send_header(k, v)
-    h.end_headers()
-    h.wfile.write(data)
-
-
-def completion(content: Any, model: str = "fake", **extra: Any) -> bytes:
-    msg = {"role": "assistant", "content": content}
-    body = {"id": "x", "object": "chat.completion", "created": 0, "model": model,
-            "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}],
-            "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
-    body.update(extra)
-    return json.dumps(body).encode()
 
 
 FAKE_KEY = "sk-fuzz-SECRET-0123456789abcdef"

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import json
 import re
-import threading
-from http.server import BaseHTTPRequestHandler, HTTPServer
 
 import pytest
+from fake_openai import FakeOpenAI, completion, send
 
 from llm_handover.evaluation.reasoning import TASK_GROUPS, load_pairs, run_benchmark, to_markdown
 from llm_handover.llm.chat import allow_model_requests
@@ -34,46 +33,25 @@ def test_task_driven_and_control_columns_offline():
     assert "| task-driven % | control % |" in md and "100 (4)" in md
 
 
-class _Fake(BaseHTTPRequestHandler):
-    """Answers every task-reasoning request with the first two parts of the schema's enum (a fixed,
-    task-blind policy), and multiple-choice letter questions with "A"."""
-
-    seen: list[dict] = []
-
-    def log_message(self, *a):
-        pass
-
-    def do_POST(self):
-        body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-        self.seen.append(body)
-        schema = (body.get("response_format") or {}).get("json_schema", {}).get("schema")
-        if schema:
-            parts = schema["properties"]["human_grasp_part"]["enum"]
-            content = json.dumps({"post_handover_task": f"use the {parts[1]}", "object_parts": [parts[1]],
-                                  "human_grasp_part": parts[0], "robot_grasp_part": parts[1]})
-        else:
-            content = "A"
-        msg = {"role": "assistant", "content": content}
-        data = json.dumps({"id": "x", "object": "chat.completion", "created": 0, "model": body["model"],
-                           "choices": [{"index": 0, "message": msg, "finish_reason": "stop"}]}).encode()
-        self.send_response(200)
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(data)))
-        self.end_headers()
-        self.wfile.write(data)
+def _task_blind(h, body):
+    """Answers a structured query with the second listed part for the robot, whatever the task; anything else "A"."""
+    schema = (body.get("response_format") or {}).get("json_schema", {}).get("schema")
+    if schema:
+        parts = schema["properties"]["human_grasp_part"]["enum"]
+        content = json.dumps({"post_handover_task": f"use the {parts[1]}", "object_parts": [parts[1]],
+                              "human_grasp_part": parts[0], "robot_grasp_part": parts[1]})
+    else:
+        content = "A"
+    send(h, 200, completion(content, model=body["model"]))
 
 
 @pytest.fixture
 def fake_openai(monkeypatch):
-    srv = HTTPServer(("127.0.0.1", 0), _Fake)
-    th = threading.Thread(target=srv.serve_forever, daemon=True)
-    th.start()
-    monkeypatch.setenv("OPENAI_BASE_URL", f"http://127.0.0.1:{srv.server_address[1]}/v1")
-    monkeypatch.setenv("OPENAI_API_KEY", "sk-test-taskdriven-0001")
-    _Fake.seen.clear()
-    yield _Fake
-    srv.shutdown()
-    srv.server_close()
+    with FakeOpenAI() as srv:
+        srv.behave = _task_blind
+        monkeypatch.setenv("OPENAI_BASE_URL", srv.url)
+        monkeypatch.setenv("OPENAI_API_KEY", "sk-test-taskdriven-0001")
+        yield srv
 
 
 def test_the_same_evaluation_runs_through_an_openai_compatible_backend(fake_openai, tmp_path):
@@ -88,6 +66,6 @@ def test_the_same_evaluation_runs_through_an_openai_compatible_backend(fake_open
     hyb = res["backends"]["offline+openai:fake-model"]["groups"][key]
     assert hyb["task_driven"] > llm["task_driven"]  # the task-blind fake loses where the task changes the answer
     # the hybrid sent the tasks the knowledge did not understand to the LLM as full queries
-    full = [b for b in fake_openai.seen if b.get("response_format")]
+    full = [b for b in fake_openai.bodies if b.get("response_format")]
     assert any(re.search(r"frobnicate", json.dumps(b)) for b in full)
     assert "sk-test-taskdriven-0001" not in "".join(p.read_text() for p in tmp_path.rglob("*.jsonl"))
