@@ -30,7 +30,6 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from llm_handover.core.catalog import CLASSES
-from llm_handover.core.transforms import invert_transform
 from llm_handover.core.types import CameraIntrinsics, Mask, RGBDFrame
 from llm_handover.datasets import poses as P
 from llm_handover.datasets import render as R
@@ -102,44 +101,6 @@ def _slide_in(xy: np.ndarray, placed: cKDTree, direction: np.ndarray, travel: fl
         else:
             hi = mid
     return lo * direction, dist(lo)
-
-
-def _shade(rc: Any, geom_piece: list, geom_obj: list[int], o2w: list[np.ndarray], intrinsics: CameraIntrinsics,
-           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Colour and measured depth of a render (as generator._render_model, each piece in its own object frame)."""
-    light = R.random_lighting(rng)
-    H, W = rc.depth.shape
-    tex_seed = int(rng.integers(1 << 20))
-    lab_flat = rc.label.ravel()
-    pts_flat = rc.points.reshape(-1, 3)
-    cos_inc = np.abs(rc.rays[..., 2]) * rc.ray_inv_norm
-    foot = rc.depth / np.float32(intrinsics.fx) / np.maximum(cos_inc, np.float32(0.05))
-    albedo = R.table_albedo_planar(rc.points[..., 0], rc.points[..., 1], light.table_style, tex_seed, foot)
-    spec = np.full(H * W, 0.08, np.float32)
-    shin = np.full(H * W, 12.0, np.float32)
-    obj_flat = np.flatnonzero(lab_flat > 0)
-    obj_lab = lab_flat[obj_flat]
-    order = np.argsort(obj_lab, kind="stable")
-    bounds = np.searchsorted(obj_lab[order], np.arange(1, len(geom_piece) + 2))
-    world2obj = [invert_transform(T) for T in o2w]
-    for gi, piece in enumerate(geom_piece):
-        flat = obj_flat[order[bounds[gi] : bounds[gi + 1]]]
-        if len(flat) == 0:
-            continue
-        if piece.vertex_colors is not None:
-            sel = np.unravel_index(flat, (H, W))
-            albedo[:, flat] = (R.interpolate_vertex_colors(rc, sel, np.asarray(piece.mesh.faces),
-                                                           np.asarray(piece.vertex_colors)) ** 2.2).T
-        else:
-            w2o = world2obj[geom_obj[gi]]
-            p_obj = pts_flat[flat] @ w2o[:3, :3].T + w2o[:3, 3]
-            albedo[:, flat] = R.material_albedo(piece.material.kind, np.array(piece.material.rgb), p_obj, tex_seed + gi).T
-        spec[flat] = piece.material.specular
-        shin[flat] = piece.material.shininess
-    color = R.shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
-    depth = R.realsense_depth(rc, intrinsics, rng)
-
-    return color, depth
 
 
 def _instance_records(models: list, o2w: list[np.ndarray], instance_ids: list[int], inst_img: np.ndarray,
@@ -251,7 +212,7 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     object_mask = inst_img == 1
     part_masks = {n: Mask(part_img == i, name=n) for i, n in enumerate(target_names)}
 
-    color, depth = _shade(rc, geom_piece, geom_obj, o2w, intrinsics, rng)
+    color, depth = R.shade_scene(rc, geom_piece, geom_obj, o2w, intrinsics, rng)
     H, W = rc.depth.shape
 
     records = _instance_records(models, o2w, instance_ids, inst_img, intrinsics, cam2world)

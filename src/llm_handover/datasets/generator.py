@@ -30,7 +30,6 @@ import trimesh
 
 from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import CLASS_PARTS, CLASSES
-from llm_handover.core.transforms import invert_transform
 from llm_handover.core.types import CameraIntrinsics, Mask, RGBDFrame
 from llm_handover.datasets import poses as P
 from llm_handover.datasets import render as R
@@ -229,38 +228,7 @@ def _render_model(model: ObjectModel, pose: int, seed: int, instance: int | str,
     object_mask = part_img >= 0
     part_masks = {n: Mask(part_img == i, name=n) for i, n in enumerate(part_names)}
 
-    # colour: the table texture everywhere first (flat per-pixel arrays), then each piece's material
-    light = R.random_lighting(rng)
-    H, W = rc.depth.shape
-    world2obj = invert_transform(object2world)
-    tex_seed = int(rng.integers(1 << 20))
-    lab_flat = rc.label.ravel()
-    pts_flat = rc.points.reshape(-1, 3)
-    # pixel footprint on the table: z / f, stretched by 1 / cos(incidence) (the table normal is +z)
-    cos_inc = np.abs(rc.rays[..., 2]) * rc.ray_inv_norm
-    foot = rc.depth / np.float32(intrinsics.fx) / np.maximum(cos_inc, np.float32(0.05))
-    albedo = R.table_albedo_planar(rc.points[..., 0], rc.points[..., 1], light.table_style,
-                                   tex_seed, foot)  # (3, H * W)
-    spec = np.full(H * W, 0.08, np.float32)
-    shin = np.full(H * W, 12.0, np.float32)
-    obj_flat = np.flatnonzero(lab_flat > 0)
-    obj_lab = lab_flat[obj_flat]
-    order = np.argsort(obj_lab, kind="stable")
-    bounds = np.searchsorted(obj_lab[order], np.arange(1, len(geom_piece) + 2))
-    for gi, piece in enumerate(geom_piece):
-        flat = obj_flat[order[bounds[gi] : bounds[gi + 1]]]
-        if len(flat) == 0:
-            continue
-        if piece.vertex_colors is not None:
-            sel = np.unravel_index(flat, (H, W))
-            albedo[:, flat] = (R.interpolate_vertex_colors(rc, sel, np.asarray(piece.mesh.faces), np.asarray(piece.vertex_colors)) ** 2.2).T
-        else:
-            p_obj = pts_flat[flat] @ world2obj[:3, :3].T + world2obj[:3, 3]
-            albedo[:, flat] = R.material_albedo(piece.material.kind, np.array(piece.material.rgb), p_obj, tex_seed + gi).T
-        spec[flat] = piece.material.specular
-        shin[flat] = piece.material.shininess
-    color = R.shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
-    depth = R.realsense_depth(rc, intrinsics, rng)
+    color, depth = R.shade_scene(rc, geom_piece, [0] * len(geom_piece), [object2world], intrinsics, rng)
 
     part_meshes, pts_w, labels, visible = _gt_points(model, part_names, object2world, cam2world, intrinsics, rc,
                                                      part_img, rng)

@@ -27,6 +27,7 @@ import numpy as np
 import open3d as o3d
 from scipy import ndimage
 
+from llm_handover.core.transforms import invert_transform
 from llm_handover.core.types import CameraIntrinsics
 
 #: RealSense D455 colour-aligned depth at 640x480 (typical factory calibration).
@@ -707,3 +708,45 @@ def realsense_depth(rc: Raycast, intr: CameraIntrinsics, rng: np.random.Generato
     ok = valid & ~occluded & ~edge & ~steep & ~holes & (zn > 0.1) & (zn < MAX_RANGE_M)
     zq = np.round(zn / np.float32(intr.depth_scale)) * np.float32(intr.depth_scale)
     return np.where(ok, zq, np.float32(0.0)).astype(np.float32)
+
+
+def shade_scene(rc: Raycast, pieces: list, piece_object: list[int], object2world: list[np.ndarray],
+                intr: CameraIntrinsics, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Colour and measured depth of a ray-cast scene: the table texture everywhere, then each piece's
+    material (vertex colours, or its procedural texture in the frame of its object
+    ``object2world[piece_object[i]]``), shaded under a random light, and the RealSense depth. Piece
+    ``i`` is ray-cast label ``i + 1``. The generator's single objects and the cluttered scenes share it
+    (the random draws, in order: lighting, texture seed, shading, depth)."""
+    light = random_lighting(rng)
+    H, W = rc.depth.shape
+    tex_seed = int(rng.integers(1 << 20))
+    lab_flat = rc.label.ravel()
+    pts_flat = rc.points.reshape(-1, 3)
+    # pixel footprint on the table: z / f, stretched by 1 / cos(incidence) (the table normal is +z)
+    cos_inc = np.abs(rc.rays[..., 2]) * rc.ray_inv_norm
+    foot = rc.depth / np.float32(intr.fx) / np.maximum(cos_inc, np.float32(0.05))
+    albedo = table_albedo_planar(rc.points[..., 0], rc.points[..., 1], light.table_style, tex_seed, foot)  # (3, H*W)
+    spec = np.full(H * W, 0.08, np.float32)
+    shin = np.full(H * W, 12.0, np.float32)
+    obj_flat = np.flatnonzero(lab_flat > 0)
+    obj_lab = lab_flat[obj_flat]
+    order = np.argsort(obj_lab, kind="stable")
+    bounds = np.searchsorted(obj_lab[order], np.arange(1, len(pieces) + 2))
+    world2obj = [invert_transform(T) for T in object2world]
+    for gi, piece in enumerate(pieces):
+        flat = obj_flat[order[bounds[gi] : bounds[gi + 1]]]
+        if len(flat) == 0:
+            continue
+        if piece.vertex_colors is not None:
+            sel = np.unravel_index(flat, (H, W))
+            albedo[:, flat] = (interpolate_vertex_colors(rc, sel, np.asarray(piece.mesh.faces),
+                                                         np.asarray(piece.vertex_colors)) ** 2.2).T
+        else:
+            w2o = world2obj[piece_object[gi]]
+            p_obj = pts_flat[flat] @ w2o[:3, :3].T + w2o[:3, 3]
+            albedo[:, flat] = material_albedo(piece.material.kind, np.array(piece.material.rgb), p_obj, tex_seed + gi).T
+        spec[flat] = piece.material.specular
+        shin[flat] = piece.material.shininess
+    color = shade(rc, albedo.T.reshape(H, W, 3), spec.reshape(H, W), shin.reshape(H, W), light, rng)
+    depth = realsense_depth(rc, intr, rng)
+    return color, depth
