@@ -149,3 +149,37 @@ def test_table_plane():
     np.testing.assert_allclose(t.signed_distance(np.array([[0, 0, 0.3]])), [0.2])
     with pytest.raises(InputError, match="unit 3-vector"):
         TablePlane(normal=[0, 0, 2.0], offset=0)
+
+
+def test_check_transform_accepts_and_rejects_as_allclose_and_det_would():
+    """check_transform's fast tests (no np.allclose / np.linalg.det) decide as those do."""
+    from scipy.spatial.transform import Rotation
+
+    from llm_handover.core.transforms import check_rotation, check_transform
+    from llm_handover.errors import InputError
+
+    rng = np.random.default_rng(2)
+    for R in Rotation.random(200, random_state=4).as_matrix():
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, rng.normal(size=3)
+        B = T.copy()
+        k = int(rng.integers(4))
+        if k == 0:
+            B[3, int(rng.integers(4))] += float(rng.choice([5e-7, 3e-6]))
+        elif k == 1:
+            B[:3, 0] *= -1
+        elif k == 2:
+            B[:3, :3] *= 1 + float(rng.choice([3e-5, 2e-4]))
+        want_ok = (np.allclose(B[3], [0, 0, 0, 1], atol=1e-6) and np.abs(B[:3, :3] @ B[:3, :3].T - np.eye(3)).max() <= 1e-4
+                   and np.linalg.det(B[:3, :3]) >= 0)
+        try:
+            check_transform(B, "g")
+            ok = True
+        except InputError:
+            ok = False
+        assert ok == want_ok, B
+        assert np.array_equal(check_transform(T), T)
+    with pytest.raises(InputError, match="g rotation block is a reflection"):
+        check_transform(np.diag([1.0, 1.0, -1.0, 1.0]), "g")
+    with pytest.raises(InputError, match="R is not orthonormal"):
+        check_rotation(np.eye(3) * 1.01, "R")

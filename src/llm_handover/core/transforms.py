@@ -11,6 +11,9 @@ import numpy as np
 from llm_handover.errors import InputError
 
 _ORTHO_TOL = 1e-4
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_TOL = 1e-6 + 1e-5 * np.abs(_LAST_ROW)  # np.allclose's atol + rtol * |b|
+_EYE3 = np.eye(3)
 
 
 def check_transform(a2b: object, name: str = "transform") -> np.ndarray:
@@ -20,9 +23,9 @@ def check_transform(a2b: object, name: str = "transform") -> np.ndarray:
         raise InputError(f"{name} must be a 4x4 homogeneous matrix, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} contains NaN or inf values")
-    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
+    if not (np.abs(arr[3] - _LAST_ROW) <= _LAST_ROW_TOL).all():  # np.allclose(atol=1e-6), without its overhead
         raise InputError(f"{name} last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
-    check_rotation(arr[:3, :3], name=f"{name} rotation block")
+    _check_rotation_block(arr[:3, :3], f"{name} rotation block")
     out = arr.copy()
     out.setflags(write=False)
     return out
@@ -33,13 +36,20 @@ def check_rotation(R: object, name: str = "rotation") -> np.ndarray:
     arr = np.asarray(R, dtype=np.float64)
     if arr.shape != (3, 3):
         raise InputError(f"{name} must be 3x3, got shape {arr.shape}")
-    err = np.abs(arr @ arr.T - np.eye(3)).max()
+    _check_rotation_block(arr, name)
+    return arr
+
+
+def _check_rotation_block(arr: np.ndarray, name: str) -> None:
+    """:func:`check_rotation`'s tests on a float64 (3, 3) array: orthonormal within ``_ORTHO_TOL``, det > 0
+    (the determinant of an orthonormal matrix is +-1, so its sign is exact from the rows' triple product)."""
+    err = float(np.abs(arr @ arr.T - _EYE3).max())
     if err > _ORTHO_TOL:
         raise InputError(f"{name} is not orthonormal (max |R R^T - I| = {err:.2e}); re-orthonormalise it")
-    det = np.linalg.det(arr)
+    (a, b, c), (d, e, f), (g, h, i) = arr.tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     if det < 0:
         raise InputError(f"{name} is a reflection (det = {det:.3f}), expected a proper rotation (det = +1)")
-    return arr
 
 
 def check_points(points: object, name: str = "points") -> np.ndarray:
