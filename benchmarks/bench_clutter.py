@@ -2,11 +2,25 @@
 
 Per scene: every ground-truth instance with >= 200 visible pixels is matched to its best predicted
 instance (mask IoU; full-resolution instances), and the pipeline's stage 2 (``perception.locate_target``)
-is scored: right object (target mask IoU >= 0.3), a typed error (ambiguous / not found), or another
-object. Scenes with a second instance of the target's class are reported apart (the name alone cannot
-tell them apart: an AmbiguousTargetError is the right answer there). Medians of the times, and the load.
+is scored once per grounding classifier (``--classifiers``, side by side on the same scenes): right
+object (target mask IoU >= 0.3), a typed error (ambiguous / not found), or another object. Scenes with a
+second instance of the target's class are reported apart (the name alone cannot tell them apart: an
+AmbiguousTargetError is the right answer there).
 
-    PYTHONPATH=src python3 benchmarks/bench_clutter.py DATA_DIR [--limit N]
+Each miss where the target is visible is put in one of three bins:
+
+* ``segmentation`` -- no grounding candidate (an instance or a union of touching instances, the
+  half-resolution segments grounding scores, of the instances or of the finer colour-edge pieces)
+  overlaps the true target with IoU >= 0.5; sub-kinds
+  ``merged`` (the instance holding most of the target also holds >= 30 % of another object),
+  ``split`` (no instance holds half of it) or ``lost``;
+* ``classification`` -- such a candidate exists but another one scored higher, or none scored enough;
+* ``ambiguity`` -- a same-class distractor and an AmbiguousTargetError or the other instance chosen.
+
+Per-instance accuracy: the argmax class of each classifier on every half-resolution instance that
+matches a ground-truth instance with IoU >= 0.5. Medians of the times, and the load.
+
+    PYTHONPATH=src python3 benchmarks/bench_clutter.py DATA_DIR [--limit N] [--classifiers a,b]
 """
 
 from __future__ import annotations
@@ -16,7 +30,7 @@ import json
 import statistics
 import subprocess
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -24,51 +38,117 @@ import numpy as np
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.errors import HandoverError
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
-from llm_handover.perception.grounding import locate_target
+from llm_handover.perception.grounding import GroundingConfig, _candidates, classify_cloud, locate_target
 from llm_handover.perception.instances import segment_instances
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def _segmentation_kind(seg, gt: np.ndarray, target: int = 1, pieces=None) -> str | None:
+    """None when a grounding candidate (of ``seg`` or of the finer ``pieces``) matches the target
+    (IoU >= 0.5), else merged / split / lost (of ``seg``'s instances)."""
+    g = gt == target
+    for level in (seg, pieces) if pieces is not None else (seg,):
+        by_id = {i.id: i for i in level.instances}
+        for cand in _candidates(level):
+            m = np.zeros_like(g)
+            for k in cand:
+                m |= by_id[k].mask.data
+            if _iou(m, g) >= 0.5:
+                return None
+    best = max(seg.instances, key=lambda i: (i.mask.data & g).sum(), default=None)
+    if best is None or (best.mask.data & g).sum() < 0.1 * g.sum():
+        return "lost"
+    m = best.mask.data
+    for k in range(1, int(gt.max()) + 1):
+        if k != target and (m & (gt == k)).sum() >= 0.3 * max((gt == k).sum(), 1):
+            return "merged"
+    return "split" if (m & g).sum() < 0.5 * g.sum() else "lost"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("data", type=Path)
     ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--classifiers", default=GroundingConfig().classifier,
+                    help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS)")
+    ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
-    print(subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
-    ious, t_seg, t_ground = [], [], []
-    outcome: Counter = Counter()
-    same: Counter = Counter()
+    variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
+    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
+    ious, t_seg = [], []
+    t_ground: dict[str, list[float]] = defaultdict(list)
+    outcome: dict[str, Counter] = defaultdict(Counter)
+    same: dict[str, Counter] = defaultdict(Counter)
+    bins: dict[str, Counter] = defaultdict(Counter)
+    inst_acc: dict[str, list[int]] = defaultdict(list)
+    seg_kinds: Counter = Counter()
     for d in dataset_scene_dirs(a.data)[: a.limit]:
         sc = load_scene(d)
         gt = read_instance_image(d)
         meta = sc.meta
-        t0 = time.perf_counter()
-        seg = segment_instances(sc.frame, full_resolution=True)
-        t_seg.append(time.perf_counter() - t0)
-        for k in range(1, int(gt.max()) + 1):
-            g = gt == k
-            if g.sum() >= 200:
-                ious.append(max([(i.mask.data & g).sum() / (i.mask.data | g).sum() for i in seg.instances] + [0.0]))
+        classes = {r["id"]: r["class"] for r in meta["instances"]}
+        if not a.no_instance_iou:
+            t0 = time.perf_counter()
+            seg = segment_instances(sc.frame, full_resolution=True)
+            t_seg.append(time.perf_counter() - t0)
+            for k in range(1, int(gt.max()) + 1):
+                g = gt == k
+                if g.sum() >= 200:
+                    ious.append(max([_iou(i.mask.data, g) for i in seg.instances] + [0.0]))
+        half = segment_instances(sc.frame, full_resolution=False)
+        edge = GroundingConfig().piece_colour_edge
+        pieces = segment_instances(sc.frame, full_resolution=False, colour_edge=edge) if edge > 0 else None
+        kind = _segmentation_kind(half, gt, pieces=pieces)
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
         visible = meta["instances"][0]["visible_fraction"] >= 0.5
-        t0 = time.perf_counter()
-        try:
-            objseg, g = locate_target(sc.frame, meta["object"])
-            m, gm = objseg.mask.data, sc.object_mask.data
-            res = "right" if (m & gm).sum() / max((m | gm).sum(), 1) >= 0.3 else "wrong"
-        except HandoverError as e:
-            res = type(e).__name__
-        t_ground.append(time.perf_counter() - t0)
-        (same if twin else outcome)[(res, "visible" if visible else "hidden")] += 1
+        if visible:
+            seg_kinds[kind or "target found"] += 1
+        for inst in half.instances:
+            ids, cnt = np.unique(gt[inst.mask.data], return_counts=True)
+            cnt, ids = cnt[ids > 0], ids[ids > 0]
+            if not len(ids) or _iou(inst.mask.data, gt == ids[np.argmax(cnt)]) < 0.5 or len(inst.points_cam) < 10:
+                continue
+            truth = classes[int(ids[np.argmax(cnt)])]
+            col = sc.frame.color[inst.pixels[:, 0], inst.pixels[:, 1]] / 255.0
+            for v in variants:
+                post, _, _ = classify_cloud(inst.points_cam, half.table, GroundingConfig(classifier=v), colors=col)
+                inst_acc[v].append(int(max(post, key=post.get) == truth))
+        for v in variants:
+            t0 = time.perf_counter()
+            try:
+                objseg, g = locate_target(sc.frame, meta["object"], config=GroundingConfig(classifier=v))
+                res = "right" if _iou(objseg.mask.data, sc.object_mask.data) >= 0.3 else "wrong"
+            except HandoverError as e:
+                res = type(e).__name__
+            t_ground[v].append(time.perf_counter() - t0)
+            (same if twin else outcome)[v][(res, "visible" if visible else "hidden")] += 1
+            if visible and res != "right":
+                b = "ambiguity" if twin and (kind is None) else ("segmentation:" + kind if kind else "classification")
+                bins[v][f"{b} ({res})"] += 1
+            log_line = f"{d.name}: {v} -> {res}" + (f" [{kind}]" if kind else "")
+            print(log_line, flush=True)
     ious = np.array(ious)
-    print(json.dumps({
-        "scenes": len(t_seg), "gt_instances": len(ious), "instance_iou_ge_0.5": int((ious >= 0.5).sum()),
-        "instance_iou_median": round(float(np.median(ious)), 3),
-        "grounding_distinct_classes": {f"{k[0]} ({k[1]})": v for k, v in sorted(outcome.items())},
-        "grounding_with_a_same_class_distractor": {f"{k[0]} ({k[1]})": v for k, v in sorted(same.items())},
-        "segment_instances_s_median": round(statistics.median(t_seg), 3),
-        "locate_target_s_median": round(statistics.median(t_ground), 3),
-    }, indent=1))
-    print(subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
+    report = {"scenes": len(dataset_scene_dirs(a.data)[: a.limit]),
+              "target_visible_segmentation": dict(seg_kinds)}
+    if len(ious):
+        report.update({"gt_instances": len(ious), "instance_iou_ge_0.5": int((ious >= 0.5).sum()),
+                       "instance_iou_median": round(float(np.median(ious)), 3),
+                       "segment_instances_s_median": round(statistics.median(t_seg), 3)})
+    for v in variants:
+        vis = {k: n for k, n in (outcome[v] + same[v]).items() if k[1] == "visible"}
+        report[v] = {
+            "right_target_visible": f"{vis.get(('right', 'visible'), 0)}/{sum(vis.values())}",
+            "instance_accuracy": f"{sum(inst_acc[v])}/{len(inst_acc[v])}",
+            "grounding_distinct_classes": {f"{k[0]} ({k[1]})": n for k, n in sorted(outcome[v].items())},
+            "grounding_with_a_same_class_distractor": {f"{k[0]} ({k[1]})": n for k, n in sorted(same[v].items())},
+            "misses_target_visible": dict(sorted(bins[v].items())),
+            "locate_target_s_median": round(statistics.median(t_ground[v]), 3),
+        }
+    print(json.dumps(report, indent=1))
+    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
 
 
 if __name__ == "__main__":

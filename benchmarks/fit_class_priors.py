@@ -1,13 +1,19 @@
 """Fit the grounding baseline's class priors (src/llm_handover/perception/class_priors.json).
 
-The ``size-shape-kde`` baseline (llm_handover.perception.grounding) keeps, per class, the shape features
-of perceived clouds: the depth segmenter's on generated single-object scenes, and the instance
-segmenter's on generated cluttered scenes (occluded and touching objects, as the grounding sees them).
-This script generates both on their own seeds (1000 and 2000; no evaluation set uses them), keeps the
-clouds whose mask overlaps a ground-truth object (IoU >= 0.5 single, >= 0.4 clutter, whose masks are the
-half-resolution segments) labelled with that object's class, and writes the JSON.
+The ``size-shape-trees`` baseline (llm_handover.perception.grounding) is an extra-trees classifier fitted
+at load time on the samples this script writes: the shape features of perceived clouds, labelled
 
-    PYTHONPATH=src python3 benchmarks/fit_class_priors.py [--data DIR] [--clutter-data DIR] [--clutter-scenes 80]
+* with the class of the generated single object the depth segmenter found (mask IoU >= 0.5), and
+* on generated cluttered scenes, for every grounding candidate (an instance or a union of up to three
+  touching instances, of the instance segmentation and of the finer colour-edge pieces grounding also
+  scores) that matches a ground-truth object with IoU >= 0.5, with that object's class; candidates that
+  match none (IoU < 0.25: two objects merged, a piece of one) are the class ``none`` -- what is not one
+  object -- capped at twice the mean count of a class (seeded draw).
+
+The sets are generated on their own seeds (1000 single; 2000 and 3000 cluttered), which no evaluation
+uses, unless they already exist.
+
+    PYTHONPATH=src python3 benchmarks/fit_class_priors.py [--data DIR] [--clutter-data DIR ...] [--no-none]
 """
 
 from __future__ import annotations
@@ -23,8 +29,73 @@ import numpy as np
 from llm_handover.core.catalog import CLASSES
 from llm_handover.datasets import generate_dataset
 from llm_handover.io.scene import load_scene
-from llm_handover.perception.grounding import FEATURE_NAMES, cloud_features
+from llm_handover.perception.grounding import (
+    FEATURE_NAMES,
+    NONE_CLASS,
+    GroundingConfig,
+    _candidates,
+    cloud_features,
+)
 from llm_handover.perception.object_segmentation import segment_object
+
+
+def _single_samples(data: Path, samples: dict[str, list]) -> int:
+    skipped = 0
+    for d in sorted(p for p in data.iterdir() if p.is_dir()):
+        sc = load_scene(d)
+        cls = sc.meta["object"]
+        try:
+            seg = segment_object(sc.frame, cls)
+        except Exception:  # noqa: BLE001 -- a scene the segmenter fails on gives no sample
+            skipped += 1
+            continue
+        gt = sc.object_mask.data
+        if (seg.mask.data & gt).sum() / max((seg.mask.data | gt).sum(), 1) < 0.5:
+            skipped += 1
+            continue
+        samples[cls].append([round(float(v), 4) for v in cloud_features(seg.points_cam, seg.table, seg.colors)])
+    return skipped
+
+
+def _clutter_samples(data: Path, samples: dict[str, list], piece_edge: float) -> tuple[int, int]:
+    from llm_handover.datasets.clutter import read_instance_image
+    from llm_handover.perception.instances import segment_instances
+
+    n_pos = n_none = 0
+    for d in sorted(p for p in data.iterdir() if p.is_dir()):
+        sc = load_scene(d)
+        gt = read_instance_image(d)
+        classes = {r["id"]: r["class"] for r in sc.meta["instances"]}
+        gts = {k: gt == k for k in classes}
+        try:
+            seg = segment_instances(sc.frame, full_resolution=False)
+            levels = [seg, segment_instances(sc.frame, full_resolution=False, clusters=seg.clusters,
+                                             colour_edge=piece_edge)]
+        except Exception:  # noqa: BLE001
+            continue
+        seen: set[bytes] = set()
+        for level in levels:
+            by_id = {i.id: i for i in level.instances}
+            for cand in _candidates(level):
+                m = np.logical_or.reduce([by_id[k].mask.data for k in cand])
+                key = np.packbits(m).tobytes()
+                if key in seen:
+                    continue
+                seen.add(key)
+                pts = np.vstack([by_id[k].points_cam for k in cand])
+                px = np.vstack([by_id[k].pixels for k in cand])
+                if len(pts) < 10:
+                    continue
+                ious = {k: (m & g).sum() / max((m | g).sum(), 1) for k, g in gts.items()}
+                k = max(ious, key=ious.get)
+                label = classes[k] if ious[k] >= 0.5 else (NONE_CLASS if ious[k] < 0.25 else None)
+                if label is None:
+                    continue
+                f = cloud_features(pts, level.table, sc.frame.color[px[:, 0], px[:, 1]] / 255.0)
+                samples[label].append([round(float(v), 4) for v in f])
+                n_pos += label != NONE_CLASS
+                n_none += label == NONE_CLASS
+    return n_pos, n_none
 
 
 def main() -> None:
@@ -33,71 +104,48 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--instances", type=int, default=5)
     ap.add_argument("--poses", type=int, default=3)
-    ap.add_argument("--clutter-data", type=Path, default=Path("/tmp/llm_handover_prior_clutter"))
-    ap.add_argument("--clutter-seed", type=int, default=2000)
-    ap.add_argument("--clutter-scenes", type=int, default=80)
+    ap.add_argument("--clutter-data", type=Path, nargs="*",
+                    default=[Path("/tmp/llm_handover_prior_clutter2000"), Path("/tmp/llm_handover_prior_clutter3000")])
+    ap.add_argument("--clutter-seeds", type=int, nargs="*", default=[2000, 3000])
+    ap.add_argument("--clutter-scenes", type=int, nargs="*", default=[80, 120])
+    ap.add_argument("--no-none", action="store_true", help="no 'none' samples (the classifier of the 12 alone)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/class_priors.json")
     a = ap.parse_args()
+    from llm_handover.datasets.clutter import generate_clutter_dataset
+
+    t0 = time.perf_counter()
     if not (a.data / "index.json").exists():
         generate_dataset(a.data, instances=a.instances, poses=a.poses, seed=a.seed)
-    samples: dict[str, list[list[float]]] = {c: [] for c in CLASSES}
-    skipped = 0
-    t0 = time.perf_counter()
-    for d in sorted(p for p in a.data.iterdir() if p.is_dir()):
-        sc = load_scene(d)
-        cls = sc.meta["object"]
-        try:
-            seg = segment_object(sc.frame, cls)
-        except Exception:
-            skipped += 1
-            continue
-        gt = sc.object_mask.data
-        iou = (seg.mask.data & gt).sum() / max((seg.mask.data | gt).sum(), 1)
-        if iou < 0.5:
-            skipped += 1
-            continue
-        samples[cls].append([round(float(v), 4) for v in cloud_features(seg.points_cam, seg.table, seg.colors)])
-    from llm_handover.datasets.clutter import generate_clutter_dataset, read_instance_image
-    from llm_handover.perception.instances import segment_instances
-
-    if a.clutter_scenes and not (a.clutter_data / "index.json").exists():
-        generate_clutter_dataset(a.clutter_data, a.clutter_scenes, seed=a.clutter_seed)
-    n_clutter = 0
-    for d in sorted(p for p in a.clutter_data.iterdir() if p.is_dir()) if a.clutter_scenes else ():
-        sc = load_scene(d)
-        gt = read_instance_image(d)
-        classes = {r["id"]: r["class"] for r in sc.meta["instances"]}
-        try:
-            seg = segment_instances(sc.frame, full_resolution=False)
-        except Exception:
-            continue
-        for inst in seg.instances:
-            m = inst.mask.data
-            ids, cnt = np.unique(gt[m], return_counts=True)
-            cnt, ids = cnt[ids > 0], ids[ids > 0]
-            if not len(ids):
-                continue
-            k = int(ids[np.argmax(cnt)])
-            g = gt == k
-            if (m & g).sum() / max((m | g).sum(), 1) >= 0.4:
-                col = sc.frame.color[inst.pixels[:, 0], inst.pixels[:, 1]] / 255.0
-                samples[classes[k]].append([round(float(v), 4) for v in cloud_features(inst.points_cam, seg.table, col)])
-                n_clutter += 1
+    samples: dict[str, list[list[float]]] = {c: [] for c in (*CLASSES, NONE_CLASS)}
+    skipped = _single_samples(a.data, samples)
+    edge = GroundingConfig().piece_colour_edge
+    n_pos = n_none = 0
+    for path, seed, n in zip(a.clutter_data, a.clutter_seeds, a.clutter_scenes):
+        if not (path / "index.json").exists():
+            generate_clutter_dataset(path, n, seed=seed)
+        p, q = _clutter_samples(path, samples, edge)
+        n_pos, n_none = n_pos + p, n_none + q
+    cap = 0 if a.no_none else int(2 * np.mean([len(samples[c]) for c in CLASSES]))
+    if len(samples[NONE_CLASS]) > cap:
+        keep = np.sort(np.random.default_rng(0).choice(len(samples[NONE_CLASS]), cap, replace=False))
+        samples[NONE_CLASS] = [samples[NONE_CLASS][i] for i in keep]
     allf = np.array([f for v in samples.values() for f in v])
+    clutter = ", ".join(f"--clutter --scenes {n} --seed {s}" for s, n in zip(a.clutter_seeds, a.clutter_scenes))
     out = {
-        "classifier": "size-shape-kde",
+        "classifier": "size-shape-trees",
         "features": list(FEATURE_NAMES),
-        "fitted_on": f"llm-handover dataset generate --instances {a.instances} --poses {a.poses} --seed {a.seed}; "
-                     "depth segmenter clouds with mask IoU >= 0.5; "
-                     f"dataset generate --clutter --scenes {a.clutter_scenes} --seed {a.clutter_seed}: "
-                     f"{n_clutter} instance clouds with IoU >= 0.4",
+        "fitted_on": f"llm-handover dataset generate --instances {a.instances} --poses {a.poses} --seed {a.seed}: "
+                     f"depth segmenter clouds with mask IoU >= 0.5; dataset generate {clutter}: {n_pos} grounding "
+                     f"candidates (instances and pieces) with IoU >= 0.5, {len(samples[NONE_CLASS])} of {n_none} "
+                     f"with IoU < 0.25 as '{NONE_CLASS}'",
         "n_skipped": skipped,
         "scale": [round(float(v), 4) for v in allf.std(axis=0)],
         "samples": samples,
     }
     a.out.write_text(json.dumps(out, indent=0))
     print(f"{len(allf)} samples ({skipped} skipped) in {time.perf_counter() - t0:.0f} s -> {a.out}")
-    print(subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
+    print({c: len(v) for c, v in samples.items()})
+    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pytest
 
 from llm_handover.core.types import Mask
 from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError
-from llm_handover.perception.grounding import cloud_features, classify_cloud, ground_target, locate_target
+from llm_handover.perception.grounding import classify_cloud, cloud_features, ground_target, locate_target
 from llm_handover.perception.instances import Instance, InstanceSegmentation, segment_instances
 
 
@@ -35,7 +35,7 @@ def test_features_are_finite_and_named(spoon_objseg):
     f = cloud_features(spoon_objseg.points_cam, spoon_objseg.table, spoon_objseg.colors)
     assert f.shape == (8,) and np.isfinite(f).all()
     post, _, name = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table)
-    assert abs(sum(post.values()) - 1.0) < 1e-6 and name == "size-shape-trees"
+    assert sum(post.values()) <= 1.0 + 1e-6 and name == "size-shape-trees"
 
 
 def test_two_equally_likely_instances_raise_ambiguous(spoon_scene, spoon_objseg):
@@ -107,3 +107,57 @@ def test_spat_1_as_a_whisk_keeps_its_handle(real_rgbd):
     assert m[270:290, 440:580].mean() > 0.5  # the handle
     assert m[240:330, 190:380].sum() > 1500  # the wires
     assert not m[:90, :40].any()  # not the bracket in the corner
+
+
+def test_classifier_variants_and_a_bad_name(spoon_objseg):
+    from llm_handover.errors import ConfigError
+    from llm_handover.perception.grounding import CLASSIFIERS, GroundingConfig
+
+    for name in CLASSIFIERS:
+        post, f, used = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table, GroundingConfig(classifier=name))
+        assert used == name and len(post) == 12 and f.shape == (8,)
+        assert all(0.0 <= p <= 1.0 for p in post.values()) and sum(post.values()) <= 1.0 + 1e-6
+    with pytest.raises(ConfigError, match="grounding classifier 'shape-oracle' is unknown"):
+        GroundingConfig(classifier="shape-oracle")
+
+
+def _split_instance(objseg, k, keep):
+    """The spoon's pixels with ``keep`` (a boolean over its points) as an instance of its own."""
+    m = np.zeros_like(objseg.mask.data)
+    px = objseg.pixels[keep]
+    m[px[:, 0], px[:, 1]] = True
+    return Instance(id=k, mask=Mask(m, f"piece {k}"), points_cam=objseg.points_cam[keep], pixels=px,
+                    half_mask=m[::2, ::2])
+
+
+def test_pieces_do_not_cut_a_single_object(spoon_scene, spoon_objseg):
+    """A spoon its colours cut in two (the pieces level) is chosen whole when the whole names it as well."""
+    from llm_handover.perception.instances import InstanceSegmentation as IS
+
+    whole = IS((_instance(spoon_objseg, 1),), spoon_objseg.table, None)
+    x = spoon_objseg.pixels[:, 1]
+    left = x < np.median(x)
+    pieces = IS((_split_instance(spoon_objseg, 1, left), _split_instance(spoon_objseg, 2, ~left)),
+                spoon_objseg.table, None)
+    g = ground_target(whole, spoon_scene.frame, "spoon", pieces=pieces)
+    assert g.level == "instances" and g.chosen == (1,)
+    assert {r["level"] for r in g.candidates} == {"instances", "pieces"}
+
+
+def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
+    """Dev scene 14 of seed 5000: a black mug touching a wooden hammer handle at the same depth is one
+    depth instance; the colour-edge pieces hold the mug, which grounding then chooses."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.perception.grounding import GroundingConfig
+
+    cs = make_clutter_scene(14, seed=5000)
+    sc = cs.gs.scene
+    assert sc.meta["object"] == "mug"
+    gt = sc.object_mask.data
+    seg = segment_instances(sc.frame, full_resolution=False)
+    assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) < 0.5  # merged
+    objseg, g = locate_target(sc.frame, "mug")
+    assert g.level == "pieces"
+    assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
+    with pytest.raises(ObjectNotFoundError):  # without the pieces the merged instance looks like no mug
+        locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.0))

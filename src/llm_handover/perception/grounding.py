@@ -37,13 +37,20 @@ import numpy as np
 
 from llm_handover.core.catalog import CLASSES
 from llm_handover.core.types import RGBDFrame, TablePlane
-from llm_handover.errors import AmbiguousTargetError, InputError, ObjectNotFoundError
+from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
 
 log = logging.getLogger(__name__)
 
 FEATURE_NAMES = ("log_length", "log_width", "log_height", "height_profile", "footprint_fill",
                  "chroma_r", "chroma_g", "brightness")
 BASELINE = "size-shape-trees"
+LEARNED = "part-net"
+PRODUCT = "trees*part-net"
+#: the baseline's label for a cloud that is not one object (two merged, a piece of one): its posterior is
+#: not any class's, so the 12 posteriors sum to less than one
+NONE_CLASS = "none"
+#: the classifiers :func:`classify_cloud` offers (``GroundingConfig.classifier``)
+CLASSIFIERS = (BASELINE, LEARNED, PRODUCT)
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,14 @@ class GroundingConfig:
     ambiguity_ratio: float = 0.85  # a different object this close to the best -> ambiguous
     pick_radius_px: float = 12.0  # --target-pixel: nearest instance within this many pixels
     min_rel_area: float = 0.2  # a class outside the 12: candidates with >= this share of the largest's area
+    classifier: str = BASELINE  # one of CLASSIFIERS
+    # a second, finer segmentation whose colour edges (instances.InstanceConfig.colour_edge) cut too:
+    # its pieces and their unions are candidates as well (a mug merged with the hammer it touches); 0: off
+    piece_colour_edge: float = 0.045
+
+    def __post_init__(self) -> None:
+        if self.classifier not in CLASSIFIERS:
+            raise ConfigError(f"grounding classifier {self.classifier!r} is unknown; use one of {list(CLASSIFIERS)}")
 
 
 @dataclass(frozen=True)
@@ -69,11 +84,13 @@ class Grounding:
     n_instances: int
     candidates: tuple[dict[str, Any], ...] = field(default_factory=tuple)
     reason: str = ""
+    level: str = "instances"  # which segmentation ``chosen`` indexes: "instances" or the finer "pieces"
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": self.method, "object": self.object_name, "chosen_instances": list(self.chosen),
                 "confidence": round(float(self.confidence), 4), "margin": round(float(self.margin), 4),
-                "n_instances": self.n_instances, "reason": self.reason, "candidates": list(self.candidates)}
+                "n_instances": self.n_instances, "level": self.level, "reason": self.reason,
+                "candidates": list(self.candidates)}
 
 
 # ------------------------------------------------------------------------------------------------ features
@@ -145,18 +162,53 @@ def _trees(path: str | None = None) -> Any:
     return clf
 
 
-def classify_cloud(points_cam: np.ndarray, table: TablePlane, config: GroundingConfig = GroundingConfig(),
-                   priors_path: str | None = None, colors: np.ndarray | None = None,
-                   ) -> tuple[dict[str, float], np.ndarray, str]:
-    """Class posteriors of an object cloud over the 12 classes, its features and the classifier's
-    name: the named baseline :data:`BASELINE` (extra-trees on the size/shape features, module
-    docstring). The one function a learned shape classifier replaces."""
-    f = cloud_features(points_cam, table, colors)
+def _trees_posterior(f: np.ndarray, priors_path: str | None) -> dict[str, float]:
     clf = _trees(priors_path)
     p = clf.predict_proba(f[None, : len(CLASSIFY_FEATURES)])[0]
     post = {c: 0.0 for c in CLASSES}
     post.update({str(c): float(v) for c, v in zip(clf.classes_, p)})
-    return post, f, BASELINE
+    return post
+
+
+def _net_posterior(points_cam: np.ndarray, table: TablePlane) -> dict[str, float] | None:
+    """#19's learned shape head on the cloud (normals as the pipeline estimates them); None when no
+    parameters ship (the caller falls back to the baseline and says so)."""
+    from llm_handover.perception.cloud import estimate_normals
+    from llm_handover.perception.part_net import classify_object, load_part_net
+
+    try:
+        net = load_part_net()
+    except InputError as e:
+        log.warning("grounding: the learned shape head is unavailable (%s); using %s", e, BASELINE)
+        return None
+    P = np.asarray(points_cam, float)
+    _, _, probs = classify_object(P, estimate_normals(P), table.normal, table.offset, net=net)
+    return {c: float(probs.get(c, 0.0)) for c in CLASSES}
+
+
+def classify_cloud(points_cam: np.ndarray, table: TablePlane, config: GroundingConfig = GroundingConfig(),
+                   priors_path: str | None = None, colors: np.ndarray | None = None,
+                   ) -> tuple[dict[str, float], np.ndarray, str]:
+    """Class posteriors of an object cloud over the 12 classes, its features and the classifier's name,
+    by ``config.classifier``: the named baseline :data:`BASELINE` (extra-trees on the size/shape
+    features, module docstring), :data:`LEARNED` (#19's shape head,
+    :func:`llm_handover.perception.part_net.classify_object`) or :data:`PRODUCT` (the normalised product
+    of both posteriors, each floored at 1e-3 so that neither vetoes a class alone, times the baseline's
+    share that is not :data:`NONE_CLASS`). The baseline's posteriors of the 12 sum to 1 minus its
+    :data:`NONE_CLASS` posterior (a cloud that is not one object)."""
+    f = cloud_features(points_cam, table, colors)
+    if config.classifier == BASELINE:
+        return _trees_posterior(f, priors_path), f, BASELINE
+    net = _net_posterior(points_cam, table)
+    if net is None:
+        return _trees_posterior(f, priors_path), f, BASELINE
+    if config.classifier == LEARNED:
+        return net, f, LEARNED
+    trees = _trees_posterior(f, priors_path)
+    one = sum(trees.values())  # 1 - the baseline's "none" posterior: how much it looks like one object
+    prod = {c: max(trees[c], 1e-3) * max(net[c], 1e-3) for c in CLASSES}
+    z = sum(prod.values())
+    return {c: one * v / z for c, v in prod.items()}, f, PRODUCT
 
 
 # ------------------------------------------------------------------------------------------------ grounding
@@ -191,9 +243,53 @@ def _candidates(seg: Any, max_size: int = 3) -> list[tuple[int, ...]]:
     return sorted(found, key=lambda c: (len(c), c))
 
 
+@dataclass
+class _Cand:
+    level: str  # "instances" | "pieces"
+    ids: tuple[int, ...]
+    half: np.ndarray  # half-resolution mask (the segments)
+    points: np.ndarray
+    pixels: np.ndarray
+
+
+def _level_candidates(seg: Any, level: str, known: bool, config: GroundingConfig) -> list[_Cand]:
+    by_id = {i.id: i for i in seg.instances}
+    cands = _candidates(seg)
+    if not known:
+        # no shape prior: objects, not fragments -- single instances of at least ``min_rel_area`` of the
+        # largest (the single-object segmenter's rule for its candidates)
+        largest = max(i.area for i in seg.instances)
+        cands = [c for c in cands if len(c) == 1 and by_id[c[0]].area >= config.min_rel_area * largest]
+    out = []
+    for cand in cands:
+        half = np.logical_or.reduce([by_id[k].half_mask for k in cand])
+        out.append(_Cand(level, tuple(cand), half, np.vstack([by_id[k].points_cam for k in cand]),
+                         np.vstack([by_id[k].pixels for k in cand])))
+    return out
+
+
+def _prefer_whole(rows: list[dict], cands: list[_Cand], config: GroundingConfig) -> int:
+    """Index of the row to choose: the best, unless it is a piece and a candidate of the instance level
+    that holds it (>= 90 % of its segments) names the object about as well (``ambiguity_ratio``): a tool
+    whose colours cut it into pieces stays whole."""
+    best = rows[0]
+    if best["level"] != "pieces":
+        return 0
+    hb = cands[best["_k"]].half
+    nb = max(int(hb.sum()), 1)
+    for i, r in enumerate(rows):
+        c = cands[r["_k"]]
+        if (r["level"] == "instances" and r["score"] >= config.ambiguity_ratio * best["score"]
+                and (c.half & hb).sum() >= 0.9 * nb):
+            return i
+    return 0
+
+
 def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tuple[int, int] | None = None,
-                  config: GroundingConfig = GroundingConfig()) -> Grounding:
-    """Choose the candidate (instance ids) that ``object_name`` names among ``seg``'s instances of ``frame``."""
+                  config: GroundingConfig = GroundingConfig(), pieces: Any = None) -> Grounding:
+    """Choose the candidate that ``object_name`` names among ``seg``'s instances of ``frame``. ``pieces``:
+    an optional finer segmentation of the same frame (colour edges cut too); for a known class its
+    candidates compete with the instances' (``Grounding.level`` says which the chosen ids index)."""
     n = len(seg.instances)
     if n == 0:
         raise ObjectNotFoundError(f"no object on the table to be the {object_name!r}")
@@ -206,40 +302,47 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
                 f"of it among {n}; point at the {object_name} itself")
         return Grounding("target-pixel", object_name, (inst.id,), 1.0, 1.0, n,
                          reason=f"the instance under pixel u={c}, v={r} ({inst.area} px)")
-    if n == 1:
+    known = object_name in CLASSES
+    use_pieces = known and pieces is not None and len(pieces) > 1
+    if n == 1 and not use_pieces:
         return Grounding("single-instance", object_name, (seg.instances[0].id,), 1.0, 1.0, 1,
                          reason="the only object on the table")
-    by_id = {i.id: i for i in seg.instances}
     colour_image = np.asarray(frame.color, float)
-    known = object_name in CLASSES
+    cands = _level_candidates(seg, "instances", known, config)
+    if use_pieces:
+        seen = {c.half.tobytes() for c in cands}
+        cands += [c for c in _level_candidates(pieces, "pieces", known, config) if c.half.tobytes() not in seen]
     rows = []
-    cands = _candidates(seg)
-    if not known:
-        # no shape prior: objects, not fragments -- single instances of at least ``min_rel_area`` of the
-        # largest (the single-object segmenter's rule for its candidates)
-        largest = max(i.area for i in seg.instances)
-        cands = [c for c in cands if len(c) == 1 and by_id[c[0]].area >= config.min_rel_area * largest]
-    for cand in cands:
-        pts = np.vstack([by_id[k].points_cam for k in cand])
-        if len(pts) < 10:
+    for k, cand in enumerate(cands):
+        if len(cand.points) < 10:
             continue
-        px = np.vstack([by_id[k].pixels for k in cand])
-        post, f, clf = classify_cloud(pts, seg.table, config, colors=colour_image[px[:, 0], px[:, 1]] / 255.0)
+        px = cand.pixels
+        post, f, clf = classify_cloud(cand.points, seg.table, config, colors=colour_image[px[:, 0], px[:, 1]] / 255.0)
         top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
-        rows.append({"instances": list(cand), "pixels": int(sum(by_id[k].area for k in cand)),
-                     "features": {k: round(float(v), 3) for k, v in zip(FEATURE_NAMES, f)},
+        rows.append({"level": cand.level, "instances": list(cand.ids), "pixels": int(len(px)),
+                     "features": {k2: round(float(v), 3) for k2, v in zip(FEATURE_NAMES, f)},
                      "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
-                     "classifier": clf})
+                     "classifier": clf, "_k": k})
     if not rows:
         raise ObjectNotFoundError(f"no instance on the table has enough depth to be recognised as the {object_name!r}")
     rows.sort(key=lambda r: (-r["score"], -r["pixels"]))
-    best = rows[0]
-    # the runner-up that is a different object (shares no instance with the best)
-    rival = next((r for r in rows[1:] if not set(r["instances"]) & set(best["instances"])), None)
+    best = rows[_prefer_whole(rows, cands, config)]
+    hb = cands[best["_k"]].half
+    # the runner-up that is a different object: no instance in common with the best (the same level),
+    # at most 20 % of its segments in the best's (the other level)
+    def other(r: dict) -> bool:
+        if r["level"] == best["level"]:
+            return not set(r["instances"]) & set(best["instances"])
+        return bool((cands[r["_k"]].half & hb).sum() <= 0.2 * cands[r["_k"]].half.sum())
+
+    rival = next((r for r in rows if r is not best and other(r)), None)
+    for r in rows:
+        r.pop("_k")
     margin = best["score"] - (rival["score"] if rival else 0.0)
-    method = f"classifier:{BASELINE}" if known else "unknown-class"
-    desc = "; ".join(f"instance(s) {'+'.join(map(str, r['instances']))}: {r['score']:.2f} "
+    method = f"classifier:{best['classifier']}" if known else "unknown-class"
+    name = lambda r: ("piece(s) " if r["level"] == "pieces" else "instance(s) ") + "+".join(map(str, r["instances"]))
+    desc = "; ".join(f"{name(r)}: {r['score']:.2f} "
                      f"(looks like {r['top_classes'][0][0]} {r['top_classes'][0][1]:.2f})" for r in rows[:4])
     if known and best["score"] < config.min_posterior:
         raise ObjectNotFoundError(
@@ -248,16 +351,17 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
             "--target-pixel u,v")
     if rival is not None and rival["score"] >= config.ambiguity_ratio * best["score"]:
         raise AmbiguousTargetError(
-            f"two objects are about equally likely to be the {object_name}: instance(s) "
-            f"{'+'.join(map(str, best['instances']))} ({best['score']:.2f}) and "
-            f"{'+'.join(map(str, rival['instances']))} ({rival['score']:.2f}); point at the one you mean with "
+            f"two objects are about equally likely to be the {object_name}: {name(best)} ({best['score']:.2f}) "
+            f"and {name(rival)} ({rival['score']:.2f}); point at the one you mean with "
             "--target-pixel u,v", candidates=rows)
-    how = (f"the {object_name} by its size and shape ({BASELINE}: posterior {best['score']:.2f}, "
+    how = (f"the {object_name} by its size and shape ({best['classifier']}: posterior {best['score']:.2f}, "
            f"next other object {0.0 if rival is None else rival['score']:.2f})" if known else
            f"{object_name!r} is not one of the 12 known classes: the object least like any of them "
            f"(unlike-known score {best['score']:.2f}, next {0.0 if rival is None else rival['score']:.2f})")
+    if best["level"] == "pieces":
+        how += f"; {name(best)} of the colour-edge segmentation"
     return Grounding(method, object_name, tuple(best["instances"]), float(best["score"]), float(margin), n,
-                     candidates=tuple(rows), reason=how)
+                     candidates=tuple(rows), reason=how, level=best["level"])
 
 
 def _covers(objseg: Any, inst: Any) -> bool:
@@ -283,36 +387,61 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
                                  reason=f"the {backend} segmenter's mask of the named object")
     seg_impl = OS.make_object_segmenter("depth", **seg_cfg)
     seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
-    if len(seg) <= 1 and target_pixel is None:
+    pieces = None
+    if config.piece_colour_edge > 0 and object_name in CLASSES and target_pixel is None and len(seg):
+        pieces = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,
+                                   colour_edge=config.piece_colour_edge)
+    single = len(seg) <= 1 and target_pixel is None
+    if single and (pieces is None or len(pieces) <= 1):
         objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene, **seg_cfg)
         return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
                                  len(seg), reason="one object on the table: the single-object segmenter's choice")
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
                                                                     scene=scene, **seg_cfg)
     try:
-        g = ground_target(seg, frame, object_name, target_pixel, config)
-    except ObjectNotFoundError as e:
+        g = ground_target(seg, frame, object_name, target_pixel, config, pieces=pieces)
+    except (ObjectNotFoundError, AmbiguousTargetError) as e:
         # one object-sized instance (the rest fragments): the single-object segmenter's choice, unsure
         largest = max(i.area for i in seg.instances)
         sized = [i for i in seg.instances if i.area >= config.min_rel_area * largest]
-        if old is None or len(sized) != 1 or not _covers(old, sized[0]):
+        if old is None or len(sized) != 1 or not _covers(old, sized[0]) or (
+                isinstance(e, AmbiguousTargetError) and not single):
             raise
         log.info("grounding: %s; the only object-sized instance is taken", e)
         return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
                               reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
                                      f"it does not look like a {object_name} to the classifier: {e}")
+    if single and g.level == "instances":  # the pieces did not beat the whole: the single-object result
+        return old, replace(g, method="single-instance", reason=f"{g.reason}; one object on the table")
     if old is not None and g.method.startswith("classifier:"):
-        # the single-object segmenter's choice (its cluster and the clusters near it) when it holds the
-        # chosen candidate and names the object about as well: a tool the depth steps cut stays whole
-        inside = tuple(sorted(i.id for i in seg.instances if _covers(old, i)))
-        if inside and set(g.chosen) <= set(inside):
-            post, _, _ = classify_cloud(old.points_cam, seg.table, config)
-            p_old = post.get(object_name, 0.0)
-            if p_old >= config.ambiguity_ratio * g.confidence:
-                log.info("grounding: the single-object segmenter's choice (instances %s, posterior %.2f)", inside, p_old)
-                return old, replace(g, method=f"{g.method}+single-object", chosen=inside, confidence=float(p_old),
-                                    reason=f"{g.reason}; the single-object segmenter's choice holds it and names the "
-                                           f"{object_name} as well (posterior {p_old:.2f})")
+        kept = _keep_single_object(old, seg if g.level == "instances" else pieces, g, object_name, config)
+        if kept is not None:
+            return old, kept
+    return _finish_grounded(frame, seg_impl, seg if g.level == "instances" else pieces, g), g
+
+
+def _keep_single_object(old: Any, seg: Any, g: Grounding, object_name: str, config: GroundingConfig) -> Grounding | None:
+    """The single-object segmenter's choice (its cluster and the clusters near it) when it holds the
+    chosen candidate and names the object about as well: a tool the depth steps cut stays whole."""
+    inside = tuple(sorted(i.id for i in seg.instances if _covers(old, i)))
+    if not inside or not set(g.chosen) <= set(inside):
+        return None
+    post, _, _ = classify_cloud(old.points_cam, seg.table, config)
+    p_old = post.get(object_name, 0.0)
+    if p_old < config.ambiguity_ratio * g.confidence:
+        return None
+    log.info("grounding: the single-object segmenter's choice (%s %s, posterior %.2f)", g.level, inside, p_old)
+    return replace(g, method=f"{g.method}+single-object", chosen=inside, confidence=float(p_old),
+                   reason=f"{g.reason}; the single-object segmenter's choice holds it and names the "
+                          f"{object_name} as well (posterior {p_old:.2f})")
+
+
+def _finish_grounded(frame: RGBDFrame, seg_impl: Any, seg: Any, g: Grounding):
+    """The chosen candidate's full-resolution mask (other instances' pixels excluded) and its cloud, with
+    the other instances' points (4 mm voxels) in ``scene_points_cam``."""
+    from llm_handover.perception import object_segmentation as OS
+    from llm_handover.perception.cloud import voxel_downsample
+
     cl = seg.clusters
     half = np.zeros_like(cl.labels, bool)
     for inst in seg.instances:
@@ -327,14 +456,11 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     objseg = OS._finish(frame, mask, seg.table, "depth", g.reason, seg_impl.cfg, n_candidates=len(seg), cloud=cl.cloud)
     pts = [inst.points_cam for inst in seg.instances if inst.id not in g.chosen]
     if pts:
-        from llm_handover.perception.cloud import voxel_downsample
-
         P = np.vstack(pts)
         rep, _ = voxel_downsample(P, 0.004)
         objseg = replace(objseg, scene_points_cam=np.vstack([objseg.scene_points_cam, P[rep]]))
     log.info("grounding: %s", g.reason)
-    return objseg, g
+    return objseg
 
-
-__all__ = ["BASELINE", "FEATURE_NAMES", "Grounding", "GroundingConfig", "classify_cloud", "cloud_features",
+__all__ = ["BASELINE", "CLASSIFIERS", "FEATURE_NAMES", "LEARNED", "NONE_CLASS", "PRODUCT", "Grounding", "GroundingConfig", "classify_cloud", "cloud_features",
            "ground_target", "load_priors", "locate_target"]

@@ -254,20 +254,21 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
 
 
 def segment_instances(frame: RGBDFrame, segmenter: Any = None, full_resolution: bool = True,
-                      **cfg: Any) -> InstanceSegmentation:
+                      clusters: Any = None, **cfg: Any) -> InstanceSegmentation:
     """Every object above the table of ``frame`` (see the module docstring). ``segmenter``: a
     :class:`~llm_handover.perception.object_segmentation.DepthSegmenter` whose table and cluster steps
     are used (default: the embedded one). ``full_resolution=False`` skips step 3 (masks are the
     half-resolution segments upsampled: ~0.3 s less per instance; what grounding needs). Raises
     :class:`ObjectNotFoundError` when nothing stands above the table. Instances are ordered by image
-    area, largest first, ids 1..n."""
+    area, largest first, ids 1..n. ``clusters``: the segmenter's step 1 on this frame when already
+    computed (a second segmentation of the same frame with other options reuses it)."""
     from llm_handover.perception.object_segmentation import DepthSegmenter
 
     if not isinstance(frame, RGBDFrame):
         raise InputError(f"frame must be an RGBDFrame, got {type(frame).__name__}")
     c = InstanceConfig.from_kwargs(**cfg)
     seg_impl = segmenter if segmenter is not None else DepthSegmenter()
-    cl = seg_impl.clusters(frame)
+    cl = clusters if clusters is not None else seg_impl.clusters(frame)
     seg, n = _segments(frame, cl, c)
     seg, merged_from = _merge_segments(frame, cl, seg, n, c)
     n = int(seg.max())
