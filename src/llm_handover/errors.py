@@ -133,6 +133,15 @@ class NoFeasibleGraspError(GraspError):
         self.reason = reason
 
 
+class TargetCoveredError(GraspError):
+    """Another object lies on the target: lifting it would carry that object along (several objects on
+    the table). ``n_points``: the other objects' points found lying on it."""
+
+    def __init__(self, message: str, n_points: int = 0):
+        super().__init__(message)
+        self.n_points = int(n_points)
+
+
 class SimulationError(HandoverError):
     """Simulated execution could not be set up or run."""
 

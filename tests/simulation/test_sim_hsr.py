@@ -60,8 +60,8 @@ def test_first_cause_in_pipeline_order_wins():
 
 def test_taxonomy_is_fixed():
     assert FAILURE_CAUSES == (
-        "task_reasoning", "object_grounding", "part_segmentation", "no_diverse_grasps", "motion_failure",
-        "neighbour_disturbed", "grasp_slip_drop", "human_part_blocked", "orientation",
+        "task_reasoning", "object_grounding", "part_segmentation", "no_diverse_grasps", "target_covered",
+        "motion_failure", "neighbour_disturbed", "grasp_slip_drop", "human_part_blocked", "orientation",
     )
 
 
@@ -70,6 +70,11 @@ def test_a_disturbed_neighbour_fails_the_handover():
     assert judge_handover(HandoverMeasurements(**ok, neighbour_shift_m=0.01, neighbour_turn_deg=5.0)) == (True, None)
     assert judge_handover(HandoverMeasurements(**ok, neighbour_shift_m=0.05)) == (False, FailureCause.NEIGHBOUR_DISTURBED)
     assert judge_handover(HandoverMeasurements(**ok, neighbour_turn_deg=40.0)) == (False, FailureCause.NEIGHBOUR_DISTURBED)
+    # a neighbour that moved while nothing of the robot's touched any neighbour is the hull body creeping
+    untouched = HandoverMeasurements(**ok, neighbour_shift_m=0.05, neighbour_touched=False)
+    assert judge_handover(untouched) == (True, None)
+    assert judge_handover(untouched, SimulationConfig(neighbour_needs_contact=False)) == (
+        False, FailureCause.NEIGHBOUR_DISTURBED)
 
 
 def test_rate_and_breakdown():

@@ -32,6 +32,7 @@ import json
 import logging
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -307,6 +308,11 @@ class Record:
     target_iou: float | None = None
     grounding: str = ""
     neighbour_shift_m: float | None = None
+    #: the first phase (approach, close, lift, carry, hold) at whose end a neighbour was past the limits
+    neighbour_disturbed_in: str | None = None
+    #: per phase, what touched a neighbour (``hand``, ``arm``, ``object``)
+    neighbour_touched_by: dict = field(default_factory=dict)
+    carry_check: str = ""
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
@@ -386,6 +392,9 @@ def _fill(rec: Record, res: Any) -> None:
     rec.sim_wall_s = float(res.wall_time_s)
     if getattr(res, "n_neighbours", 0):
         rec.neighbour_shift_m = float(res.neighbour_shift_m)
+        rec.neighbour_disturbed_in = getattr(res, "neighbour_disturbed_in", None)
+        rec.neighbour_touched_by = {k: list(v) for k, v in getattr(res, "neighbour_touched_by", {}).items()}
+        rec.carry_check = getattr(res, "carry_check", "")
 
 
 _PIPELINE_CACHE: dict[tuple, Any] = {}
@@ -405,11 +414,13 @@ def _clutter_record(rec: Record, scene: Any) -> None:
 def _upstream_failure(rec: Record, e: Exception) -> None:
     """The cause of a pipeline run that raised: reasoning, grounding (a cluttered scene's target not
     found or ambiguous), segmentation, else a motion failure."""
-    from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError
+    from llm_handover.errors import (AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError,
+                                     TargetCoveredError)
 
     rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
         "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
-        else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
+        else "part_segmentation" if isinstance(e, PerceptionError)
+        else "target_covered" if isinstance(e, TargetCoveredError) else "motion_failure")
     rec.detail = f"{type(e).__name__}: {e}"
     if rec.cause == "object_grounding":
         rec.grounding, rec.target_iou = type(e).__name__, 0.0
@@ -678,6 +689,14 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
             "n_simulated_with_neighbours": len(ran),
             "neighbour_disturbed": sum(r.cause == "neighbour_disturbed" for r in cl),
             "no_neighbour_collision_rate": (sum(r.cause != "neighbour_disturbed" for r in ran) / len(ran)) if ran else None,
+            # refused before execution because another object lies on the target (counted as collisions
+            # in the strict rate: executing them would have carried that object along)
+            "target_covered": sum(r.cause == "target_covered" for r in cl),
+            "no_neighbour_collision_rate_strict": (
+                sum(r.cause != "neighbour_disturbed" for r in ran)
+                / (len(ran) + sum(r.cause == "target_covered" for r in cl))) if ran else None,
+            "disturbed_in": dict(Counter(r.neighbour_disturbed_in for r in cl if r.cause == "neighbour_disturbed")),
+            "carry_lifted_higher": sum(r.carry_check.startswith("lifted") for r in ran),
         }
     return {
         "kind": KIND,
@@ -760,7 +779,10 @@ def markdown_report(rep: dict[str, Any]) -> str:
                   f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
                   f"({_pct(cl['right_object_rate'])}); grounding errors {cl['grounding_errors']}; a neighbour knocked "
                   f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
-                  f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])})."]
+                  f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])}; by phase "
+                  f"{cl.get('disturbed_in', {})}); refused because another object lies on the target: "
+                  f"{cl.get('target_covered', 0)} (counted as collisions: {_pct(cl.get('no_neighbour_collision_rate_strict'))}); "
+                  f"carries lifted higher to clear a neighbour: {cl.get('carry_lifted_higher', 0)}."]
     adm = rep.get("rule_admits")
     if adm:
         lines += ["", "## What the rule admits (ground truth, constraints on)", "",

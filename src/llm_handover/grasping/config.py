@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from llm_handover.grasping.antipodal import AntipodalConfig
+from llm_handover.grasping.lift import LiftCheckConfig
 from llm_handover.grasping.refine import RefineConfig
 
 
@@ -40,3 +41,8 @@ class GraspingConfig:
     hidden_side: bool = True
     max_hidden_side_m: float = 0.08  # the extrusion is the part's width, at most this
     hold_model: str = "shipped"
+    # several objects on the table: the lift's collision check (grasping.lift) removes candidates whose
+    # hand would rise through a neighbour's points; ``on_object_covered``: when another object lies on the
+    # target (lifting it would carry that one along), "fail" (TargetCoveredError) or "warn" (go on)
+    lift: LiftCheckConfig = field(default_factory=LiftCheckConfig)
+    on_object_covered: str = "fail"

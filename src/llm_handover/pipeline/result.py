@@ -21,6 +21,7 @@ from llm_handover.part_reasoning.arms import ArmsDecision
 from llm_handover.part_reasoning.hidden import HiddenPart
 from llm_handover.part_reasoning.report import ReasoningStep
 from llm_handover.perception.completion import Completion
+from llm_handover.grasping.lift import LiftCheck
 from llm_handover.perception.grounding import Grounding
 from llm_handover.perception.object_segmentation import ObjectSegmentation
 from llm_handover.pipeline.checks import ObjectCheck
@@ -86,6 +87,7 @@ class PipelineResult:
     hidden_part: HiddenPart | None = None  # a human part the camera did not see, placed from its layout
     arms: ArmsDecision | None = None
     grounding: Grounding | None = None  # which object on the table is the target, how chosen, how sure
+    lift_check: LiftCheck | None = None  # several objects: the lift's collision check (grasping.lift)
     artifacts: Mapping[str, str] = field(default_factory=dict)
     simulation: SimulationReport | None = None
     # the segmented object's size against its class's range (pipeline.checks.check_object_plausible)
@@ -163,6 +165,7 @@ class GraspDoc(_Doc):
     clearance_refinement: list[ClearanceMove]  # the stage's own type: its fields are the JSON's
     completion: CompletionDoc | None  # the mirrored back the generator used, or why there was none
     hold_probabilities: list[float] | None  # the hold model's estimate per candidate, in candidate order
+    lift_check: dict[str, object] | None = None  # several objects: the lift's collision check (grasping.lift)
 
 
 class ContainerAxisDoc(_Doc):
@@ -199,7 +202,8 @@ class SimulationDoc(_Doc):
     retryable: bool | None = None
     slip_by_phase_m: dict[str, float] | None = None
     frames: str | None = None
-    neighbours: dict[str, float] | None = None  # a cluttered scene's other objects: n, max shift / turn
+    # a cluttered scene's other objects: n, max shift / turn, per phase, what touched them, the carry check
+    neighbours: dict[str, object] | None = None
     reselections: list[dict[str, int | str]]
 
 
@@ -247,7 +251,8 @@ def result_document(r: PipelineResult) -> RunDocument:
             selector=sel.selector, fallback=(sel.details or {}).get("fallback"), clearance_refinement=list(r.clearance_refinement),
             completion=None if r.completion is None else CompletionDoc(**r.completion.to_dict()),
             hold_probabilities=(None if r.hold_probabilities is None
-                                else [round(float(v), 3) for v in r.hold_probabilities])),
+                                else [round(float(v), 3) for v in r.hold_probabilities]),
+            lift_check=None if r.lift_check is None else r.lift_check.to_dict()),
         handover_pose=None if r.handover is None else np.asarray(r.handover.gripper2world).tolist(),
         handover_constraints=[] if r.handover is None else list(r.handover.constraints),
         container_axis=None if r.container_axis is None else ContainerAxisDoc(**r.container_axis.to_dict()),

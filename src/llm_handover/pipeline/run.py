@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -128,8 +128,9 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         gset = gen.generate(config.seed)
     check_deadline("grasp generation")
     with timer("grasp_selection"):
+        lift_filter = _lift_filter(obj, objseg, grounding, config)
         candidates, refined, holds, sel, regenerations = _select(task, obj, reasoning, objseg, side, gset, gen,
-                                                                 config, reasoner)
+                                                                 config, reasoner, lift_filter)
     check_deadline("grasp selection")
 
     plan, container, up_world = None, None, None
@@ -154,7 +155,7 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         up_axis_world=None if up_world is None else tuple(float(v) for v in up_world),
         human_region=side.region, hidden_part=side.hidden,
         arms=side.arms if side.arms is not None and side.arms.applied else None,
-        object_check=object_check,
+        object_check=object_check, lift_check=lift_filter.last if lift_filter is not None else None,
     )
     if run_path is not None and config.write_artifacts:
         from llm_handover.pipeline.run_folder import write_run_folder
@@ -304,8 +305,49 @@ def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Ti
     return completion, _Generator(cloud, generate)
 
 
+class _LiftFilter:
+    """Several objects on the table: the generated grasps without those whose lift hits a neighbour
+    (grasping.lift); the object lying under another fails (or warns) once, at the first check."""
+
+    def __init__(self, obj: str, objseg: Any, obstacles: np.ndarray, config: PipelineConfig):
+        self.obj, self.objseg, self.obstacles, self.config = obj, objseg, obstacles, config
+        self.last: Any = None
+
+    def __call__(self, grasps: Sequence[Grasp]) -> tuple[Grasp, ...]:
+        from llm_handover.errors import TargetCoveredError
+        from llm_handover.grasping.lift import check_lift
+
+        g_cfg = self.config.grasping
+        chk = check_lift(list(grasps), self.objseg.points_cam, self.obstacles, self.objseg.table, g_cfg.lift)
+        first, self.last = self.last is None, chk
+        if first and chk.covered:
+            msg = (f"another object lies on the {self.obj}: {chk.object_hits} of its points are on top of it, and "
+                   f"lifting the {self.obj} would carry that object along; clear it first, or point at the object "
+                   "on top (--target-pixel)")
+            if g_cfg.on_object_covered == "fail":
+                raise TargetCoveredError(msg, chk.object_hits)
+            log.warning("%s", msg)
+        log.info("lift check: %d of %d grasps clear the neighbours%s", len(chk.kept) if not chk.all_hit else 0,
+                 len(grasps), " (none does: all kept)" if chk.all_hit else "")
+        return tuple(grasps[i] for i in chk.kept)
+
+
+def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig) -> _LiftFilter | None:
+    """The lift check for a table with several objects (None with one object, as before it existed)."""
+    from llm_handover.errors import ConfigError
+
+    g_cfg = config.grasping
+    if g_cfg.on_object_covered not in ("fail", "warn"):
+        raise ConfigError(f"grasping.on_object_covered = {g_cfg.on_object_covered!r}; use 'fail' or 'warn'")
+    scene_pts = getattr(objseg, "scene_points_cam", None)
+    several = grounding is not None and int(getattr(grounding, "n_instances", 1)) > 1
+    if not (g_cfg.lift.enabled and several and objseg.table is not None and scene_pts is not None and len(scene_pts)):
+        return None
+    return _LiftFilter(obj, objseg, np.asarray(scene_pts, float), config)
+
+
 def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, gset: Any, gen: _Generator,
-            config: PipelineConfig, reasoner: Any):
+            config: PipelineConfig, reasoner: Any, lift_filter: _LiftFilter | None = None):
     """Stage 5 (with the paper's bounded regeneration inside selection.diverse_subset), after the
     clearance refinement and the hold estimates of the diverse candidates (grasping)."""
     from llm_handover.grasping import hold_estimates, refine_for_clearance
@@ -315,9 +357,10 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     g_cfg, s_cfg = config.grasping, config.selection
     part_points_cam, human_part = side.part_points_cam, side.human_part
     object_geometry_cam = geometry_in_frame(objseg.points_cam, "object", None)
+    keep = lift_filter if lift_filter is not None else (lambda grasps: grasps)
     diverse = diverse_subset(
-        gset.grasps, k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
-        regenerate=lambda attempt: gen.generate(config.seed + 1000 * attempt).grasps,
+        keep(gset.grasps), k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
+        regenerate=lambda attempt: keep(gen.generate(config.seed + 1000 * attempt).grasps),
         preferred=off_part_mask(part_points_cam, human_part) if s_cfg.prefer_off_human_part else None,
     )
     human_pts = part_points_cam.get(human_part)

@@ -127,9 +127,17 @@ class SimulationConfig:
     upright_max_deg: float = 15.0
     sharp_min_deg: float = 90.0
     # another object of the scene may move / turn this much (a nudge) before the handover fails as
-    # neighbour_disturbed (knocked over, pushed away or dragged along)
+    # neighbour_disturbed (knocked over, pushed away or dragged along); with neighbour_needs_contact only
+    # when the robot or the held object touched a neighbour during the motion (contacts read every step):
+    # a neighbour that moves untouched is the simulation's hull body creeping, not a collision
     neighbour_max_shift_m: float = 0.02
     neighbour_max_turn_deg: float = 15.0
+    neighbour_needs_contact: bool = True
+    # cluttered scenes: the held object and the arm keep this clear of the neighbours during the carry
+    # (checked kinematically before any dynamics); when they do not, the lift goes to the first of these
+    # heights whose carry clears them (simulation/carry.py)
+    carry_clearance_m: float = 0.01
+    carry_lift_heights_m: tuple[float, ...] = (0.25, 0.35)
     # --- recording
     frame_width: int = 160
     frame_height: int = 120

@@ -214,6 +214,17 @@ class SimulationResult:
     neighbour_shift_m: float = 0.0
     neighbour_turn_deg: float = 0.0
     n_neighbours: int = 0
+    #: the largest neighbour move (m) and turn (deg) so far at the end of each phase reached: ``approach``,
+    #: ``close``, ``lift``, ``carry``, ``hold`` -- where a neighbour was disturbed
+    neighbour_by_phase: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+    #: the first of those phases at whose end a neighbour had moved or turned past the configured limits
+    neighbour_disturbed_in: str | None = None
+    #: per phase, what touched a neighbour (read every step): ``hand`` (hand or fingers), ``arm``
+    #: (another link of the robot), ``object`` (the grasped object)
+    neighbour_touched_by: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    #: cluttered scenes: the carry's clearance check ("clear", "lifted to 0.25 m (...)", ...)
+    carry_check: str = ""
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -230,7 +241,15 @@ class SimulationResult:
             out["retryable"] = True
         if self.n_neighbours:
             out["neighbours"] = {"n": self.n_neighbours, "max_shift_m": round(float(self.neighbour_shift_m), 4),
-                                 "max_turn_deg": round(float(self.neighbour_turn_deg), 2)}
+                                 "max_turn_deg": round(float(self.neighbour_turn_deg), 2),
+                                 "by_phase": {k: [round(float(a), 4), round(float(b), 2)]
+                                              for k, (a, b) in self.neighbour_by_phase.items()}}
+            if self.neighbour_disturbed_in:
+                out["neighbours"]["disturbed_in"] = self.neighbour_disturbed_in
+            if self.carry_check:
+                out["neighbours"]["carry_check"] = self.carry_check
+            if self.neighbour_touched_by:
+                out["neighbours"]["touched_by"] = {k: list(v) for k, v in self.neighbour_touched_by.items()}
         if self.slip_by_phase_m:
             out["slip_by_phase_m"] = {k: round(float(v), 4) for k, v in self.slip_by_phase_m.items()}
         if self.frames_path is not None:
@@ -499,33 +518,40 @@ def _max_step(path: Sequence[np.ndarray]) -> float:
     return float(np.max(np.abs(np.diff(np.asarray(path, float), axis=0)))) if len(path) > 1 else 0.0
 
 
-def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> list[np.ndarray]:
-    """Joint waypoints of the lift straight up by ``lift_height_m`` from ``q_grasp`` (``grasp2world``: the
+def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
+                   height_m: float | None = None) -> list[np.ndarray]:
+    """Joint waypoints of the lift straight up by ``height_m`` (default ``lift_height_m``) from ``q_grasp`` (``grasp2world``: the
     ``panda_grasptarget`` pose), each IK seeded by the previous one. One IK of the top pose alone can
     land on another arm branch: the joint-space "lift" then swings the hand 0.4 m up and around at
     metres per second and throws the object (scissor_01_p1: 5.2 rad on joint 2 in 0.6 s)."""
     cfg = panda.config
+    h = cfg.lift_height_m if height_m is None else float(height_m)
     path = [np.asarray(q_grasp, float)]
-    n = max(cfg.approach_checks, 2)
+    n = max(cfg.approach_checks, 2) * max(1, int(round(h / cfg.lift_height_m)))
     for i in range(1, n + 1):
         T = np.array(grasp2world, float)
-        T[2, 3] += cfg.lift_height_m * i / n
+        T[2, 3] += h * i / n
         path.append(panda.ik(T, seed=path[-1], what="lift pose").q)
     return path
 
+
+#: How often (s) the contacts with the neighbours are read during the motion (what touched them): every
+#: step (a knock can last a few steps; ~10 us a neighbour a step)
+NEIGHBOUR_WATCH_S = 1.0 / 240.0
 
 #: How far (m) the joint-space lift may leave the vertical line through the grasp and still be a lift.
 LIFT_LINE_TOL_M = 0.01
 
 
-def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> list[np.ndarray] | None:
+def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
+                 height_m: float | None = None) -> list[np.ndarray] | None:
     """``[q_grasp, q_top]``: one joint-space move to an IK of the top pose, when that move *is* a lift --
     the hand stays within :data:`LIFT_LINE_TOL_M` of the vertical line through the grasp (and does not
     rise above the top) and no joint exceeds its rated velocity in ``lift_s``; else None (then
     :func:`lift_waypoints`)."""
     cfg = panda.config
     top = np.array(grasp2world, float)
-    top[2, 3] += cfg.lift_height_m
+    top[2, 3] += cfg.lift_height_m if height_m is None else float(height_m)
     try:
         q_top = panda.ik(top, seed=q_grasp, what="lift pose").q
     except MotionPlanningError:
@@ -547,24 +573,25 @@ def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray) -> li
 
 
 def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray, width: float,
-                bodies: Mapping[str, int]) -> dict[str, Any]:
+                bodies: Mapping[str, int], lift_height_m: float | None = None) -> dict[str, Any]:
     """All joint targets of the handover (gripper-frame poses in, joint vectors out); raises
-    :class:`MotionPlanningError` when no motion exists. The approach: :func:`plan_approach`."""
+    :class:`MotionPlanningError` when no motion exists. The approach: :func:`plan_approach`; the lift
+    ``lift_height_m`` (default: the configured one) straight up."""
     cfg = panda.config
     grasp2world = grasptarget_from_grasp(grasp2world)
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
     err: MotionPlanningError | None = None
-    lift_path = _direct_lift(panda, approach[-1], grasp2world)
+    lift_path = _direct_lift(panda, approach[-1], grasp2world, lift_height_m)
     if lift_path is None:
-        lift_path = lift_waypoints(panda, approach[-1], grasp2world)
+        lift_path = lift_waypoints(panda, approach[-1], grasp2world, lift_height_m)
     if _max_step(lift_path) > MAX_LIFT_STEP_RAD:
         # the arm configuration at the grasp cannot go straight up without a joint running into its
         # limit (the IK then jumps to another branch): an arm configuration from another seed may
         for seed in PRE_GRASP_SEEDS:
             try:
                 app2, open2 = plan_approach(panda, grasp2world, width, bodies, seeds=(seed,))
-                lift2 = lift_waypoints(panda, app2[-1], grasp2world)
+                lift2 = lift_waypoints(panda, app2[-1], grasp2world, lift_height_m)
             except MotionPlanningError:
                 continue
             if _max_step(lift2) <= MAX_LIFT_STEP_RAD:
@@ -585,7 +612,8 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
     if q_hand is None:
         assert err is not None
         raise err
-    return {"approach": approach, "lift": lift_path, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each}
+    return {"approach": approach, "lift": lift_path, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each,
+            "lift_height_m": panda.config.lift_height_m if lift_height_m is None else float(lift_height_m)}
 
 
 def simulate_handover(
@@ -658,6 +686,9 @@ class _Episode:
         self.grasp_point_obj = np.zeros(3)
         self.neighbours: list[Any] = []  # the scene's other objects' bodies, and their poses at rest
         self.neighbour_rest: list[np.ndarray] = []
+        self.neighbour_by_phase: dict[str, tuple[float, float]] = {}
+        self.carry_check = ""  # cluttered scenes: how the carry cleared the neighbours (simulation/carry.py)
+        self.neighbour_touched: dict[str, set[str]] = {}  # phase -> what touched a neighbour ("hand", "object", ...)
 
     @classmethod
     def start(cls, world: Any, obj: SimObject, cfg: SimulationConfig, recorder: Any, record: Path | str | None,
@@ -686,6 +717,38 @@ class _Episode:
             turn = max(turn, rotation_angle_deg(T[:3, :3] @ T0[:3, :3].T))
         return shift, turn
 
+    def mark_neighbours(self, phase: str) -> None:
+        """Record the neighbours' largest move and turn so far at the end of ``phase``."""
+        if self.neighbours:
+            self.neighbour_by_phase[phase] = self.neighbour_motion()
+
+    def watch_neighbours(self, phase: str) -> None:
+        """Note what is in contact with a neighbour now: the robot's hand or fingers (``hand``), another of
+        its links (``arm``) or the grasped object (``object``)."""
+        if not self.neighbours:
+            return
+        from llm_handover.simulation import world as W
+
+        pb = W.pybullet()
+        seen = self.neighbour_touched.setdefault(phase, set())
+        for nb_body in self.neighbours:
+            for ct in pb.getContactPoints(nb_body.body_id, physicsClientId=self.c):
+                other, link = ct[2], ct[4]
+                if other == self.panda.robot:
+                    seen.add("hand" if link >= 7 else "arm")
+                elif other == self.body.body_id:
+                    seen.add("object")
+
+    def neighbour_fields(self) -> dict[str, Any]:
+        """The result's neighbour fields: the largest move and turn, per phase, and where the limits broke."""
+        shift, turn = self.neighbour_motion()
+        lim_m, lim_deg = self.cfg.neighbour_max_shift_m, self.cfg.neighbour_max_turn_deg
+        first = next((k for k, (sh, tu) in self.neighbour_by_phase.items() if sh > lim_m or tu > lim_deg), None)
+        return {"neighbour_shift_m": shift, "neighbour_turn_deg": turn, "n_neighbours": len(self.neighbours),
+                "neighbour_by_phase": dict(self.neighbour_by_phase), "neighbour_disturbed_in": first,
+                "neighbour_touched_by": {k: tuple(sorted(v)) for k, v in self.neighbour_touched.items() if v},
+                "carry_check": self.carry_check}
+
     def run(self, n: int) -> None:
         self.world.step(n)
         self.sim_steps += n
@@ -706,9 +769,8 @@ class _Episode:
         return float(np.linalg.norm(rel[:3, :3] @ self.grasp_point_obj + rel[:3, 3]))
 
     def fail(self, cause: FailureCause, msg: str, retryable: bool = False) -> SimulationResult:
-        nb_shift, nb_turn = self.neighbour_motion()
         return SimulationResult(
-            neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn, n_neighbours=len(self.neighbours),
+            **self.neighbour_fields(),
             success=False, failure_cause=cause.value, held_s=0.0, clearance_m=float("nan"),
             facing_angle_deg=float("nan"), constraints=(), mass_kg=self.body.mass_kg, message=msg,
             frames_path=self.frames(), sim_time_s=self.sim_steps * self.cfg.time_step,
@@ -755,6 +817,7 @@ def _approach_and_close(ep: _Episode, motion: Mapping[str, Any], obj_now: np.nda
     panda.command_arm(motion["approach"][0])
     panda.command_fingers_position(motion["open_each"])
     wps = motion["approach"]
+    watch = max(1, int(round(NEIGHBOUR_WATCH_S / dt)))
     n_app = max(1, int(cfg.approach_s / dt))
     for i in range(n_app):
         k = (i + 1) / n_app * (len(wps) - 1)
@@ -762,14 +825,21 @@ def _approach_and_close(ep: _Episode, motion: Mapping[str, Any], obj_now: np.nda
         q = wps[j] + (wps[j + 1] - wps[j]) * (k - j)
         panda.command_arm(q)
         ep.run(1)
+        if i % watch == 0:
+            ep.watch_neighbours("approach")
     panda.command_arm(wps[-1])
     ep.run(int(0.1 / dt))
+    ep.mark_neighbours("approach")
     ep.capture("grasp")
     panda.command_grip(cfg.grasp_force_n(body.mass_kg))
-    ep.run(max(1, int(cfg.close_s / dt)))
+    n_close = max(1, int(cfg.close_s / dt))
+    for i in range(0, n_close, watch):
+        ep.run(min(watch, n_close - i))
+        ep.watch_neighbours("close")
     if ep.hold_id is not None:  # released: from here on only the fingers hold it
         W.pybullet().removeConstraint(ep.hold_id, physicsClientId=c)
         ep.run(max(1, int(0.05 / dt)))
+    ep.mark_neighbours("close")
     grip_obj2gripper = invert_transform(grasp_from_grasptarget(panda.ee_pose())) @ W.object_pose(c, body)
     left, right = panda.finger_contacts(body.body_id)
     if left == 0 or right == 0:
@@ -795,10 +865,14 @@ def _lift_carry_hold(ep: _Episode, motion: Mapping[str, Any]) -> tuple[float, di
     phase_slip: dict[str, float] = {}
     # (the lift time-scaled to the Panda's joint velocity limits; the carry with carry_velocity_limited)
     lift_path = motion["lift"]
-    for q in _path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt))):
+    watch = max(1, int(round(NEIGHBOUR_WATCH_S / dt)))
+    for i, q in enumerate(_path_interp(lift_path, max(1, int(timed_duration(lift_path, cfg.lift_s) / dt)))):
         panda.command_arm(q)
         ep.run(1)
+        if i % watch == 0:
+            ep.watch_neighbours("lift")
     phase_slip["lift"] = ep.slip()
+    ep.mark_neighbours("lift")
     ep.capture("lift")
     carry = [motion["q_lift"], motion["q_handover"]]
     carry_time = timed_duration(carry, cfg.carry_s) if cfg.carry_velocity_limited else cfg.carry_s
@@ -806,9 +880,12 @@ def _lift_carry_hold(ep: _Episode, motion: Mapping[str, Any]) -> tuple[float, di
     for i, q in enumerate(_interp(motion["q_lift"], motion["q_handover"], n_carry)):
         panda.command_arm(q)
         ep.run(1)
+        if i % watch == 0:
+            ep.watch_neighbours("carry")
         if i == n_carry // 2:
             ep.capture("carry")
     phase_slip["carry"] = ep.slip()
+    ep.mark_neighbours("carry")
     ep.run(int(0.15 / dt))  # settle at the handover pose
     phase_slip["handover"] = ep.slip()
     ep.capture("handover")
@@ -828,6 +905,7 @@ def _lift_carry_hold(ep: _Episode, motion: Mapping[str, Any]) -> tuple[float, di
     if not lost:  # the whole hold ran (the step count rounds hold_s / dt down)
         held = cfg.hold_s
     phase_slip["hold"] = ep.slip()
+    ep.mark_neighbours("hold")
     ep.capture("hold")
     return held, phase_slip
 
@@ -841,11 +919,17 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
     obj_now, drift = _place_object(ep)
     grasp2world = drift @ grasp_world.pose
     ep.capture("scene", scene_camera=True)
+    bodies = {"table": ep.world.table_id, "object": ep.body.body_id,
+              **{f"neighbour {nb.instance_id} ({nb.object_class})": b.body_id
+                 for nb, b in zip(ep.obj.neighbours, ep.neighbours)}}
     try:
-        motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width,
-                             {"table": ep.world.table_id, "object": ep.body.body_id,
-                              **{f"neighbour {nb.instance_id} ({nb.object_class})": b.body_id
-                                 for nb, b in zip(ep.obj.neighbours, ep.neighbours)}})
+        motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width, bodies)
+        if ep.neighbours:
+            from llm_handover.simulation.carry import carry_over_neighbours
+
+            motion = carry_over_neighbours(ep, motion, grasp2world, np.asarray(plan.gripper2world),
+                                           grasp_world.width, bodies, obj_now)
+            ep.carry_check = motion["carry_check"]
     except MotionPlanningError as e:
         log.info("motion failure: %s", e)
         return ep.fail(FailureCause.MOTION_FAILURE, str(e))
@@ -874,14 +958,18 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
         s_center = obj_T[:3, :3] @ pts.mean(axis=0) + obj_T[:3, 3]
         ang = angle_between_deg(s_center - human_center_world, receive - human_center_world)
         checks.append(ConstraintCheck(f"sharp_away:{s}", ang >= cfg.sharp_min_deg, ang, cfg.sharp_min_deg))
-    nb_shift, nb_turn = ep.neighbour_motion()
+    nb = ep.neighbour_fields()
+    nb_shift, nb_turn = nb["neighbour_shift_m"], nb["neighbour_turn_deg"]
     m = HandoverMeasurements(
         reached=True, held_s=held, slip_m=ep.slip(),
         clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks),
-        neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn,
+        neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn, neighbour_touched=bool(nb["neighbour_touched_by"]),
     )
     ok, cause = judge_handover(m, cfg)
     msg = "" if ok else _explain(cause, m, cfg)
+    if cause is FailureCause.NEIGHBOUR_DISTURBED and nb["neighbour_disturbed_in"]:
+        by = nb["neighbour_touched_by"].get(nb["neighbour_disturbed_in"])
+        msg += f", during the {nb['neighbour_disturbed_in']}" + (f" (touched by the {'/'.join(by)})" if by else "")
     if cause is FailureCause.GRASP_SLIP_DROP:
         lost_in = next((k for k, v in phase_slip.items() if v > cfg.slip_max_m), None)
         if lost_in is not None:
@@ -891,8 +979,7 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
         clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks), slip_m=m.slip_m,
         mass_kg=ep.body.mass_kg, message=msg, frames_path=ep.frames(), sim_time_s=ep.sim_steps * cfg.time_step,
         wall_time_s=time.perf_counter() - ep.t_wall, scene_id=ep.obj.scene_id, settle_rotation_deg=ep.settle_deg,
-        slip_by_phase_m=phase_slip, neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn,
-        n_neighbours=len(ep.neighbours),
+        slip_by_phase_m=phase_slip, **nb,
     )
 
 

@@ -31,6 +31,9 @@ class FailureCause(str, Enum):
     OBJECT_GROUNDING = "object_grounding"
     PART_SEGMENTATION = "part_segmentation"
     NO_DIVERSE_GRASPS = "no_diverse_grasps"
+    #: several objects on the table and another one lies on the target: the pipeline refuses the grasp
+    #: (lifting would carry that object along; errors.TargetCoveredError), nothing is executed
+    TARGET_COVERED = "target_covered"
     MOTION_FAILURE = "motion_failure"
     #: another object of the scene was knocked over or dragged along (moved more than
     #: ``neighbour_max_shift_m`` or turned more than ``neighbour_max_turn_deg``)
@@ -74,6 +77,9 @@ class HandoverMeasurements:
     #: the largest move (m) and turn (deg) of any other object of the scene, from rest to the end
     neighbour_shift_m: float = 0.0
     neighbour_turn_deg: float = 0.0
+    #: the robot or the held object touched a neighbour during the motion (with
+    #: ``neighbour_needs_contact`` an untouched neighbour's move is the simulation's drift, not a failure)
+    neighbour_touched: bool = True
 
 
 def judge_handover(m: HandoverMeasurements, config: SimulationConfig | None = None) -> tuple[bool, FailureCause | None]:
@@ -81,7 +87,8 @@ def judge_handover(m: HandoverMeasurements, config: SimulationConfig | None = No
     cfg = config or SimulationConfig()
     if not m.reached:
         return False, FailureCause.MOTION_FAILURE
-    if m.neighbour_shift_m > cfg.neighbour_max_shift_m or m.neighbour_turn_deg > cfg.neighbour_max_turn_deg:
+    moved = m.neighbour_shift_m > cfg.neighbour_max_shift_m or m.neighbour_turn_deg > cfg.neighbour_max_turn_deg
+    if moved and (m.neighbour_touched or not cfg.neighbour_needs_contact):
         return False, FailureCause.NEIGHBOUR_DISTURBED
     if m.held_s + 1e-9 < cfg.held_min_s or m.slip_m > cfg.slip_max_m:
         return False, FailureCause.GRASP_SLIP_DROP
