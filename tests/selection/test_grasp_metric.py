@@ -101,3 +101,23 @@ def test_bad_inputs(parts):
         grasp_success(_grasp([0, 0, 0]), parts, "blade")
     with pytest.raises(InputError):
         grasp_success("not a grasp", parts, "handle")
+
+
+def test_with_neighbours_a_grasp_whose_hand_would_hit_one_fails(parts):
+    # the top-down grasp on the head (approach -z, closing x): fingers at x = 0.03 +- 0.015 ... + pads
+    g = _grasp([0.03, 0.0, 0.0], width=0.03, closing=(1, 0, 0))
+    up = np.array([0.0, 0.0, 1.0])
+    # another object standing right beside the far finger, in the way of the opening hand
+    beside = _grid([0.052, -0.005, -0.01], [0.06, 0.005, 0.03])
+    ok, why = grasp_success(g, parts, "handle", obstacle_points=beside, up=up)
+    assert not ok and why.startswith("hits_neighbour") and "approach" in why
+    # a side grasp (approach along +y) under an object overhanging its fingers 10 cm up: the approach
+    # passes below it, the lift does not
+    side = _grasp([0.03, -0.02, 0.0], width=0.03, closing=(1, 0, 0), approach=(0, 1, 0))
+    over = _grid([0.0, -0.025, 0.10], [0.06, -0.015, 0.105])
+    ok, why = grasp_success(side, parts, "handle", obstacle_points=over, up=up)
+    assert not ok and "lift" in why
+    assert grasp_success(side, parts, "handle", obstacle_points=over + [0, 0, 0.2], up=up) == (True, "ok")
+    # an object 15 cm away leaves it a success, as without neighbours
+    far = beside + [0.15, 0.0, 0.0]
+    assert grasp_success(g, parts, "handle", obstacle_points=far, up=up) == (True, "ok")

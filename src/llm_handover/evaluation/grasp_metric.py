@@ -11,6 +11,14 @@ ground-truth part points (any frame, the grasp's frame) the rule here is, all fo
 4. **fingers clear** -- no human-part point lies inside the closed gripper's finger boxes (pads and
    finger bodies of the Franka Panda at the grasp's width; grasping/gripper.py).
 
+With several objects on the table (``obstacle_points``: the other objects' complete ground-truth
+surfaces), a fifth:
+
+5. **clear of the neighbours** -- no neighbour point inside the hand on its way in (the hand at the
+   pre-grasp opening, width + 2 x ``pregrasp_margin_m``, swept back along the approach by
+   ``approach_distance_m``), nor inside the closed hand as it lifts ``lift_height_m`` along ``up``
+   (grasping.lift.hand_lift_hits).
+
 Where the human needs only a region of a part, that region is the human part (:data:`HUMAN_REGIONS`,
 :func:`split_human_region`): a stapler's upper arm spans the whole base, so the person's region is its
 front half (the end away from the hinge, where the palm presses to staple); the rest of the arm then
@@ -67,6 +75,11 @@ def grasp_success(
     min_object_points: int = 1,
     on_object_margin_m: float = 0.002,
     hand: PandaHand = PANDA,
+    obstacle_points: np.ndarray | None = None,
+    up: np.ndarray | None = None,
+    approach_distance_m: float = 0.10,
+    pregrasp_margin_m: float = 0.01,
+    lift_height_m: float = 0.15,
 ) -> tuple[bool, str]:
     """``(success, reason)`` for one grasp; ``reason`` is "ok" or names the first rule that failed with
     its numbers. ``object_points`` defaults to the union of ``gt_part_points``."""
@@ -104,4 +117,23 @@ def grasp_success(
     n_in = count_in_boxes(to_grasp_frame(T, human), hand.finger_boxes(grasp.width))
     if n_in:
         return False, f"fingers_on_human_part: {n_in} {human_part} points inside the closed finger boxes"
+    if obstacle_points is not None and len(obstacle_points):
+        return _clear_of_neighbours(grasp, check_points(obstacle_points, "obstacle_points"), up, hand,
+                                    approach_distance_m, pregrasp_margin_m, lift_height_m)
+    return True, "ok"
+
+
+def _clear_of_neighbours(grasp: Grasp, Q: np.ndarray, up, hand: PandaHand, approach_distance_m: float,
+                         pregrasp_margin_m: float, lift_height_m: float) -> tuple[bool, str]:
+    from llm_handover.grasping.lift import hand_lift_hits
+
+    T = np.asarray(grasp.pose)
+    pre_w = min(grasp.width + 2 * pregrasp_margin_m, hand.max_width)
+    n_app = count_in_boxes(to_grasp_frame(T, Q), hand.swept_boxes(pre_w, approach_distance_m))
+    if n_app:
+        return False, f"hits_neighbour: {n_app} points of another object inside the hand on its approach"
+    if up is not None:
+        n_lift = int(hand_lift_hits(T[None], [grasp.width], Q, np.asarray(up, float), lift_height_m, 0.0, hand)[0])
+        if n_lift:
+            return False, f"hits_neighbour: {n_lift} points of another object in the closed hand's lift"
     return True, "ok"

@@ -156,6 +156,14 @@ class CaseData:
     object_name: str
     scene: Any  # io.scene.Scene
     gt_points_cam: dict[str, np.ndarray]
+    #: several objects on the table: the other objects' complete surfaces (sampled from their meshes) and
+    #: their visible points (instances.png with the depth), camera frame; None for a single object
+    neighbours_cam: np.ndarray | None = None
+    neighbours_visible_cam: np.ndarray | None = None
+
+    @property
+    def cluttered(self) -> bool:
+        return self.neighbours_cam is not None
 
     def cam2object(self) -> np.ndarray | None:
         o2w = self.scene.meta.get("object2world")
@@ -195,7 +203,8 @@ def _scene_sources(data: Path | None, classes: Sequence[str] | None, instances: 
             if not gt_p.exists():
                 raise SceneIOError("has no gt_points.npz; eval grasps needs the ground-truth part points", d)
             z = np.load(gt_p, allow_pickle=False)
-            yield CaseData(d.name, obj, sc, _gt_cam(sc, z["points_world"], z["labels"], [str(s) for s in z["label_names"]]))
+            yield CaseData(d.name, obj, sc, _gt_cam(sc, z["points_world"], z["labels"], [str(s) for s in z["label_names"]]),
+                           *_neighbours_cam(d, sc))
             n += 1
             if limit and n >= limit:
                 return
@@ -213,6 +222,38 @@ def _scene_sources(data: Path | None, classes: Sequence[str] | None, instances: 
                     n += 1
                     if limit and n >= limit:
                         return
+
+
+#: spacing (m) of the points sampled on the neighbours' meshes for the grasp metric's fifth rule
+NEIGHBOUR_SPACING_M = 0.003
+
+
+def _neighbours_cam(scene_dir: Path, scene: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """A cluttered scene's other objects in the camera frame: ``(complete surfaces, visible points)``
+    (their meshes sampled every ~3 mm; instances.png's other labels back-projected); (None, None) with
+    one object."""
+    from llm_handover.datasets.clutter import read_instance_image
+    from llm_handover.simulation.execute import read_neighbours
+
+    meta = scene.meta or {}
+    nbs = read_neighbours(scene_dir, meta) if len(meta.get("instances") or ()) > 1 else ()
+    if not nbs:
+        return None, None
+    import trimesh
+
+    world2cam = invert_transform(np.asarray(scene.frame.cam2world, float))
+    pts = []
+    for k, nb in enumerate(nbs):
+        for mesh in nb.part_meshes.values():
+            n = int(min(max(mesh.area / NEIGHBOUR_SPACING_M**2, 50), 40000))
+            p, _ = trimesh.sample.sample_surface(mesh, n, seed=k)
+            pts.append(transform_points(world2cam @ nb.object2world, np.asarray(p, float)))
+    inst = read_instance_image(scene_dir)
+    visible = np.zeros((0, 3))
+    if inst is not None:
+        target_id = int(meta.get("target_instance", 1))
+        visible, _ = backproject(scene.frame.depth_m, scene.frame.intrinsics, (inst > 0) & (inst != target_id))
+    return np.vstack(pts), visible
 
 
 def _gt_cam(scene, points_world, labels, names) -> dict[str, np.ndarray]:
@@ -248,6 +289,29 @@ class Outcome:
     regenerations: int = 0
     spread_ok: bool = True
     timings_ms: dict[str, float] = field(default_factory=dict)
+    #: several objects: the pipeline's target mask's IoU with the true target's (e2e; None: one object)
+    target_iou: float | None = None
+
+
+def _lift_keep(points_cam: np.ndarray, scene_pts: np.ndarray | None, table: TablePlane):
+    """The pipeline's lift check (grasping.lift) for the GT half of a cluttered case (identity otherwise)."""
+    if scene_pts is None or not len(scene_pts):
+        return lambda grasps: grasps
+    from llm_handover.grasping.lift import check_lift
+
+    def keep(grasps):
+        chk = check_lift(list(grasps), points_cam, scene_pts, table)
+        return tuple(grasps[i] for i in chk.kept)
+
+    return keep
+
+
+def _success(case: CaseData, grasp: Any, gt_points: Mapping[str, np.ndarray], human_part: str) -> tuple[bool, str]:
+    """The grasp metric, with the fifth rule (clear of the neighbours) on a cluttered case."""
+    if not case.cluttered:
+        return grasp_success(grasp, gt_points, human_part)
+    up = table_from_cam2world(np.asarray(case.scene.frame.cam2world)).normal
+    return grasp_success(grasp, gt_points, human_part, obstacle_points=case.neighbours_cam, up=up)
 
 
 def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequence[str], reasoner: Any,
@@ -276,14 +340,17 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     obj_geom = geometry_from_points(points_cam, "object")
     gt_points = split_human_region(pair.object, human_part, case.gt_points_cam, case.cam2object())
     t_in = (time.perf_counter() - t0) * 1e3
+    scene_pts = case.neighbours_visible_cam
+    keep = _lift_keep(points_cam, scene_pts, table)
     try:
         t1 = time.perf_counter()
-        gset = grasping.generate_grasps(points_cam, normals_cam, table, seed=seed)
+        gset = grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed)
         t_gen = (time.perf_counter() - t1) * 1e3
         t2 = time.perf_counter()
         div = selection.diverse_subset(
-            gset.grasps, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
-            regenerate=lambda a: grasping.generate_grasps(points_cam, normals_cam, table, seed=seed + 1000 * a).grasps,
+            keep(gset.grasps), k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
+            regenerate=lambda a: keep(grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts,
+                                                               seed=seed + 1000 * a).grasps),
             preferred=selection.off_part_mask(part_points, human_part),  # as the pipeline does
         )
         t_div = (time.perf_counter() - t2) * 1e3
@@ -298,7 +365,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
             except NoFeasibleGraspError as e:
                 out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}"))
                 continue
-            ok, why = grasp_success(g, gt_points, human_part)
+            ok, why = _success(case, g, gt_points, human_part)
             out.append(Outcome(**base, method=m, success=ok, reason=why,
                                timings_ms={"generation": round((time.perf_counter() - t3) * 1e3, 2)}))
             continue
@@ -308,7 +375,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         sel = selection.select_grasp(list(div.grasps), parts, part_points, obj_geom, human_part, selector=m,
                                      reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
         t_sel = (time.perf_counter() - t3) * 1e3
-        ok, why = grasp_success(sel.grasp, gt_points, human_part)
+        ok, why = _success(case, sel.grasp, gt_points, human_part)
         out.append(Outcome(**base, method=m, success=ok, reason=why, grasp_part=sel.part,
                            regenerations=div.regenerations, spread_ok=div.satisfied,
                            timings_ms={"inputs": round(t_in, 2), "generation": round(t_gen, 2),
@@ -316,14 +383,36 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     return out
 
 
+#: how the end-to-end half finds the target on a cluttered table: ``pipeline`` (the pipeline's grounding by
+#: name) or ``pointed`` (an oracle: ``target_pixel`` at the most interior pixel of the true target's mask,
+#: as a user pointing at it -- the instance segmentation still decides the mask)
+GROUNDING_MODES = ("pipeline", "pointed")
+
+
+def oracle_target_pixel(object_mask: np.ndarray) -> tuple[int, int]:
+    """``(u, v)`` = (column, row) of the pixel farthest inside a ground-truth mask (the ``pointed`` oracle)."""
+    from scipy import ndimage
+
+    m = np.asarray(object_mask, bool)
+    if not m.any():
+        raise InputError("the ground-truth target mask is empty; the pointed oracle has no pixel to point at")
+    r, c = np.unravel_index(int(np.argmax(ndimage.distance_transform_edt(m))), m.shape)
+    return int(c), int(r)
+
+
 def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequence[str], reasoner: Any,
-                 seed: int = 0, k: int = 10) -> list[Outcome]:
+                 seed: int = 0, k: int = 10, grounding: str = "pipeline") -> list[Outcome]:
     """The upper table for one case: the whole pipeline on the RGB-D frame."""
     from llm_handover import pipeline, selection
 
     base = dict(case=case.name, object=pair.object, task=pair.task, group=pair.group, half="e2e",
                 human_part=human_part)
-    cfg = pipeline.PipelineConfig(selector="llm", seed=seed, k_diverse=k, write_artifacts=False)
+    if case.cluttered:
+        base["target_iou"] = 0.0  # until the pipeline's target mask says otherwise
+    pointed = {}
+    if grounding == "pointed" and case.cluttered and case.scene.object_mask is not None:
+        pointed = {"target_pixel": oracle_target_pixel(case.scene.object_mask.data)}
+    cfg = pipeline.PipelineConfig(selector="llm", seed=seed, k_diverse=k, write_artifacts=False, **pointed)
     t0 = time.perf_counter()
     try:
         res = pipeline.run_pipeline(case.scene, task_text(pair), object_name=pair.object, config=cfg, reasoner=reasoner)
@@ -333,6 +422,9 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
             why = f"no_feasible_grasp: {e.reason}"
         return [Outcome(**base, method=m, success=False, reason=f"pipeline failed: {why}") for m in methods]
     t_total = (time.perf_counter() - t0) * 1e3
+    if case.cluttered and case.scene.object_mask is not None:
+        gm, m_ = case.scene.object_mask.data, res.object_mask.data
+        base["target_iou"] = round(float((gm & m_).sum() / max((gm | m_).sum(), 1)), 4)
     pp = dict(res.part_points_cam)
     pred_h = res.human_part
     parts = {n: geometry_from_points(p, n) for n, p in pp.items() if len(p) >= 3}
@@ -348,7 +440,7 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
                 out.append(Outcome(**base, method=m, success=False, reason=f"no_feasible_grasp: {e.reason}",
                                    predicted_human_part=pred_h))
                 continue
-            ok, why = grasp_success(g, gt_points, human_part)
+            ok, why = _success(case, g, gt_points, human_part)
             out.append(Outcome(**base, method=m, success=ok, reason=why, predicted_human_part=pred_h))
             continue
         if m == "llm":
@@ -356,7 +448,7 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
         else:
             sel = selection.select_grasp(list(res.candidates), parts, pp, obj_geom, pred_h, selector=m,
                                          reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
-        ok, why = grasp_success(sel.grasp, gt_points, human_part)
+        ok, why = _success(case, sel.grasp, gt_points, human_part)
         out.append(Outcome(**base, method=m, success=ok, reason=why, predicted_human_part=pred_h,
                            grasp_part=sel.part, regenerations=res.regenerations,
                            timings_ms={"pipeline_total": round(t_total, 1),
@@ -384,6 +476,27 @@ def aggregate(outcomes: Sequence[Outcome], half: str, methods: Sequence[str]) ->
             row[g] = {"n": n, "success": s, "rate": (s / n) if n else None}
         rows[m] = row
     return rows
+
+
+#: a cluttered case's target counts as found when the pipeline's mask overlaps the true one by this IoU
+#: (as evaluation.handover.WRONG_OBJECT_IOU)
+FOUND_IOU = 0.3
+
+
+def clutter_summary(outcomes: Sequence[Outcome], method: str = "llm") -> dict[str, Any] | None:
+    """Cluttered end-to-end cases of ``method``: target found (mask IoU >= :data:`FOUND_IOU`), the grasp on
+    the right object (the first rule of the metric holds), robot-grasp success, and the grasps that would
+    hit a neighbour; None without cluttered cases."""
+    cl = [o for o in outcomes if o.half == "e2e" and o.method == method and o.target_iou is not None]
+    if not cl:
+        return None
+    ran = [o for o in cl if not o.reason.startswith("pipeline failed")]
+    n = len(cl)
+    found = sum(o.target_iou >= FOUND_IOU for o in cl)
+    right = sum(not o.reason.startswith("off_object") for o in ran)
+    return {"n": n, "target_found": found, "grasp_on_target": right, "success": sum(o.success for o in cl),
+            "success_rate": sum(o.success for o in cl) / n, "hits_neighbour": sum(o.reason.startswith("hits_neighbour") for o in cl),
+            "pipeline_failed": n - len(ran)}
 
 
 def _fmt(cell: Mapping[str, Any]) -> str:
@@ -448,8 +561,12 @@ def run_eval(
     reasoner_name: str | None = None,
     human_parts_file: str | Path | None = None,
     limit: int | None = None,
+    grounding: str = "pipeline",
 ) -> dict[str, Any]:
-    """Run both halves over every case and write ``grasps.md``, ``grasps.json`` and ``grasps.png``."""
+    """Run both halves over every case and write ``grasps.md``, ``grasps.json`` and ``grasps.png``.
+    ``grounding``: how the end-to-end half finds a cluttered scene's target (:data:`GROUNDING_MODES`)."""
+    if grounding not in GROUNDING_MODES:
+        raise InputError(f"--grounding {grounding!r}: use one of {list(GROUNDING_MODES)}")
     from llm_handover.llm import make_reasoner
 
     out = Path(out)
@@ -480,7 +597,7 @@ def run_eval(
                 continue
             outcomes += run_gt_case(case, pair, hp, gt_methods, reasoner, seed=seed, k=k)
             if end_to_end:
-                outcomes += run_e2e_case(case, pair, hp, e2e_methods, reasoner, seed=seed, k=k)
+                outcomes += run_e2e_case(case, pair, hp, e2e_methods, reasoner, seed=seed, k=k, grounding=grounding)
         log.info("eval grasps: %d scenes, %d outcomes, %.0f s", n_scenes, len(outcomes), time.perf_counter() - t0)
     if not outcomes:
         raise InputError("no evaluation cases: the dataset has no scene of the paper's classes")
@@ -514,6 +631,13 @@ def run_eval(
            f"regenerations), {regen['spread_not_met']} cases still below the 1/3-side spread.", ""]
     if timing:
         md += ["Timing (GT inputs, median per case): " + ", ".join(f"{k_}={v}" for k_, v in timing.items()), ""]
+    clutter = clutter_summary(outcomes) if end_to_end else None
+    if clutter:
+        md += [f"Several objects on the table ({clutter['n']} end-to-end cases, grounding: {grounding}): target found "
+               f"(mask IoU >= {FOUND_IOU}) in {clutter['target_found']}, the grasp on the target in "
+               f"{clutter['grasp_on_target']}, robot-grasp success {clutter['success']} "
+               f"({100 * clutter['success_rate']:.1f}%); grasps that would hit another object (metric rule 5): "
+               f"{clutter['hits_neighbour']}; pipeline failures (grounding and others): {clutter['pipeline_failed']}.", ""]
     md += ["Failure reasons:", ""]
     for half, rows in (("e2e", e2e_rows), ("gt", gt_rows)):
         for m in rows:
@@ -525,6 +649,7 @@ def run_eval(
     result = {
         "kind": KIND, "end_to_end": e2e_rows, "ground_truth_inputs": gt_rows, "timing": timing,
         "diversity": regen, "human_parts_source": human_source, "n_scenes": n_scenes, "seed": seed, "k": k,
+        "clutter": clutter, "grounding": grounding,
         "reasoner": getattr(reasoner, "name", reasoner_name), "note": e2e_note,
         "outcomes": [asdict(o) for o in outcomes], "elapsed_s": round(time.perf_counter() - t0, 1),
     }
@@ -552,6 +677,9 @@ def add_arguments(p) -> None:
     p.add_argument("--reasoner", default=None, help="reasoner for the llm selectors (default: embedded offline)")
     p.add_argument("--human-parts", default=None, help="JSON {'object|task': part} overriding the human-part labels")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
+    p.add_argument("--grounding", choices=GROUNDING_MODES, default="pipeline",
+                   help="cluttered sets, end-to-end half: the pipeline's grounding by name, or 'pointed' (an oracle: "
+                        "--target-pixel at the true target's most interior pixel) (default: pipeline)")
     p.add_argument("--edgegrasp-only", action="store_true",
                    help="add the paper's EdgeGrasp-only baseline row (VN-EdgeGrasp's best grasp; needs torch and "
                         "$LLM_HANDOVER_EDGEGRASP_DIR)")
@@ -568,7 +696,7 @@ def run_cli(args) -> int:
         seed=int(getattr(args, "seed", 0) or 0), k=int(getattr(args, "k", 10) or 10),
         end_to_end=bool(getattr(args, "end_to_end", True)),
         reasoner_name=getattr(args, "reasoner", None), human_parts_file=getattr(args, "human_parts", None),
-        limit=getattr(args, "limit", None),
+        limit=getattr(args, "limit", None), grounding=getattr(args, "grounding", None) or "pipeline",
         **({"gt_methods": (*GT_METHODS, EDGEGRASP_ONLY), "e2e_methods": (*E2E_METHODS, EDGEGRASP_ONLY)}
            if getattr(args, "edgegrasp_only", False) else {}),
     )

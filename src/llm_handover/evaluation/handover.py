@@ -445,7 +445,7 @@ def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
 
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
                       record_dir: Path | None = None, max_fallbacks: int | None = None,
-                      parts_backend: str | None = None) -> Record:
+                      parts_backend: str | None = None, grounding: str = "pipeline") -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
@@ -458,7 +458,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
     _clutter_record(rec, scene)
-    key = (case.scene_id, pair.task, seed, parts_backend)
+    key = (case.scene_id, pair.task, seed, parts_backend, grounding)
+    pointed = {}
+    if grounding == "pointed" and rec.n_objects > 1 and scene.object_mask is not None:
+        from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
+
+        pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)}
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
             _PIPELINE_CACHE.clear()
@@ -466,7 +471,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
                 _PIPELINE_CACHE[key] = run_pipeline(
                     scene, task_text(pair), pair.object,
                     PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
-                                   **({"parts_backend": parts_backend} if parts_backend else {})),
+                                   **({"parts_backend": parts_backend} if parts_backend else {}), **pointed),
                 )
             except HandoverError as e:
                 _PIPELINE_CACHE[key] = e
@@ -600,10 +605,12 @@ def evaluate(
     every_scene: bool = False,
     rerun_dir: Path | None = None,
     parts_backend: str | None = None,
+    grounding: str = "pipeline",
 ) -> dict[str, Any]:
     """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
     ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case.
-    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default)."""
+    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default). ``grounding``:
+    how a cluttered scene's target is found, ``pipeline`` or the ``pointed`` oracle (evaluation.grasps)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
     if mode == "auto":
@@ -613,7 +620,10 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
-    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend)
+    if grounding not in ("pipeline", "pointed"):
+        raise ConfigError(f"unknown grounding {grounding!r}; use pipeline or pointed")
+    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend,
+                                                                   grounding=grounding)
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
@@ -632,7 +642,10 @@ def evaluate(
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {case.scene_id} {case.pair.task!r} constraints={'on' if on else 'off'}: "
                              f"{'ok' if rec.success else rec.cause}")
-    return build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+    rep = build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+    if rep.get("clutter"):
+        rep["clutter"]["grounding"] = grounding
+    return rep
 
 
 def _failure_recording(rerun_dir: Path, case: Any, loaded: Any, constraints_on: bool, seed: int) -> None:
@@ -775,7 +788,7 @@ def markdown_report(rep: dict[str, Any]) -> str:
     cl = rep.get("clutter")
     if cl:
         lines += ["", "## Several objects on the table", "",
-                  f"{cl['n']} handovers on cluttered scenes; target visible (>= 50 % of it) in {cl['n_target_visible']}: "
+                  f"{cl['n']} handovers on cluttered scenes (grounding: {cl.get('grounding', 'pipeline')}); target visible (>= 50 % of it) in {cl['n_target_visible']}: "
                   f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
                   f"({_pct(cl['right_object_rate'])}); grounding errors {cl['grounding_errors']}; a neighbour knocked "
                   f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
@@ -851,6 +864,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--parts-backend", default=None,
                    help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
+    p.add_argument("--grounding", choices=("pipeline", "pointed"), default="pipeline",
+                   help="pipeline mode, cluttered sets: the pipeline's grounding by name, or 'pointed' (an oracle: "
+                        "--target-pixel at the true target's most interior pixel) (default: pipeline)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")
@@ -905,6 +921,7 @@ def run_cli(args: argparse.Namespace) -> int:
         pairs=select_pairs(getattr(args, "pairs", None)),
         progress=lambda s: log.info("%s", s), every_scene=bool(getattr(args, "every_scene", False)),
         rerun_dir=_rerun_dir(args, out), parts_backend=getattr(args, "parts_backend", None),
+        grounding=getattr(args, "grounding", None) or "pipeline",
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)

@@ -136,8 +136,11 @@ class SimulationConfig:
     # cluttered scenes: the held object and the arm keep this clear of the neighbours during the carry
     # (checked kinematically before any dynamics); when they do not, the lift goes to the first of these
     # heights whose carry clears them (simulation/carry.py)
-    carry_clearance_m: float = 0.01
-    carry_lift_heights_m: tuple[float, ...] = (0.25, 0.35)
+    carry_clearance_m: float = 0.02
+    carry_lift_heights_m: tuple[float, ...] = (0.25, 0.35, 0.45)
+    # cluttered scenes: an object touching a neighbour where it rests moves this far away from it
+    # (horizontally, along the contact normals) over the first third of the lift; 0: straight up
+    lift_retreat_m: float = 0.03
     # --- recording
     frame_width: int = 160
     frame_height: int = 120

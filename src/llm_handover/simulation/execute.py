@@ -519,7 +519,7 @@ def _max_step(path: Sequence[np.ndarray]) -> float:
 
 
 def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
-                   height_m: float | None = None) -> list[np.ndarray]:
+                   height_m: float | None = None, retreat_world: np.ndarray | None = None) -> list[np.ndarray]:
     """Joint waypoints of the lift straight up by ``height_m`` (default ``lift_height_m``) from ``q_grasp`` (``grasp2world``: the
     ``panda_grasptarget`` pose), each IK seeded by the previous one. One IK of the top pose alone can
     land on another arm branch: the joint-space "lift" then swings the hand 0.4 m up and around at
@@ -531,6 +531,8 @@ def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
     for i in range(1, n + 1):
         T = np.array(grasp2world, float)
         T[2, 3] += h * i / n
+        if retreat_world is not None:  # away from a touching neighbour over the first third of the lift
+            T[:3, 3] += np.asarray(retreat_world, float) * min(1.0, 3.0 * i / n)
         path.append(panda.ik(T, seed=path[-1], what="lift pose").q)
     return path
 
@@ -573,25 +575,27 @@ def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
 
 
 def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray, width: float,
-                bodies: Mapping[str, int], lift_height_m: float | None = None) -> dict[str, Any]:
+                bodies: Mapping[str, int], lift_height_m: float | None = None,
+                retreat_world: np.ndarray | None = None) -> dict[str, Any]:
     """All joint targets of the handover (gripper-frame poses in, joint vectors out); raises
     :class:`MotionPlanningError` when no motion exists. The approach: :func:`plan_approach`; the lift
-    ``lift_height_m`` (default: the configured one) straight up."""
+    ``lift_height_m`` (default: the configured one) straight up, moving ``retreat_world`` sideways over its
+    first third when given (:func:`lift_waypoints`)."""
     cfg = panda.config
     grasp2world = grasptarget_from_grasp(grasp2world)
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
     err: MotionPlanningError | None = None
-    lift_path = _direct_lift(panda, approach[-1], grasp2world, lift_height_m)
+    lift_path = None if retreat_world is not None else _direct_lift(panda, approach[-1], grasp2world, lift_height_m)
     if lift_path is None:
-        lift_path = lift_waypoints(panda, approach[-1], grasp2world, lift_height_m)
+        lift_path = lift_waypoints(panda, approach[-1], grasp2world, lift_height_m, retreat_world)
     if _max_step(lift_path) > MAX_LIFT_STEP_RAD:
         # the arm configuration at the grasp cannot go straight up without a joint running into its
         # limit (the IK then jumps to another branch): an arm configuration from another seed may
         for seed in PRE_GRASP_SEEDS:
             try:
                 app2, open2 = plan_approach(panda, grasp2world, width, bodies, seeds=(seed,))
-                lift2 = lift_waypoints(panda, app2[-1], grasp2world, lift_height_m)
+                lift2 = lift_waypoints(panda, app2[-1], grasp2world, lift_height_m, retreat_world)
             except MotionPlanningError:
                 continue
             if _max_step(lift2) <= MAX_LIFT_STEP_RAD:
@@ -613,7 +617,8 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
         assert err is not None
         raise err
     return {"approach": approach, "lift": lift_path, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each,
-            "lift_height_m": panda.config.lift_height_m if lift_height_m is None else float(lift_height_m)}
+            "lift_height_m": panda.config.lift_height_m if lift_height_m is None else float(lift_height_m),
+            "retreat_world": None if retreat_world is None else np.asarray(retreat_world, float)}
 
 
 def simulate_handover(
@@ -922,14 +927,22 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
     bodies = {"table": ep.world.table_id, "object": ep.body.body_id,
               **{f"neighbour {nb.instance_id} ({nb.object_class})": b.body_id
                  for nb, b in zip(ep.obj.neighbours, ep.neighbours)}}
+    retreat = None
+    if ep.neighbours and ep.cfg.lift_retreat_m > 0:
+        from llm_handover.simulation.carry import retreat_direction
+
+        away = retreat_direction(ep)
+        retreat = None if away is None else ep.cfg.lift_retreat_m * away
     try:
-        motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width, bodies)
+        motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width, bodies,
+                             retreat_world=retreat)
         if ep.neighbours:
             from llm_handover.simulation.carry import carry_over_neighbours
 
             motion = carry_over_neighbours(ep, motion, grasp2world, np.asarray(plan.gripper2world),
                                            grasp_world.width, bodies, obj_now)
-            ep.carry_check = motion["carry_check"]
+            ep.carry_check = motion["carry_check"] + ("" if retreat is None else
+                                                      f"; lift retreats {ep.cfg.lift_retreat_m * 1e3:.0f} mm from a touching neighbour")
     except MotionPlanningError as e:
         log.info("motion failure: %s", e)
         return ep.fail(FailureCause.MOTION_FAILURE, str(e))
