@@ -221,7 +221,8 @@ class SimulationResult:
     #: the first of those phases at whose end a neighbour had moved or turned past the configured limits
     neighbour_disturbed_in: str | None = None
     #: per phase, what touched a neighbour (read every step): ``hand`` (hand or fingers), ``arm``
-    #: (another link of the robot), ``object`` (the grasped object)
+    #: (another moving link of the robot), ``object`` (the grasped object, held), ``dropped object`` (the
+    #: object after it left the grip: not counted as the robot's collision)
     neighbour_touched_by: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     #: cluttered scenes: the carry's clearance check ("clear", "lifted to 0.25 m (...)", ...)
     carry_check: str = ""
@@ -739,20 +740,24 @@ class _Episode:
         for nb_body in self.neighbours:
             for ct in pb.getContactPoints(nb_body.body_id, physicsClientId=self.c):
                 other, link = ct[2], ct[4]
-                if other == self.panda.robot:
+                if other == self.panda.robot and link >= 0:  # the fixed base (-1) does not move
                     seen.add("hand" if link >= 7 else "arm")
                 elif other == self.body.body_id:
-                    seen.add("object")
+                    # after the grasp, an object no longer between the pads fell: its fall is the drop's
+                    # consequence (grasp_slip_drop), not a collision of the robot's motion
+                    held = phase in ("approach", "close") or self.slip() <= self.cfg.slip_max_m
+                    seen.add("object" if held else "dropped object")
 
     def neighbour_fields(self) -> dict[str, Any]:
         """The result's neighbour fields: the largest move and turn, per phase, and where the limits broke."""
         shift, turn = self.neighbour_motion()
         lim_m, lim_deg = self.cfg.neighbour_max_shift_m, self.cfg.neighbour_max_turn_deg
         first = next((k for k, (sh, tu) in self.neighbour_by_phase.items() if sh > lim_m or tu > lim_deg), None)
+        touched = any(v - {"dropped object"} for v in self.neighbour_touched.values())
         return {"neighbour_shift_m": shift, "neighbour_turn_deg": turn, "n_neighbours": len(self.neighbours),
                 "neighbour_by_phase": dict(self.neighbour_by_phase), "neighbour_disturbed_in": first,
                 "neighbour_touched_by": {k: tuple(sorted(v)) for k, v in self.neighbour_touched.items() if v},
-                "carry_check": self.carry_check}
+                "carry_check": self.carry_check, "neighbour_touched": touched}
 
     def run(self, n: int) -> None:
         self.world.step(n)
@@ -774,8 +779,10 @@ class _Episode:
         return float(np.linalg.norm(rel[:3, :3] @ self.grasp_point_obj + rel[:3, 3]))
 
     def fail(self, cause: FailureCause, msg: str, retryable: bool = False) -> SimulationResult:
+        nb = self.neighbour_fields()
+        nb.pop("neighbour_touched")
         return SimulationResult(
-            **self.neighbour_fields(),
+            **nb,
             success=False, failure_cause=cause.value, held_s=0.0, clearance_m=float("nan"),
             facing_angle_deg=float("nan"), constraints=(), mass_kg=self.body.mass_kg, message=msg,
             frames_path=self.frames(), sim_time_s=self.sim_steps * self.cfg.time_step,
@@ -976,7 +983,7 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
     m = HandoverMeasurements(
         reached=True, held_s=held, slip_m=ep.slip(),
         clearance_m=clearance, facing_angle_deg=facing, constraints=tuple(checks),
-        neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn, neighbour_touched=bool(nb["neighbour_touched_by"]),
+        neighbour_shift_m=nb_shift, neighbour_turn_deg=nb_turn, neighbour_touched=nb.pop("neighbour_touched"),
     )
     ok, cause = judge_handover(m, cfg)
     msg = "" if ok else _explain(cause, m, cfg)
