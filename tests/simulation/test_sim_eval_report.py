@@ -34,3 +34,29 @@ def test_report_rates_and_breakdown():
     md = markdown_report(rep)
     assert "| conventional easy | mug | drink | 100% | 40% |" in md
     assert "mug_4" in md and "orientation" in md
+
+
+def test_clutter_section_counts_disturbances_by_phase_and_refusals():
+    from llm_handover.errors import TargetCoveredError
+    from llm_handover.evaluation.handover import _upstream_failure
+
+    def rec(i, ok, cause=None, shift=None, phase=None, carry=""):
+        r = Record(f"clutter_{i:03d}_mug", "mug", "drink", "conventional easy", True, ok, cause, n_objects=3,
+                   target_visible_fraction=1.0, target_iou=0.9, neighbour_shift_m=shift,
+                   neighbour_disturbed_in=phase, carry_check=carry)
+        return r
+
+    recs = [rec(0, True, shift=0.0, carry="clear"), rec(1, True, shift=0.001, carry="lifted to 0.25 m (...)"),
+            rec(2, False, "neighbour_disturbed", 0.05, "lift"), rec(3, True, shift=0.0)]
+    covered = Record("clutter_004_stapler", "stapler", "staple", "conventional complex", True, False, None, n_objects=4,
+                     target_visible_fraction=0.6, target_iou=None)
+    _upstream_failure(covered, TargetCoveredError("another object lies on the stapler", 12))
+    assert covered.cause == "target_covered"
+    rep = build_report([*recs, covered], "pipeline", 1, SimulationConfig(), 1.0)
+    cl = rep["clutter"]
+    assert cl["n_simulated_with_neighbours"] == 4 and cl["neighbour_disturbed"] == 1
+    assert cl["no_neighbour_collision_rate"] == 0.75 and cl["target_covered"] == 1
+    assert cl["no_neighbour_collision_rate_strict"] == 3 / 5
+    assert cl["disturbed_in"] == {"lift": 1} and cl["carry_lifted_higher"] == 1
+    assert rep["failure_breakdown"]["constraints"]["target_covered"] == 1
+    assert "refused because another object lies on the target: 1" in markdown_report(rep)

@@ -1,0 +1,62 @@
+"""The pipeline's lift check on a table with several objects (pipeline.run._lift_filter)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from llm_handover.core.types import Grasp, TablePlane
+from llm_handover.errors import ConfigError, TargetCoveredError
+from llm_handover.pipeline import PipelineConfig
+from llm_handover.pipeline.run import _lift_filter
+
+TABLE = TablePlane(normal=np.array([0.0, 0.0, 1.0]), offset=0.0, frame="cam")
+
+
+def _box():
+    xs, ys = np.meshgrid(np.arange(-0.05, 0.0501, 0.004), np.arange(-0.02, 0.0201, 0.004))
+    return np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, 0.02)]
+
+
+def _top_grasp(x):
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down (-z), closing along -y
+    T[:3, 3] = [x, 0.0, 0.02]
+    return Grasp(pose=T, width=0.04, score=1.0, frame="cam")
+
+
+def _objseg(scene_points):
+    top = _box()
+    return SimpleNamespace(points_cam=top[np.abs(top[:, 0]) > 0.012], table=TABLE, scene_points_cam=scene_points)
+
+
+ROD = np.array([[x, y, 0.035] for x in np.arange(-0.008, 0.0081, 0.004) for y in np.arange(-0.04, 0.0401, 0.004)])
+SEVERAL = SimpleNamespace(n_instances=3)
+
+
+def test_one_object_has_no_lift_check():
+    assert _lift_filter("stapler", _objseg(ROD), SimpleNamespace(n_instances=1), PipelineConfig()) is None
+    assert _lift_filter("stapler", _objseg(ROD), None, PipelineConfig()) is None
+
+
+def test_another_object_lying_on_the_target_fails_typed_or_warns():
+    grasps = (_top_grasp(-0.03), _top_grasp(0.03))
+    f = _lift_filter("stapler", _objseg(ROD), SEVERAL, PipelineConfig())
+    with pytest.raises(TargetCoveredError, match="another object lies on the stapler") as e:
+        f(grasps)
+    assert e.value.n_points >= 8
+    warn = PipelineConfig().with_overrides({"grasping": {"on_object_covered": "warn"}})
+    f2 = _lift_filter("stapler", _objseg(ROD), SEVERAL, warn)
+    assert f2(grasps) == grasps and f2.last.covered
+    # a neighbour beside the box: nothing covers it, both grasps clear their lift
+    beside = ROD + [0.1, 0.0, 0.0]
+    f3 = _lift_filter("stapler", _objseg(beside), SEVERAL, PipelineConfig())
+    assert f3(grasps) == grasps and not f3.last.covered
+
+
+def test_a_bad_setting_is_refused():
+    bad = PipelineConfig().with_overrides({"grasping": {"on_object_covered": "ignore"}})
+    with pytest.raises(ConfigError, match="on_object_covered"):
+        _lift_filter("stapler", _objseg(ROD), SEVERAL, bad)
