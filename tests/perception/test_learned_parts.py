@@ -68,7 +68,21 @@ def test_canonical_frame_axes():
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-9)
     assert abs(abs(R[0, 0]) - 1) < 1e-3  # x along the rod
     assert np.allclose(R[2], [0, 0, -1])  # z up, toward the camera
-    assert abs(o[2] - 0.5) < 1e-9  # origin on the table plane
+    # origin on the object's support: the plane raised to the lowest points (1st percentile of the heights)
+    h = 0.5 - pts[:, 2]
+    assert abs((0.5 - o[2]) - np.percentile(h, PN.SUPPORT_PERCENTILE)) < 1e-9
+
+
+def test_an_object_standing_above_the_fitted_plane_looks_as_on_it():
+    """The real captures' objects stand 7 cm above the plane the table fit finds: the canonical frame
+    starts at the object's support, so the features (height, size-normalised height) do not change."""
+    pts, nrm, _ = _blob(seed=2)
+    lifted = pts - np.array([0, 0, 0.07])  # 7 cm closer to the (top-down) camera
+    F0 = PN.features_from_canonical(*PN.to_canonical(pts, nrm, np.array([0, 0, -1.0]), 0.5))
+    F1 = PN.features_from_canonical(*PN.to_canonical(lifted, nrm, np.array([0, 0, -1.0]), 0.5))
+    assert np.allclose(F0[:, [0, 1, 2, 9, 10, 11]], F1[:, [0, 1, 2, 9, 10, 11]], atol=1e-5)
+    P, _, _ = PN.to_canonical(lifted, nrm, np.array([0, 0, -1.0]), 0.5)
+    assert PN.half_extent(P)[2] < 0.025  # the 2 cm rod, not 9 cm
 
 
 def test_classify_object_api():
@@ -152,6 +166,28 @@ def test_numpy_forward_equals_torch(arch):
     net = m.export({"points": 64})
     ln, cn = net.forward(F[0].numpy(), oh[0].numpy())
     assert np.allclose(lt[0].numpy(), ln, atol=1e-4) and np.allclose(ct[0].numpy(), cn, atol=1e-4)
+
+
+@pytest.mark.parametrize("arch", ["pointnet", "edge"])
+def test_torch_model_from_an_exported_one_computes_the_same(arch):
+    """Fine-tuning starts from the exported (BN-folded) parameters: the rebuilt torch model, its batch
+    norms frozen, computes what the numpy forward pass computes, and exports back to the same network."""
+    from llm_handover.perception import part_net_train as T
+
+    net = _random_net(arch, 5)
+    m = T.TorchPartNet.from_exported(net)
+    m.train()
+    T.freeze_batchnorm(m)
+    m.drop.eval()
+    F = torch.randn(1, 128, PN.N_FEATURES)
+    oh = torch.zeros(1, 12)
+    oh[0, 5] = 1
+    with torch.no_grad():
+        lt, ct = m(F, oh)
+    ln, cn = net.forward(F[0].numpy(), oh[0].numpy())
+    assert np.allclose(lt[0].numpy(), ln, atol=1e-4) and np.allclose(ct[0].numpy(), cn, atol=1e-4)
+    back = m.export(dict(net.config))
+    assert all(np.allclose(back.layers[k][0], net.layers[k][0], atol=1e-6) for k in net.layers)
 
 
 def test_tiny_overfit_reaches_high_accuracy():
@@ -240,3 +276,15 @@ def test_learned_backend_falls_back_to_geometric(gen_scene):
     assert "confidence" in seg.last_info["fallback"] and all("fallback:" in p.source for p in parts)
     with pytest.raises(ConfigError):
         make_part_segmenter("learned", bogus=1)
+
+
+def test_scan_training_views(shared_ext):
+    """Training views of a labelled real scan: size-jittered copies, labels of the scan's parts."""
+    from llm_handover.datasets.training import _scan_views
+    from llm_handover.datasets.real_scans import LABELS_FILE
+
+    views = _scan_views(("ycb_knife", str(shared_ext), str(LABELS_FILE), 1, 1, 0, 512))
+    assert len(views) == 1
+    v = views[0]
+    assert v["family"] == "ycb_knife" and v["cls"] == CLASSES.index("knife")
+    assert 60 <= len(v["points"]) <= 512 and set(np.unique(v["labels"])) == {0, 1}  # handle and blade

@@ -48,6 +48,9 @@ from llm_handover.errors import InputError
 
 log = logging.getLogger(__name__)
 
+#: Labels of real scans used only as extra training shapes (never in the ``--real-scans`` evaluation set).
+TRAINING_SCANS_FILE = Path(__file__).with_name("training_scans.json")
+
 # ------------------------------------------------------------------------------------------------ families
 # An op is a tuple:
 #   ("style", param, value)            rebuild until model.params[param] == value (a builder style)
@@ -510,6 +513,71 @@ def build_training_set(out_dir: str | Path, instances_per_class: int = 200, view
             "seed": seed, "split": split}
 
 
+def _scan_views(args: tuple) -> list[dict[str, Any]]:
+    name, shared_ext, label_file, n_copies, views, seed, max_points = args
+    from llm_handover.datasets.real_scans import load_label_specs, load_real_scan
+
+    base = load_real_scan(name, shared_ext, load_label_specs(label_file))
+    out = []
+    for c in range(n_copies):
+        rng = np.random.default_rng([int(seed), _key(name), int(c), 21])
+        # a label-preserving size jitter per copy (real objects of one kind differ by about this much)
+        model = apply_op(base, ("global", ((0.9, 1.1), (0.9, 1.1), (0.9, 1.1))), rng)
+        has_drop = any(_drops_depth(p) for ps in model.parts.values() for p in ps)
+        drop = float(rng.uniform(0.0, 0.7)) if has_drop and rng.random() < 0.6 else 0.0
+        for v in range(views):
+            tv = render_training_view(model, rng, drop_strength=drop)
+            if tv is None:
+                continue
+            keep = np.arange(len(tv.points_cam))
+            if len(keep) > max_points:
+                keep = np.sort(rng.choice(len(keep), max_points, replace=False))
+            out.append({"points": tv.points_cam[keep], "normals": tv.normals_cam[keep].astype(np.float16),
+                        "labels": tv.labels[keep], "table": np.r_[tv.table_normal_cam, tv.table_offset].astype(np.float32),
+                        "cls": CLASSES.index(model.object_class), "family": name, "instance": c, "view": v,
+                        "distance": tv.distance_m, "elevation": tv.elevation_deg, "occluded": tv.occluded_share,
+                        "n_valid": len(tv.points_cam)})
+    return out
+
+
+def build_scan_shards(shared_ext: str | Path, out_dir: str | Path, names: list[str] | None = None,
+                      label_files: list[str | Path] | None = None, copies: int = 40, views: int = 3, seed: int = 1,
+                      workers: int = 1, max_points: int = 2048) -> dict[str, Any]:
+    """Training views of the part-labelled real scans: per scan ``copies`` size-jittered copies (0.9-1.1 per
+    axis) x ``views`` random views (:func:`render_training_view`: camera, distractors, depth model and
+    dropout as for the generated shapes), one ``scan_<name>.npz`` per scan (its ``family`` field is the scan
+    name), so a leave-one-mesh-out training can leave any scan's shard out. ``label_files``: label specs
+    (default: ``real_scans.json`` and ``training_scans.json``)."""
+    from llm_handover.datasets.real_scans import LABELS_FILE, load_label_specs
+
+    files = [Path(f) for f in (label_files or [LABELS_FILE, TRAINING_SCANS_FILE])]
+    jobs = []
+    for f in files:
+        for name in load_label_specs(f):
+            if names is None or name in names:
+                jobs.append((name, str(shared_ext), str(f), copies, views, seed, max_points))
+    if not jobs:
+        raise InputError(f"no labelled scans named {names} in {[str(f) for f in files]}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    R.warm_caches()
+    counts = {}
+    ctx = mp.get_context("fork")
+    pool = ctx.Pool(workers) if workers > 1 else None
+    try:
+        it = pool.imap(_scan_views, jobs) if pool else map(_scan_views, jobs)
+        for job, res in zip(jobs, it):
+            _write_shard(out / f"scan_{job[0]}.npz", res)
+            counts[job[0]] = len(res)
+            log.info("scan %s: %d views (%.0f s)", job[0], len(res), time.time() - t0)
+    finally:
+        if pool:
+            pool.close()
+            pool.join()
+    return {"scans": counts, "views": int(sum(counts.values())), "seconds": round(time.time() - t0, 1), "seed": seed}
+
+
 def generate_family_scenes(out_dir: str | Path, split: str = "heldout", instances: int = 3, poses: int = 3,
                            seed: int = 202, classes: list[str] | None = None) -> list[Path]:
     """Scene folders (the evaluation layout of :func:`generator.generate_dataset`, rendered by the same
@@ -559,5 +627,5 @@ def load_shards(paths: list[str | Path]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["FAMILIES", "HELDOUT_FAMILIES", "TrainingView", "apply_op", "build_family_model", "build_training_set",
+__all__ = ["FAMILIES", "HELDOUT_FAMILIES", "TRAINING_SCANS_FILE", "TrainingView", "apply_op", "build_family_model", "build_scan_shards", "build_training_set",
            "families_for", "generate_family_scenes", "load_shards", "render_training_view"]

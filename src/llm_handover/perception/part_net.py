@@ -34,19 +34,36 @@ log = logging.getLogger(__name__)
 N_FEATURES = 12
 MAX_PARTS = 3
 COORD_SCALE_M = 0.1  # metric coordinates in decimetres
+SUPPORT_PERCENTILE = 1.0  # the object's support height: this percentile of its points' heights above the plane
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "data" / "part_net.npz"
 
 
 # ------------------------------------------------------------------------------------------------ features
-def canonical_frame(points_cam: np.ndarray, table_normal_cam: np.ndarray, table_offset: float) -> tuple[np.ndarray, np.ndarray]:
+def support_height(points_cam: np.ndarray, table_normal_cam: np.ndarray, table_offset: float) -> float:
+    """Height (m) of the object's support above the fitted table plane: the :data:`SUPPORT_PERCENTILE`
+    percentile of its points' heights, never below 0. Computed on all of the object's points (not the
+    network's sample) so that it does not move with the sample."""
+    up = np.asarray(table_normal_cam, np.float64)
+    up = up / np.linalg.norm(up)
+    return max(float(np.percentile(np.asarray(points_cam, np.float64) @ up + float(table_offset), SUPPORT_PERCENTILE)), 0.0)
+
+
+def canonical_frame(points_cam: np.ndarray, table_normal_cam: np.ndarray, table_offset: float,
+                    support_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(R, origin)``: rows of R are the object's table-frame axes in the camera frame — x the dominant
     in-plane axis of the points (sign: positive third moment), y the in-plane normal (sign likewise), z the
-    table normal (up) — and origin the points' in-plane centroid on the table plane."""
+    table normal (up) — and origin the points' in-plane centroid on the object's support: the fitted plane
+    raised to the lowest points' height (their 1st percentile, never below the plane). A real object often
+    stands on something above the plane the table fit found (a box, a tray: the real captures' objects
+    start 7 cm above it), which made a mug look 16 cm tall. ``support_m``: that height, given (see
+    :func:`support_height`; default: from these points)."""
     p = np.asarray(points_cam, np.float64)
     up = np.asarray(table_normal_cam, np.float64)
     up = up / np.linalg.norm(up)
     c = p.mean(0)
-    c_on = c - (c @ up + float(table_offset)) * up
+    if support_m is None:
+        support_m = support_height(p, up, table_offset)
+    c_on = c - (c @ up + float(table_offset) - support_m) * up
     q = p - c_on
     q_in = q - np.outer(q @ up, up)
     cov = q_in.T @ q_in
@@ -62,10 +79,11 @@ def canonical_frame(points_cam: np.ndarray, table_normal_cam: np.ndarray, table_
     return np.stack([e1, e2, up]), c_on
 
 
-def to_canonical(points_cam, normals_cam, table_normal_cam, table_offset, frame=None):
+def to_canonical(points_cam, normals_cam, table_normal_cam, table_offset, frame=None, support_m=None):
     """Points (metres), normals and the unit viewing direction (object toward camera) in the object's table
-    frame (``frame`` = ``(R, origin)`` of :func:`canonical_frame`; default: the frame of these points)."""
-    Rm, o = frame if frame is not None else canonical_frame(points_cam, table_normal_cam, table_offset)
+    frame (``frame`` = ``(R, origin)`` of :func:`canonical_frame`; default: the frame of these points, with
+    the support height ``support_m``)."""
+    Rm, o = frame if frame is not None else canonical_frame(points_cam, table_normal_cam, table_offset, support_m)
     P = (np.asarray(points_cam, np.float64) - o) @ Rm.T
     N = np.asarray(normals_cam, np.float64) @ Rm.T
     view = -(np.asarray(points_cam, np.float64).mean(0)) @ Rm.T
@@ -233,7 +251,7 @@ def predict_parts(net: PartNet, points_cam: np.ndarray, normals_cam: np.ndarray,
         raise InputError(f"the learned part segmenter needs at least 10 object points, got {len(pts)}")
     rng = np.random.default_rng(seed)
     idx = sample_indices(pts, net.n_points, rng)
-    frame = canonical_frame(pts[idx], table_normal_cam, table_offset)
+    frame = canonical_frame(pts[idx], table_normal_cam, table_offset, support_height(pts, table_normal_cam, table_offset))
     P, N, view = to_canonical(pts[idx], nrm[idx], table_normal_cam, table_offset, frame)
     ext = half_extent(P)
     F = features_from_canonical(P, N, view, ext)
@@ -268,7 +286,8 @@ def classify_object(points_cam: np.ndarray, normals_cam: np.ndarray, table_norma
     if len(pts) < 10:
         raise InputError(f"classify_object needs at least 10 points, got {len(pts)}")
     idx = sample_indices(pts, net.n_points, np.random.default_rng(seed))
-    P, N, view = to_canonical(pts[idx], np.asarray(normals_cam)[idx], table_normal_cam, table_offset)
+    P, N, view = to_canonical(pts[idx], np.asarray(normals_cam)[idx], table_normal_cam, table_offset,
+                              support_m=support_height(pts, table_normal_cam, table_offset))
     _, cls_logits = net.forward(features_from_canonical(P, N, view), np.zeros(len(CLASSES), np.float32))
     probs = _softmax(cls_logits)
     k = int(np.argmax(probs))
@@ -276,4 +295,4 @@ def classify_object(points_cam: np.ndarray, normals_cam: np.ndarray, table_norma
 
 
 __all__ = ["DEFAULT_WEIGHTS", "PartNet", "PartPrediction", "canonical_frame", "classify_object",
-           "features_from_canonical", "load_part_net", "predict_parts", "sample_indices", "to_canonical"]
+           "features_from_canonical", "load_part_net", "predict_parts", "sample_indices", "support_height", "to_canonical"]

@@ -81,6 +81,29 @@ class TorchPartNet(nn.Module):
         h = torch.relu(self.s1.bn(h.reshape(-1, 128))).reshape(B, n, 128)
         return self.s3(self.s2(h)), cls
 
+    @classmethod
+    def from_exported(cls, net: PN.PartNet) -> TorchPartNet:
+        """A torch model that computes what the exported (BN-folded) ``net`` computes: every linear layer takes
+        the folded weights and every batch norm is the identity (mean 0, variance 1 - eps, affine 1 / 0).
+        Fine-tune it with :func:`freeze_batchnorm` (batch statistics would undo the folding)."""
+        model = cls(net.arch, k=int(net.config.get("k", 10)))
+        with torch.no_grad():
+            for name in ("p1", "p2", "g", "c1", "s1", "s2") + (("edge",) if net.arch == "edge" else ()):
+                blk = getattr(model, name)
+                W, b = net.layers[name]
+                blk.lin.weight.copy_(torch.from_numpy(np.asarray(W, np.float32)))
+                blk.lin.bias.copy_(torch.from_numpy(np.asarray(b, np.float32)))
+                blk.bn.running_mean.zero_()
+                blk.bn.running_var.fill_(1.0 - blk.bn.eps)
+                blk.bn.weight.fill_(1.0)
+                blk.bn.bias.zero_()
+            model.s1g.weight.copy_(torch.from_numpy(np.asarray(net.layers["s1g"][0], np.float32)))
+            for name in ("c2", "s3"):
+                W, b = net.layers[name]
+                getattr(model, name).weight.copy_(torch.from_numpy(np.asarray(W, np.float32)))
+                getattr(model, name).bias.copy_(torch.from_numpy(np.asarray(b, np.float32)))
+        return model
+
     def export(self, config: dict) -> PN.PartNet:
         layers = {n: getattr(self, n).folded() for n in ("p1", "p2", "g", "c1", "s1", "s2")}
         if self.arch == "edge":
@@ -93,6 +116,13 @@ class TorchPartNet(nn.Module):
             lin = getattr(self, n)
             layers[n] = (lin.weight.detach().numpy().astype(np.float32), lin.bias.detach().numpy().astype(np.float32))
         return PN.PartNet(layers, dict(config, arch=self.arch, k=self.k))
+
+
+def freeze_batchnorm(model: nn.Module) -> None:
+    """Batch norms in eval mode (running statistics used and kept; their affine parameters still train)."""
+    for m in model.modules():
+        if isinstance(m, nn.BatchNorm1d):
+            m.eval()
 
 
 # ------------------------------------------------------------------------------------------------ data
@@ -130,6 +160,20 @@ class ViewSet:
     def __len__(self) -> int:
         return len(self.points)
 
+    def subset(self, keep: np.ndarray) -> ViewSet:
+        keep = np.asarray(keep)
+        if keep.dtype == bool:
+            keep = np.flatnonzero(keep)
+        return ViewSet([self.points[i] for i in keep], [self.normals[i] for i in keep], [self.labels[i] for i in keep],
+                       [self.reps[i] for i in keep], self.table[keep], self.cls[keep], self.family[keep])
+
+    @staticmethod
+    def concat(sets: list[ViewSet]) -> ViewSet:
+        return ViewSet([p for v in sets for p in v.points], [n for v in sets for n in v.normals],
+                       [lab for v in sets for lab in v.labels], [r for v in sets for r in v.reps],
+                       np.concatenate([v.table for v in sets]), np.concatenate([v.cls for v in sets]),
+                       np.concatenate([v.family for v in sets]))
+
 
 def make_batch(vs: ViewSet, idx: np.ndarray, n_points: int, rng: np.random.Generator, augment: bool):
     """(features (B, n, 12), labels (B, n), class (B,), onehot (B, 12), point weights (B, n))."""
@@ -144,7 +188,8 @@ def make_batch(vs: ViewSet, idx: np.ndarray, n_points: int, rng: np.random.Gener
         nrm = vs.normals[i][sel]
         if augment:
             pts = pts + rng.normal(0, 0.0008, pts.shape)
-        P, N, view = PN.to_canonical(pts, nrm, vs.table[i, :3], float(vs.table[i, 3]))
+        support = PN.support_height(vs.points[i], vs.table[i, :3], float(vs.table[i, 3]))  # all points, as predict_parts
+        P, N, view = PN.to_canonical(pts, nrm, vs.table[i, :3], float(vs.table[i, 3]), support_m=support)
         if augment:
             a = rng.uniform(-0.2, 0.2)
             c, s = np.cos(a), np.sin(a)
@@ -169,22 +214,26 @@ SLOT_MASK = torch.tensor(np.stack([PN.slot_mask(c) for c in CLASSES]))
 
 def train(train_vs: ViewSet, val_vs: ViewSet | None, arch: str, n_points: int = 512, batch: int = 32,
           budget_s: float = 1200.0, max_epochs: int = 60, lr: float = 2e-3, seed: int = 0, threads: int = 2,
-          log_every_s: float = 60.0) -> tuple[TorchPartNet, dict]:
+          log_every_s: float = 60.0, init: PN.PartNet | None = None) -> tuple[TorchPartNet, dict]:
     """Train one architecture for at most ``budget_s`` seconds (or ``max_epochs``); cosine learning rate
-    over the planned epochs (estimated after the first epoch). Returns the model and a history."""
+    over the planned epochs (estimated after the first epoch). Returns the model and a history.
+    ``init``: fine-tune this exported network instead (its architecture; batch norms frozen)."""
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
-    model = TorchPartNet(arch)
+    model = TorchPartNet.from_exported(init) if init is not None else TorchPartNet(arch)
+    arch = model.arch
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     t0 = time.time()
-    hist: dict = {"arch": arch, "epochs": [], "points": n_points, "batch": batch}
+    hist: dict = {"arch": arch, "epochs": [], "points": n_points, "batch": batch, "fine_tuned": init is not None}
     planned = max_epochs
     epoch = 0
     lr_now = lr
     last_log = t0
     while epoch < planned:
         model.train()
+        if init is not None:
+            freeze_batchnorm(model)
         order = rng.permutation(len(train_vs))
         tl, nb = 0.0, 0
         for bstart in range(0, len(order) - batch + 1, batch):
