@@ -96,7 +96,10 @@ def services(tmp_path_factory):
     """Two services, starting side by side: the main one warms up at start (as in production); the one
     whose worker the crash / deadline test kills does not, so that its replacements are ready in seconds."""
     root = tmp_path_factory.mktemp("service")
-    out = {"main": _Service(root, "main", {}), "fragile": _Service(root, "fragile", {"warmup": False})}
+    # the main service kills a worker only 30 s after a deadline: its in-pipeline 504 is the worker's own
+    # answer even when a loaded machine makes one stage take seconds; the fragile one kills after 0.5 s
+    out = {"main": _Service(root, "main", {"deadline_grace_s": 30}),
+           "fragile": _Service(root, "fragile", {"warmup": False})}
     try:
         yield out
     finally:

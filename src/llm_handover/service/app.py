@@ -228,7 +228,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     pool = WorkerPool(settings.workers, {"pipeline": settings.pipeline, "warmup": settings.warmup,
                                          "warmup_simulate": settings.warmup_simulate,
                                          "threads": threads_per_worker(settings)},
-                      start_timeout_s=settings.worker_start_timeout_s)
+                      start_timeout_s=settings.worker_start_timeout_s, kill_grace_s=settings.deadline_grace_s)
     state: dict[str, Any] = {"admitted": 0, "pool": pool}
 
     @asynccontextmanager

@@ -38,6 +38,9 @@ class ServiceSettings(BaseModel):
     max_image_side_px: int = Field(4096, ge=16, description="largest image width or height accepted -> 422")
     max_image_pixels: int = Field(4096 * 4096, ge=256, description="largest width x height accepted -> 422")
     deadline_s: float = Field(30.0, gt=0, description="per-request deadline, queue wait included -> 504")
+    deadline_grace_s: float = Field(
+        0.5, ge=0, le=600, description="a worker still busy this long after its request's deadline is killed "
+        "(the pipeline stops itself between stages at the deadline; the grace covers the stage that is running)")
     threads_per_worker: Optional[int] = Field(
         None, ge=1, le=256, description="BLAS/OpenMP threads per worker (default: CPU cores // workers, at least 1)")
     warmup: bool = Field(True, description="run the pipeline once on an embedded generated scene at start")

@@ -43,9 +43,10 @@ class WorkerCrashed(Exception):
     """The worker process died while answering."""
 
 
-#: A worker is killed this long after its request's deadline: the pipeline inside checks the same deadline
-#: between stages (the job's ``deadline_s``, :func:`llm_handover.llm.chat.deadline_scope`) and answers 504
-#: itself when it can, which keeps the worker warm; the kill is for work that does not stop.
+#: A worker is killed this long after its request's deadline by default (``deadline_grace_s``): the
+#: pipeline inside checks the same deadline between stages (the job's ``deadline_s``,
+#: :func:`llm_handover.llm.chat.deadline_scope`) and answers 504 itself when it can, which keeps the
+#: worker warm; the kill is for work that does not stop.
 KILL_GRACE_S = 0.5
 
 
@@ -110,11 +111,11 @@ class WorkerProcess:
         self.info = msg["info"]
         return self.info
 
-    def call(self, job: Mapping[str, Any], timeout_s: float) -> dict[str, Any]:
+    def call(self, job: Mapping[str, Any], timeout_s: float, grace_s: float = KILL_GRACE_S) -> dict[str, Any]:
         """Send ``job`` with ``timeout_s`` as its deadline (``deadline_s``: the pipeline stops itself between
-        stages when it passes); wait at most ``KILL_GRACE_S`` longer for the answer, then kill the worker."""
+        stages when it passes); wait at most ``grace_s`` longer for the answer, then kill the worker."""
         self.conn.send({**job, "deadline_s": max(timeout_s, 0.0)})
-        if not self.conn.poll(max(timeout_s, 0.0) + KILL_GRACE_S):
+        if not self.conn.poll(max(timeout_s, 0.0) + grace_s):
             self.kill()
             raise DeadlineExceeded(f"the request did not finish within its deadline; worker {self.index} was "
                                    "stopped and is being replaced")
@@ -142,10 +143,12 @@ class StartupError(RuntimeError):
 class WorkerPool:
     """``n`` warm worker processes behind an asyncio queue of idle ones."""
 
-    def __init__(self, n: int, payload: Mapping[str, Any], start_timeout_s: float = 300.0):
+    def __init__(self, n: int, payload: Mapping[str, Any], start_timeout_s: float = 300.0,
+                 kill_grace_s: float = KILL_GRACE_S):
         import tempfile
 
         self.n = n
+        self.kill_grace_s = kill_grace_s
         self.payload = dict(payload)
         self._cache_dir = tempfile.mkdtemp(prefix="llm-handover-warmup-")  # warm-up scenes, made once
         self.start_timeout_s = start_timeout_s
@@ -230,7 +233,7 @@ class WorkerPool:
             self._idle.put_nowait(w)
             raise DeadlineExceeded("the request's deadline passed while it waited for a free worker", queued=True)
         try:
-            answer = await self._loop.run_in_executor(self._threads, w.call, job, deadline - t1)
+            answer = await self._loop.run_in_executor(self._threads, w.call, job, deadline - t1, self.kill_grace_s)
         except (DeadlineExceeded, WorkerCrashed):
             self._replace(w)
             raise

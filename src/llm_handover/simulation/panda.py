@@ -235,11 +235,16 @@ class Panda:
             if np.all(q >= LOWER) and np.all(q <= UPPER) and (found := check(q)) is not None:
                 return found
             q = np.clip(q, LOWER, UPPER)
+            best_err, since = np.inf, 0
             for _ in range(max_iterations):
                 if (found := check(q, 0.5)) is not None:  # half the tolerance: stop well inside it
                     return found
                 E = self.ee_pose()
                 err = np.concatenate([target_p - E[:3, 3], w_rot * Rotation.from_matrix(target_R @ E[:3, :3].T).as_rotvec()])
+                e = float(np.linalg.norm(err))
+                best_err, since = (e, 0) if e < 0.99 * best_err else (best_err, since + 1)
+                if since >= 5:  # stuck against the joint limits: leave it to ik()
+                    break
                 lin, ang = self.pb.calculateJacobian(self.robot, EE_LINK, [0.0, 0.0, 0.0], list(q) + [FINGER_MAX, FINGER_MAX],
                                                      zeros9, zeros9, physicsClientId=self.client)
                 J = np.vstack([np.asarray(lin)[:, :7], w_rot * np.asarray(ang)[:, :7]])
