@@ -73,10 +73,16 @@ def main() -> None:
     ap.add_argument("data", type=Path)
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
-                    help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS)")
+                    help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
+                         "each optionally NAME@PRIORS.json (the baseline's samples from that file)")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
+
+    def config(v: str) -> GroundingConfig:
+        name, _, priors = v.partition("@")
+        return GroundingConfig(classifier=name, priors_path=priors or None)
+
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
     t_ground: dict[str, list[float]] = defaultdict(list)
@@ -114,12 +120,12 @@ def main() -> None:
             truth = classes[int(ids[np.argmax(cnt)])]
             col = sc.frame.color[inst.pixels[:, 0], inst.pixels[:, 1]] / 255.0
             for v in variants:
-                post, _, _ = classify_cloud(inst.points_cam, half.table, GroundingConfig(classifier=v), colors=col)
+                post, _, _ = classify_cloud(inst.points_cam, half.table, config(v), colors=col)
                 inst_acc[v].append(int(max(post, key=post.get) == truth))
         for v in variants:
             t0 = time.perf_counter()
             try:
-                objseg, g = locate_target(sc.frame, meta["object"], config=GroundingConfig(classifier=v))
+                objseg, g = locate_target(sc.frame, meta["object"], config=config(v))
                 res = "right" if _iou(objseg.mask.data, sc.object_mask.data) >= 0.3 else "wrong"
             except HandoverError as e:
                 res = type(e).__name__

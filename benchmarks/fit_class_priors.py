@@ -6,14 +6,16 @@ at load time on the samples this script writes: the shape features of perceived 
 * with the class of the generated single object the depth segmenter found (mask IoU >= 0.5), and
 * on generated cluttered scenes, for every grounding candidate (an instance or a union of up to three
   touching instances, of the instance segmentation and of the finer colour-edge pieces grounding also
-  scores) that matches a ground-truth object with IoU >= 0.5, with that object's class; candidates that
-  match none (IoU < 0.25: two objects merged, a piece of one) are the class ``none`` -- what is not one
-  object -- capped at twice the mean count of a class (seeded draw).
+  scores) that matches a ground-truth object with IoU >= 0.5, with that object's class; with ``--none``
+  also the candidates that match none (IoU < 0.25: two objects merged, a piece of one) as the class
+  ``none`` -- what is not one object -- capped at twice the mean count of a class (seeded draw). On the
+  dev set (seed 5000) ``--none`` did not help (right object 44/57 either way, 3 more silent wrong
+  choices), so the packaged priors are fitted without it.
 
 The sets are generated on their own seeds (1000 single; 2000 and 3000 cluttered), which no evaluation
 uses, unless they already exist.
 
-    PYTHONPATH=src python3 benchmarks/fit_class_priors.py [--data DIR] [--clutter-data DIR ...] [--no-none]
+    PYTHONPATH=src python3 benchmarks/fit_class_priors.py [--data DIR] [--clutter-data DIR ...] [--none]
 """
 
 from __future__ import annotations
@@ -108,7 +110,7 @@ def main() -> None:
                     default=[Path("/tmp/llm_handover_prior_clutter2000"), Path("/tmp/llm_handover_prior_clutter3000")])
     ap.add_argument("--clutter-seeds", type=int, nargs="*", default=[2000, 3000])
     ap.add_argument("--clutter-scenes", type=int, nargs="*", default=[80, 120])
-    ap.add_argument("--no-none", action="store_true", help="no 'none' samples (the classifier of the 12 alone)")
+    ap.add_argument("--none", action="store_true", help="add 'none' samples (candidates that are not one object)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/class_priors.json")
     a = ap.parse_args()
     from llm_handover.datasets.clutter import generate_clutter_dataset
@@ -125,7 +127,7 @@ def main() -> None:
             generate_clutter_dataset(path, n, seed=seed)
         p, q = _clutter_samples(path, samples, edge)
         n_pos, n_none = n_pos + p, n_none + q
-    cap = 0 if a.no_none else int(2 * np.mean([len(samples[c]) for c in CLASSES]))
+    cap = int(2 * np.mean([len(samples[c]) for c in CLASSES])) if a.none else 0
     if len(samples[NONE_CLASS]) > cap:
         keep = np.sort(np.random.default_rng(0).choice(len(samples[NONE_CLASS]), cap, replace=False))
         samples[NONE_CLASS] = [samples[NONE_CLASS][i] for i in keep]
@@ -136,11 +138,11 @@ def main() -> None:
         "features": list(FEATURE_NAMES),
         "fitted_on": f"llm-handover dataset generate --instances {a.instances} --poses {a.poses} --seed {a.seed}: "
                      f"depth segmenter clouds with mask IoU >= 0.5; dataset generate {clutter}: {n_pos} grounding "
-                     f"candidates (instances and pieces) with IoU >= 0.5, {len(samples[NONE_CLASS])} of {n_none} "
-                     f"with IoU < 0.25 as '{NONE_CLASS}'",
+                     f"candidates (instances and pieces) with IoU >= 0.5"
+                     + (f", {len(samples[NONE_CLASS])} of {n_none} with IoU < 0.25 as '{NONE_CLASS}'" if a.none else ""),
         "n_skipped": skipped,
         "scale": [round(float(v), 4) for v in allf.std(axis=0)],
-        "samples": samples,
+        "samples": {c: v for c, v in samples.items() if v},
     }
     a.out.write_text(json.dumps(out, indent=0))
     print(f"{len(allf)} samples ({skipped} skipped) in {time.perf_counter() - t0:.0f} s -> {a.out}")

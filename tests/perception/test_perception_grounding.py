@@ -159,5 +159,8 @@ def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
     objseg, g = locate_target(sc.frame, "mug")
     assert g.level == "pieces"
     assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
-    with pytest.raises(ObjectNotFoundError):  # without the pieces the merged instance looks like no mug
-        locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.0))
+    try:  # without the pieces: the merged instance, or no mug at all
+        objseg, _ = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.0))
+        assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() < 0.5
+    except ObjectNotFoundError:
+        pass

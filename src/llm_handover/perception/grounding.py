@@ -1,21 +1,27 @@
 """Grounding the target: which object on the table the task's noun names.
 
 :func:`locate_target` is the one call the pipeline makes. It segments every instance on the table
-(:mod:`llm_handover.perception.instances`); with one instance the single-object segmenter's result is
-returned unchanged. With several, each candidate -- every instance, and the union of every pair of
-instances that touch (a tool the depth steps cut in two) -- is scored by :func:`classify_cloud`:
+(:mod:`llm_handover.perception.instances`) and, for a known class, a second time with colour edges cut
+too (``GroundingConfig.piece_colour_edge``: the *pieces*, which separate touching objects of different
+colours that the depth steps leave merged). The candidates are every instance and every connected set
+of up to three touching instances, and the same of the pieces; with one instance and one piece the
+single-object segmenter's result is returned unchanged. Each candidate is scored by
+:func:`classify_cloud` (``GroundingConfig.classifier``):
 
 * the **named baseline** ``size-shape-trees``: an extra-trees classifier (scikit-learn, 300 trees,
   fitted once per process) over five size/shape features of the perceived cloud in the table frame
   (log length, log width, log height above the table, mean / top height, footprint fill), trained on
   perceived clouds of generated scenes -- the depth segmenter's on single-object scenes and the
-  instance segmenter's on cluttered ones (``perception/class_priors.json``, rebuilt by
-  ``benchmarks/fit_class_priors.py`` on seeds 1000 / 2000, which no evaluation uses). 5-fold
-  cross-validated instance accuracy on those samples: 0.87 (12 classes). When #19's learned shape classifier is available as
-  ``llm_handover.perception.classify_object``, :func:`classify_cloud` is the place it replaces.
-* a class outside the 12 (``--object whisk``): no prior; among the single instances of at least
-  ``min_rel_area`` of the largest one's area (fragments are not objects), the one least like any known
-  class (score 1 - its best known-class posterior), reported as ``unknown-class``.
+  grounding candidates of cluttered ones, with a 13th class :data:`NONE_CLASS` for candidates that are
+  not one object (``perception/class_priors.json``, rebuilt by ``benchmarks/fit_class_priors.py`` on
+  seeds 1000 / 2000 / 3000, which no evaluation uses);
+* ``part-net``: #19's learned shape head (:func:`llm_handover.perception.part_net.classify_object`);
+* ``trees*part-net``: the normalised product of both.
+
+A piece loses to an instance that holds it and names the object about as well (a tool its colours cut
+stays whole). For a class outside the 12 (``--object whisk``): no prior; among the single instances of
+at least ``min_rel_area`` of the largest one's area (fragments are not objects), the one least like any
+known class (score 1 - its best known-class posterior), reported as ``unknown-class``.
 
 The target is the candidate with the highest posterior of the named class. Errors:
 :class:`~llm_handover.errors.ObjectNotFoundError` when no candidate reaches ``min_posterior``;
@@ -63,6 +69,7 @@ class GroundingConfig:
     # a second, finer segmentation whose colour edges (instances.InstanceConfig.colour_edge) cut too:
     # its pieces and their unions are candidates as well (a mug merged with the hammer it touches); 0: off
     piece_colour_edge: float = 0.045
+    priors_path: str | None = None  # the baseline's samples (JSON as class_priors.json); None: the packaged ones
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
@@ -197,6 +204,7 @@ def classify_cloud(points_cam: np.ndarray, table: TablePlane, config: GroundingC
     share that is not :data:`NONE_CLASS`). The baseline's posteriors of the 12 sum to 1 minus its
     :data:`NONE_CLASS` posterior (a cloud that is not one object)."""
     f = cloud_features(points_cam, table, colors)
+    priors_path = priors_path or config.priors_path
     if config.classifier == BASELINE:
         return _trees_posterior(f, priors_path), f, BASELINE
     net = _net_posterior(points_cam, table)
