@@ -84,34 +84,55 @@ def scan_dataset(real_dir: Path, scan: str, tmp: Path) -> Path:
     return d
 
 
+def _scores(res: dict, rename: dict[str, str]) -> dict[str, list]:
+    from llm_handover.evaluation.metrics_parts import PartScore, SceneScore
+
+    out = {}
+    for v, ss in res["scenes"].items():
+        name = v.replace(*next(iter(rename.items()))) if rename else v
+        out[name] = [SceneScore(s["scene"], s["object_class"], tuple(PartScore(**p) for p in s["parts"]), tuple(s["spurious"]),
+                                tuple(s["notes"])) for s in ss]
+    return out
+
+
 def score(args, folds: list[list[str]]) -> dict:
-    from llm_handover.evaluation.metrics_parts import PartScore, SceneScore, aggregate
+    """Each scan's scenes: ``geometric`` and ``learned`` (its fold's model), each with part reasoning, plus
+    every ``--compare name=weights`` model (fold-independent, e.g. the shipped one) as ``name``."""
+    from llm_handover.evaluation.metrics_parts import aggregate
     from llm_handover.evaluation.parts import evaluate_parts
     from llm_handover.evaluation.parts_reasoning import ReasoningPostStep
 
     out = Path(args.out)
+    extra = [c.split("=", 1) for c in args.compare.split(",") if c]
     pooled: dict[str, list] = {}
-    per_scan = {}
+    per_scan: dict[str, dict] = {}
     for fi, fold in enumerate(folds):
-        weights = out / f"fold_{fi}.npz"
         for scan in fold:
             d = scan_dataset(Path(args.real), scan, out / "tmp")
-            step = ReasoningPostStep(None)
-            res = evaluate_parts(d, None, backends=("geometric", "learned"), post_steps={"reasoning": step},
-                                 backend_cfg={"learned": {"weights": str(weights)}})
-            for v, ss in res["scenes"].items():
-                for s in ss:
-                    pooled.setdefault(v, []).append(SceneScore(s["scene"], s["object_class"], tuple(PartScore(**p) for p in s["parts"]),
-                                                               tuple(s["spurious"]), tuple(s["notes"])))
-            per_scan[scan] = {v: [r for r in res["tables"][v] if r["group"] == "all"][0] for v in res["variants"]}
+            runs = [(("geometric", "learned"), str(out / f"fold_{fi}.npz"), {})]
+            runs += [(("learned",), w, {"learned": name}) for name, w in extra]
+            for backends, weights, rename in runs:
+                res = evaluate_parts(d, None, backends=backends, post_steps={"reasoning": ReasoningPostStep(None)},
+                                     backend_cfg={"learned": {"weights": weights}})
+                for v, ss in _scores(res, rename).items():
+                    pooled.setdefault(v, []).extend(ss)
+                    per_scan.setdefault(scan, {})[v] = [r.to_dict() for r in aggregate(ss)][-1]
             logging.info("%s (fold %d): %s", scan, fi, {v: r["detection_rate"] for v, r in per_scan[scan].items()})
     tables = {v: [r.to_dict() for r in aggregate(ss)] for v, ss in pooled.items()}
-    return {"folds": folds, "tables": tables, "per_scan": per_scan}
+    per_part = {v: {} for v in pooled}
+    for v, ss in pooled.items():
+        for s in ss:
+            for p in s.parts:
+                per_part[v].setdefault(f"{s.scene.rsplit('_p', 1)[0]}:{p.part}", []).append((p.detected, p.iou))
+        per_part[v] = {k: {"dr": round(sum(d for d, _ in x) / len(x), 3), "iou": round(sum(i for _, i in x) / len(x), 3), "n": len(x)}
+                       for k, x in sorted(per_part[v].items())}
+    return {"folds": folds, "tables": tables, "per_scan": per_scan, "per_part": per_part}
 
 
-def markdown(result: dict) -> str:
-    vs = list(result["tables"])
-    lines = ["| class | n | " + " | ".join(f"{v} DR / F1 / IoU" for v in vs) + " |", "|---|---|" + "---|" * len(vs)]
+def markdown(result: dict, with_reasoning: bool = True) -> str:
+    """Per-class DR / F1 / IoU, one column per variant (those with part reasoning, or those without)."""
+    vs = [v for v in result["tables"] if v.endswith("+reasoning") == with_reasoning]
+    lines = ["| class | GT parts | " + " | ".join(f"{v} DR / F1 / IoU" for v in vs) + " |", "|---|---|" + "---|" * len(vs)]
     rows = {v: {r["group"]: r for r in result["tables"][v]} for v in vs}
     for g in rows[vs[0]]:
         cells = [f"{rows[v][g]['detection_rate'] * 100:.1f} % / {rows[v][g]['f1']:.3f} / {rows[v][g]['iou']:.3f}" for v in vs]
@@ -131,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--lr", type=float, default=5e-4)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--compare", default="", help="comma list of name=weights.npz scored beside the fold models")
     ap.add_argument("--only", default="", help="comma list of fold indices to train")
     ap.add_argument("--train-only", action="store_true")
     ap.add_argument("--score-only", action="store_true")
@@ -151,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.final:
             net, hist = train_fold(gen, scans, sorted(set(scans.family.astype(str))) if args.gen_only else [], args)
             net.to_npz(args.final)
-            (out / "final_history.json").write_text(json.dumps(hist, indent=1))
+            (out / f"{Path(args.final).stem}_history.json").write_text(json.dumps(hist, indent=1))
             print(json.dumps({"final": args.final, "seconds": hist["train_seconds"]}))
             return 0
         only = [int(x) for x in args.only.split(",") if x] or list(range(len(folds)))
@@ -163,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.train_only:
         return 0
     res = score(args, folds)
-    md = markdown(res)
+    md = markdown(res) + "\nwithout part reasoning:\n\n" + markdown(res, False)
     (out / "lomo.json").write_text(json.dumps(res, indent=1))
     (out / "lomo.md").write_text(f"folds (seed {args.seed}): {res['folds']}\n\n" + md)
     sys.stdout.write(md)

@@ -260,6 +260,46 @@ def test_noisy_normals_fall_back_to_a_hinted_axis_signed_by_the_inner_wall():
         assert angle_between_deg(res.up_world, [0, 0, 1]) < 1e-6
 
 
+def _inner_floor(open_toward, seen_from, n=1500, seed=0, radius=0.04, height=0.10):
+    """The inner floor of the cup of :func:`_cylinder_view` (axis z) where it is seen through the opening."""
+    rng = np.random.default_rng(seed)
+    a = np.array([0.0, 0.0, float(open_toward)])
+    floor, top, cam = -a * (height / 2 - 0.004), a * height / 2, np.asarray(seen_from, float)
+    P = []
+    for _ in range(n):
+        rr, phi = (radius - 0.003) * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+        p = floor + rr * np.array([np.cos(phi), np.sin(phi), 0.0])
+        d = cam - p
+        if d @ a <= 0:
+            continue
+        q = p + ((top - p) @ a) / (d @ a) * d  # where the ray to the camera crosses the opening's plane
+        if np.linalg.norm(q - top) < radius - 0.003:
+            P.append(p)
+    return np.array(P), np.tile(a, (len(P), 1))
+
+
+def test_a_steep_view_into_a_cup_is_signed_by_its_floor():
+    """Seen steeply from above, a cup's inner wall is in view from rim to floor and its points straddle
+    the centroid (the real capture mug_2); the floor seen inside the wall is the closed end. Upside down,
+    the outside of the bottom faces the camera at the other end: signed away from it as well."""
+    from llm_handover.handover.constraints import container_axis_world
+
+    cam = (0.03, 0.02, 0.5)
+    rng = np.random.default_rng(6)
+    P, N = _cylinder_view([0.0, 0.0, 1.0], 1, cam)
+    Pf, Nf = _inner_floor(1, cam)
+    P, N = np.vstack([P, Pf]), np.vstack([N, Nf])
+    noisy = N + rng.normal(scale=0.9, size=N.shape)
+    for hint in ([0.0, 0.0, 1.0], [0.0, 0.0, -1.0]):
+        res = container_axis_world(P, noisy, axis_hint_world=np.array(hint))
+        assert res is not None and res.sign_cue == "end face (hinted axis)", res
+        assert angle_between_deg(res.up_world, [0, 0, 1]) < 1e-6
+    P, N = _cylinder_view([0.0, 0.0, 1.0], -1, (0.25, 0.1, 0.35))  # upside down: the bottom's outside and the wall in view
+    noisy = N + rng.normal(scale=0.9, size=N.shape)
+    res = container_axis_world(P, noisy, axis_hint_world=np.array([0.0, 0.0, 1.0]))
+    assert res is not None and angle_between_deg(res.up_world, [0, 0, -1]) < 1e-6, res
+
+
 def test_perceived_up_axis_per_class():
     from llm_handover.core.geometry import geometry_from_points
     from llm_handover.handover.constraints import perceived_up_axis

@@ -89,14 +89,15 @@ def test_run_on_real_capture(real_rgbd, tmp_path):
 @pytest.mark.parametrize("capture", ["mug_1", "mug_2"])
 def test_real_standing_mugs_are_planned_upright(real_rgbd, capture):
     # both real mugs stand on the table; on mug_2 the rim is segmented below the body (the inside's floor),
-    # which made the parts' rule call it upside down
+    # which made the parts' rule call it upside down, and the steep view into it sees the inner wall from
+    # rim to floor (its points straddle the centroid): the inner floor (an end face) signs the axis
     from llm_handover.core.transforms import angle_between_deg
 
     scene = load_scene(real_rgbd / capture)
     res = run_pipeline(scene, "hand me the mug, I want to drink", None, PipelineConfig())
     up = res.up_axis_world
     assert up is not None and angle_between_deg(np.asarray(up), [0.0, 0.0, 1.0]) < 10.0
-    assert res.to_json()["container_axis"]["sign_cue"].startswith("inner wall")
+    assert res.to_json()["container_axis"]["sign_cue"].startswith(("inner wall", "end face"))
 
 
 def test_hidden_mug_handle_is_kept_clear_and_presented():

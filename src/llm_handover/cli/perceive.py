@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--out", type=out_path, required=True, help="output folder (scene layout)")
     p.add_argument("--json", action="store_true", help="print object and part geometry as JSON")
     p.add_argument("--segmenter", default="depth", choices=sorted(OBJECT_SEGMENTERS), help="object segmenter")
-    p.add_argument("--parts-backend", default="geometric", choices=sorted(PART_SEGMENTERS), help="stage-(a) part segmenter")
+    p.add_argument("--parts-backend", default="learned", choices=sorted(PART_SEGMENTERS), help="stage-(a) part segmenter")
     p.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     p.set_defaults(func=run)
 

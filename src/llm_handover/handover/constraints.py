@@ -529,6 +529,19 @@ def _within_outer_wall(X: np.ndarray, N: np.ndarray, a: np.ndarray, t: np.ndarra
     return r <= wall_r[k] + margin_m
 
 
+def _end_face_sign(t: np.ndarray, na: np.ndarray, rn: np.ndarray, min_points: int = 30) -> float:
+    """The sign toward the opening from the end face seen inside the wall (see :func:`container_axis_world`):
+    minus the sign of the face points' median position along the axis; 0 when too few face points. ``t``
+    positions along the axis (from the centroid), ``na`` normals' axis components, ``rn`` distances from it."""
+    side = np.abs(na) < 0.2
+    if side.sum() < min_points:
+        return 0.0
+    face = (np.abs(na) > 0.85) & (rn < 0.6 * float(np.median(rn[side])))
+    if face.sum() < min_points:
+        return 0.0
+    return -float(np.sign(np.median(t[face])))
+
+
 def container_axis_world(
     points_world: np.ndarray,
     normals_world: np.ndarray,
@@ -554,8 +567,14 @@ def container_axis_world(
     4. none: the sign that points up (a standing container).
 
     ``axis_hint_world``: an axis from elsewhere (e.g. the table normal for a container standing on it)
-    for views whose normals are too noisy to give one (real depth): then only the inner-wall cue may
-    sign it (sign cue ``"inner wall (hinted axis)"``), else None.
+    for views whose normals are too noisy to give one (real depth): then it is signed by the **end face**
+    when one is seen well inside the wall (at least 30 points facing along the axis within 0.6 of the
+    wall's radius: the inner floor seen through the opening, or the outside of a closed bottom -- either
+    way the closed end, so the opening lies away from it; sign cue ``"end face (hinted axis)"``), else by
+    the inner-wall cue (``"inner wall (hinted axis)"``), else None. The end face comes first because a
+    steep view down into a cup sees its inner wall from the rim to the floor, whose points then straddle
+    the centroid (the real capture mug_2: their median 0.2-0.9 mm from it, signed either way by which
+    points the handle mask took).
     """
     from llm_handover.core.geometry import cylinder_axis_with_end_faces
 
@@ -587,6 +606,9 @@ def container_axis_world(
         inner &= _within_outer_wall(P - c, N, a, t)
     inner_sign = float(np.sign(np.median(t[inner]))) if inner.sum() >= 30 else 0.0
     if hinted:
+        end_sign = _end_face_sign(t, na, rn)
+        if end_sign:
+            return ContainerAxis(a * end_sign, wall, "end face (hinted axis)")
         return ContainerAxis(a * inner_sign, wall, "inner wall (hinted axis)") if inner_sign else None
     disc = np.abs(na) > 0.85
     if inner_sign:

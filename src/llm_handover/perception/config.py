@@ -33,6 +33,6 @@ class SegmentationConfig:
 class PartSegmentationConfig:
     """Stage 3(a): which part segmenter and its options."""
 
-    backend: str = "geometric"  # geometric | learned | gt | gt-degraded | vlpart
+    backend: str = "learned"  # learned (falls back to geometric outside the 12 classes) | geometric | gt | gt-degraded | vlpart
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
     learned: LearnedPartsConfig = field(default_factory=LearnedPartsConfig)

@@ -63,7 +63,7 @@ def perceive(
     object_name: str | None,
     part_names: Sequence[str] | None = None,
     segmenter: str = "depth",
-    parts_backend: str = "geometric",
+    parts_backend: str = "learned",
     scene: Scene | None = None,
     seed: int = 0,
     segmenter_cfg: Mapping[str, Any] | None = None,
