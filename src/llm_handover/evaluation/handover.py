@@ -32,6 +32,7 @@ import json
 import logging
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -307,6 +308,11 @@ class Record:
     target_iou: float | None = None
     grounding: str = ""
     neighbour_shift_m: float | None = None
+    #: the first phase (approach, close, lift, carry, hold) at whose end a neighbour was past the limits
+    neighbour_disturbed_in: str | None = None
+    #: per phase, what touched a neighbour (``hand``, ``arm``, ``object``)
+    neighbour_touched_by: dict = field(default_factory=dict)
+    carry_check: str = ""
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
@@ -386,6 +392,9 @@ def _fill(rec: Record, res: Any) -> None:
     rec.sim_wall_s = float(res.wall_time_s)
     if getattr(res, "n_neighbours", 0):
         rec.neighbour_shift_m = float(res.neighbour_shift_m)
+        rec.neighbour_disturbed_in = getattr(res, "neighbour_disturbed_in", None)
+        rec.neighbour_touched_by = {k: list(v) for k, v in getattr(res, "neighbour_touched_by", {}).items()}
+        rec.carry_check = getattr(res, "carry_check", "")
 
 
 _PIPELINE_CACHE: dict[tuple, Any] = {}
@@ -405,11 +414,13 @@ def _clutter_record(rec: Record, scene: Any) -> None:
 def _upstream_failure(rec: Record, e: Exception) -> None:
     """The cause of a pipeline run that raised: reasoning, grounding (a cluttered scene's target not
     found or ambiguous), segmentation, else a motion failure."""
-    from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError
+    from llm_handover.errors import (AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError,
+                                     TargetCoveredError)
 
     rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
         "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
-        else "part_segmentation" if isinstance(e, PerceptionError) else "motion_failure")
+        else "part_segmentation" if isinstance(e, PerceptionError)
+        else "target_covered" if isinstance(e, TargetCoveredError) else "motion_failure")
     rec.detail = f"{type(e).__name__}: {e}"
     if rec.cause == "object_grounding":
         rec.grounding, rec.target_iou = type(e).__name__, 0.0
@@ -434,7 +445,7 @@ def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
 
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
                       record_dir: Path | None = None, max_fallbacks: int | None = None,
-                      parts_backend: str | None = None) -> Record:
+                      parts_backend: str | None = None, grounding: str = "pipeline") -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
@@ -447,7 +458,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
     _clutter_record(rec, scene)
-    key = (case.scene_id, pair.task, seed, parts_backend)
+    key = (case.scene_id, pair.task, seed, parts_backend, grounding)
+    pointed = {}
+    if grounding == "pointed" and rec.n_objects > 1 and scene.object_mask is not None:
+        from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
+
+        pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)}
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
             _PIPELINE_CACHE.clear()
@@ -455,7 +471,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
                 _PIPELINE_CACHE[key] = run_pipeline(
                     scene, task_text(pair), pair.object,
                     PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
-                                   **({"parts_backend": parts_backend} if parts_backend else {})),
+                                   **({"parts_backend": parts_backend} if parts_backend else {}), **pointed),
                 )
             except HandoverError as e:
                 _PIPELINE_CACHE[key] = e
@@ -589,10 +605,12 @@ def evaluate(
     every_scene: bool = False,
     rerun_dir: Path | None = None,
     parts_backend: str | None = None,
+    grounding: str = "pipeline",
 ) -> dict[str, Any]:
     """Run the handover evaluation; returns the JSON-able report (see :func:`markdown_report`).
     ``rerun_dir``: a Rerun recording (:mod:`llm_handover.viz.rerun_log`) of every failed pipeline case.
-    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default)."""
+    ``parts_backend``: the pipeline mode's part segmenter (None: the pipeline's default). ``grounding``:
+    how a cluttered scene's target is found, ``pipeline`` or the ``pointed`` oracle (evaluation.grasps)."""
     from llm_handover.simulation import PandaKinematics, SimulationConfig
 
     if mode == "auto":
@@ -602,7 +620,10 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
-    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend)
+    if grounding not in ("pipeline", "pointed"):
+        raise ConfigError(f"unknown grounding {grounding!r}; use pipeline or pointed")
+    runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend,
+                                                                   grounding=grounding)
     records: list[Record] = []
     t0 = time.perf_counter()
     with PandaKinematics(cfg) as kin:
@@ -621,7 +642,10 @@ def evaluate(
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {case.scene_id} {case.pair.task!r} constraints={'on' if on else 'off'}: "
                              f"{'ok' if rec.success else rec.cause}")
-    return build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+    rep = build_report(records, mode, per_task, cfg, time.perf_counter() - t0)
+    if rep.get("clutter"):
+        rep["clutter"]["grounding"] = grounding
+    return rep
 
 
 def _failure_recording(rerun_dir: Path, case: Any, loaded: Any, constraints_on: bool, seed: int) -> None:
@@ -678,6 +702,14 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
             "n_simulated_with_neighbours": len(ran),
             "neighbour_disturbed": sum(r.cause == "neighbour_disturbed" for r in cl),
             "no_neighbour_collision_rate": (sum(r.cause != "neighbour_disturbed" for r in ran) / len(ran)) if ran else None,
+            # refused before execution because another object lies on the target (counted as collisions
+            # in the strict rate: executing them would have carried that object along)
+            "target_covered": sum(r.cause == "target_covered" for r in cl),
+            "no_neighbour_collision_rate_strict": (
+                sum(r.cause != "neighbour_disturbed" for r in ran)
+                / (len(ran) + sum(r.cause == "target_covered" for r in cl))) if ran else None,
+            "disturbed_in": dict(Counter(r.neighbour_disturbed_in for r in cl if r.cause == "neighbour_disturbed")),
+            "carry_lifted_higher": sum(r.carry_check.startswith("lifted") for r in ran),
         }
     return {
         "kind": KIND,
@@ -756,11 +788,14 @@ def markdown_report(rep: dict[str, Any]) -> str:
     cl = rep.get("clutter")
     if cl:
         lines += ["", "## Several objects on the table", "",
-                  f"{cl['n']} handovers on cluttered scenes; target visible (>= 50 % of it) in {cl['n_target_visible']}: "
+                  f"{cl['n']} handovers on cluttered scenes (grounding: {cl.get('grounding', 'pipeline')}); target visible (>= 50 % of it) in {cl['n_target_visible']}: "
                   f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
                   f"({_pct(cl['right_object_rate'])}); grounding errors {cl['grounding_errors']}; a neighbour knocked "
                   f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
-                  f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])})."]
+                  f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])}; by phase "
+                  f"{cl.get('disturbed_in', {})}); refused because another object lies on the target: "
+                  f"{cl.get('target_covered', 0)} (counted as collisions: {_pct(cl.get('no_neighbour_collision_rate_strict'))}); "
+                  f"carries lifted higher to clear a neighbour: {cl.get('carry_lifted_higher', 0)}."]
     adm = rep.get("rule_admits")
     if adm:
         lines += ["", "## What the rule admits (ground truth, constraints on)", "",
@@ -829,6 +864,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--parts-backend", default=None,
                    help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
+    p.add_argument("--grounding", choices=("pipeline", "pointed"), default="pipeline",
+                   help="pipeline mode, cluttered sets: the pipeline's grounding by name, or 'pointed' (an oracle: "
+                        "--target-pixel at the true target's most interior pixel) (default: pipeline)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")
@@ -883,6 +921,7 @@ def run_cli(args: argparse.Namespace) -> int:
         pairs=select_pairs(getattr(args, "pairs", None)),
         progress=lambda s: log.info("%s", s), every_scene=bool(getattr(args, "every_scene", False)),
         rerun_dir=_rerun_dir(args, out), parts_backend=getattr(args, "parts_backend", None),
+        grounding=getattr(args, "grounding", None) or "pipeline",
     )
     md = markdown_report(rep)
     (out / "handover.md").write_text(md)
