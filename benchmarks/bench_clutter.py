@@ -74,14 +74,17 @@ def main() -> None:
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
-                         "each optionally NAME@PRIORS.json (the baseline's samples from that file)")
+                         "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
+                         "ending in /nopieces (no colour-edge pieces)")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
+        v, nopieces = (v[: -len("/nopieces")], True) if v.endswith("/nopieces") else (v, False)
         name, _, priors = v.partition("@")
-        return GroundingConfig(classifier=name, priors_path=priors or None)
+        return GroundingConfig(classifier=name, priors_path=priors or None,
+                               **({"piece_colour_edge": 0.0} if nopieces else {}))
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
