@@ -318,6 +318,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
                 seed: int = 0, k: int = 10) -> list[Outcome]:
     """The lower table for one case: ground-truth object/part points and human part."""
     from llm_handover import grasping, selection
+    from llm_handover.grasping import GraspingConfig
 
     sc = case.scene
     frame = sc.frame
@@ -344,13 +345,14 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     keep = _lift_keep(points_cam, scene_pts, table)
     try:
         t1 = time.perf_counter()
-        gset = grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed)
+        more = {"max_checked": GraspingConfig().clutter_max_checked} if case.cluttered else {}  # as the pipeline
+        gset = grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed, **more)
         t_gen = (time.perf_counter() - t1) * 1e3
         t2 = time.perf_counter()
         div = selection.diverse_subset(
             keep(gset.grasps), k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
             regenerate=lambda a: keep(grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts,
-                                                               seed=seed + 1000 * a).grasps),
+                                                               seed=seed + 1000 * a, **more).grasps),
             preferred=selection.off_part_mask(part_points, human_part),  # as the pipeline does
         )
         t_div = (time.perf_counter() - t2) * 1e3

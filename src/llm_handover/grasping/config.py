@@ -46,3 +46,7 @@ class GraspingConfig:
     # target (lifting it would carry that one along), "fail" (TargetCoveredError) or "warn" (go on)
     lift: LiftCheckConfig = field(default_factory=LiftCheckConfig)
     on_object_covered: str = "fail"
+    # several objects on the table: the antipodal sampler checks up to this many candidates for collisions
+    # (antipodal.max_checked, 768, otherwise): the neighbours reject many, and at 768 checks a screwdriver
+    # beside two others kept 3 grasps, none on its handle (dev set; 10, 7 on the handle, at 3000)
+    clutter_max_checked: int = 2304

@@ -123,7 +123,7 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         sc, task, obj, config, reasoner, timer)
     check_deadline("part reasoning")
     side = _human_side(frame, obj, reasoning, objseg, parts, geometries, report, config)
-    completion, gen = _generator(frame, objseg, config, timer)
+    completion, gen = _generator(frame, objseg, config, timer, several=_several(grounding))
     with timer("grasp_generation"):
         gset = gen.generate(config.seed)
     check_deadline("grasp generation")
@@ -276,8 +276,16 @@ class _Generator:
     generate: Callable[[int], Any]  # seed -> GraspSet
 
 
-def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Timer) -> tuple[Any, _Generator]:
-    """Stage 4 on the perceived cloud, or on the cloud with its mirrored back (``segmentation.complete_back``)."""
+def _several(grounding: Any) -> bool:
+    """Grounding saw more than one object on the table."""
+    return grounding is not None and int(getattr(grounding, "n_instances", 1)) > 1
+
+
+def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Timer,
+               several: bool = False) -> tuple[Any, _Generator]:
+    """Stage 4 on the perceived cloud, or on the cloud with its mirrored back (``segmentation.complete_back``).
+    ``several``: other objects on the table -- the antipodal sampler checks up to
+    ``grasping.clutter_max_checked`` candidates for collisions (the neighbours reject many)."""
     from llm_handover.grasping import generate_grasps
     from llm_handover.perception import mirror_completion
 
@@ -296,6 +304,8 @@ def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Ti
     g_cfg = config.grasping
     opts = backend_options(g_cfg, "vn-edgegrasp" if g_cfg.backend == "edgegrasp" else g_cfg.backend)
     n_samples = opts.pop("n_samples", None)  # None: the backend's default
+    if several and g_cfg.backend == "antipodal":
+        opts["max_checked"] = max(int(opts.get("max_checked", 0)), int(g_cfg.clutter_max_checked))
 
     def generate(seed: int):
         return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table,
@@ -340,8 +350,7 @@ def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig) 
     if g_cfg.on_object_covered not in ("fail", "warn"):
         raise ConfigError(f"grasping.on_object_covered = {g_cfg.on_object_covered!r}; use 'fail' or 'warn'")
     scene_pts = getattr(objseg, "scene_points_cam", None)
-    several = grounding is not None and int(getattr(grounding, "n_instances", 1)) > 1
-    if not (g_cfg.lift.enabled and several and objseg.table is not None and scene_pts is not None and len(scene_pts)):
+    if not (g_cfg.lift.enabled and _several(grounding) and objseg.table is not None and scene_pts is not None and len(scene_pts)):
         return None
     return _LiftFilter(obj, objseg, np.asarray(scene_pts, float), config)
 
