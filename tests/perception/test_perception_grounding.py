@@ -156,7 +156,7 @@ def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
     gt = sc.object_mask.data
     seg = segment_instances(sc.frame, full_resolution=False)
     assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) < 0.5  # merged
-    objseg, g = locate_target(sc.frame, "mug")
+    objseg, g = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.045))
     assert g.level == "pieces"
     assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
     try:  # without the pieces: the merged instance, or no mug at all

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from llm_handover.perception.completion import CompletionConfig
 from llm_handover.perception.geometric_parts import GeometricConfig
+from llm_handover.perception.grounding import GroundingConfig
 from llm_handover.perception.learned_parts import LearnedPartsConfig
 from llm_handover.perception.object_segmentation import DepthConfig
 
@@ -27,6 +28,8 @@ class SegmentationConfig:
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     # (u, v) pixel of the object meant when several are on the table (run --target-pixel; docs/clutter.md)
     target_pixel: tuple[int, int] | None = None
+    # which of several objects the task names (perception.grounding; docs/clutter.md)
+    grounding: GroundingConfig = field(default_factory=GroundingConfig)
 
 
 @dataclass(frozen=True)

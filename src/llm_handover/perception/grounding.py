@@ -67,8 +67,10 @@ class GroundingConfig:
     min_rel_area: float = 0.2  # a class outside the 12: candidates with >= this share of the largest's area
     classifier: str = BASELINE  # one of CLASSIFIERS
     # a second, finer segmentation whose colour edges (instances.InstanceConfig.colour_edge) cut too:
-    # its pieces and their unions are candidates as well (a mug merged with the hammer it touches); 0: off
-    piece_colour_edge: float = 0.045
+    # its pieces and their unions are candidates as well (a mug merged with the hammer it touches); 0: off.
+    # Off by default: 0.045 found 5 more targets on the seed-5000 dev set but 48 vs 49 of 60 on the fresh
+    # seed-7373 set, and doubled locate_target's time on single-object scenes (docs/clutter.md)
+    piece_colour_edge: float = 0.0
     priors_path: str | None = None  # the baseline's samples (JSON as class_priors.json); None: the packaged ones
 
     def __post_init__(self) -> None:

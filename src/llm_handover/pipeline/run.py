@@ -189,7 +189,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
             tp = seg_cfg.target_pixel
             objseg, grounding = locate_target(frame, obj, backend=seg_cfg.backend, scene=sc,
                                               target_pixel=None if tp is None else (int(tp[1]), int(tp[0])),
-                                              **backend_options(seg_cfg, seg_cfg.backend))
+                                              config=seg_cfg.grounding, **backend_options(seg_cfg, seg_cfg.backend))
         check_deadline("object segmentation")
         object_check = check_object_plausible(obj, objseg, frame)
         reasoning_parts = part_names
