@@ -164,3 +164,19 @@ def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
         assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() < 0.5
     except ObjectNotFoundError:
         pass
+
+
+def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
+    """FlatForest (all trees walked at once) returns exactly the scikit-learn forest's probabilities, on
+    the packaged samples and on perturbed ones that land in other leaves."""
+    from llm_handover.perception.grounding import FlatForest, _trees, load_priors
+
+    clf = _trees(None)
+    flat = FlatForest(clf)
+    S = np.vstack([v[:, :5] for v in load_priors(None)["samples"].values() if len(v)])
+    rng = np.random.default_rng(0)
+    R = S[rng.integers(0, len(S), 500)] + rng.normal(0, 0.3, (500, 5)) * S.std(0)
+    for X in (S, R):
+        assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
+    assert np.array_equal(clf.predict_proba(R[:1]), flat.predict_proba(R[:1]))
+    assert list(flat.classes_) == list(clf.classes_)
