@@ -6,13 +6,15 @@
     llm-handover dataset generate --real-scans ../shared/ext --out /work/data19s11/real_eval --seed 1911
     # k folds: fine-tune the shipped model once per fold without that fold's scans, score each scan with its fold's model
     python3 scripts/eval_parts_leave_one_mesh_out.py --gen /work/data19/train --scans /work/data19s11/scans \\
-        --real /work/data19s11/real_eval --out /work/data19s11/lomo --folds 6 --epochs 2
-    # the same recipe on every scan (the model to ship if the folds say fine-tuning helps)
-    python3 scripts/eval_parts_leave_one_mesh_out.py ... --final src/llm_handover/data/part_net.npz
+        --real /work/data19s11/real_eval --out /work/data19s11/lomo --folds 6 --epochs 2 \\
+        --init /work/data19/runs_pointnet/part_net.npz --compare shipped=src/llm_handover/data/part_net.npz
+    # the same recipe on every scan (the model to ship if the folds say fine-tuning helps), or with
+    # --gen-only the control on generated shards only (what ships: --gen-shards 6 --epochs 3)
+    python3 scripts/eval_parts_leave_one_mesh_out.py ... --final src/llm_handover/data/part_net.npz [--gen-only]
 
 Fold recipe (fixed, seeded): the 12 evaluation scans (``real_scans.json``) are permuted with ``--seed`` and
 dealt round-robin into ``--folds`` folds, so each scan is in exactly one held-out fold. A fold's model
-starts from ``--init`` (default: the shipped model, trained on generated shapes only) and is fine-tuned
+starts from ``--init`` (the base model trained on generated shapes only; default: the shipped one) and is fine-tuned
 for ``--epochs`` epochs (batch norms frozen, cosine learning rate from ``--lr``) on the first
 ``--gen-shards`` generated training shards plus the scan shards of every scan *not* in the fold (the
 training-only scans of ``training_scans.json`` are in every fold's training set: they are other meshes).
