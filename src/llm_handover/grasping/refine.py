@@ -153,6 +153,18 @@ def _above_table(T: np.ndarray, shifts: np.ndarray, half_open: np.ndarray, table
     return low >= cfg.table_clearance_m
 
 
+def _voxelise(object_points: np.ndarray, avoid_points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The object's and the avoided points as :func:`slide_clear` searches them: voxel means at ``voxel_m``
+    (the avoided ones only with the object's, and each only when it has more than one point)."""
+    Pin = np.asarray(object_points, float).reshape(-1, 3)
+    A = np.asarray(avoid_points, float).reshape(-1, 3)
+    if voxel_m > 0 and len(Pin) > 1:
+        Pin, _ = voxel_mean(Pin, voxel_m)
+        if len(A) > 1:
+            A, _ = voxel_mean(A, voxel_m)
+    return Pin, A
+
+
 def slide_clear(
     grasp: Grasp,
     object_points: np.ndarray,
@@ -161,11 +173,13 @@ def slide_clear(
     table: TablePlane | None = None,
     scene_points: np.ndarray | None = None,
     hand: PandaHand = PANDA,
+    voxelised: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Refinement:
     """Shift ``grasp`` along its x (pad width) and z (approach) axes so the hand is at least
     ``config.target_clear_m`` from ``avoid_points`` (or as far as the contacts allow), with the smallest
     shift. All points in the grasp's frame. Returns the grasp unchanged when it already keeps the target
-    clearance, when no shift improves it, or when ``avoid_points`` is empty."""
+    clearance, when no shift improves it, or when ``avoid_points`` is empty. ``voxelised``: what
+    :func:`_voxelise` returns for these points, when the caller has it already (one cloud, many grasps)."""
     cfg = config or RefineConfig()
     A = np.asarray(avoid_points, float).reshape(-1, 3)
     T = np.asarray(grasp.pose, float)
@@ -173,11 +187,7 @@ def slide_clear(
     same = Refinement(grasp, before, before, (0.0, 0.0), -1)
     if not len(A) or before >= cfg.target_clear_m:
         return same
-    Pin = np.asarray(object_points, float).reshape(-1, 3)
-    if cfg.voxel_m > 0 and len(Pin) > 1:
-        Pin, _ = voxel_mean(Pin, cfg.voxel_m)
-        if len(A) > 1:
-            A, _ = voxel_mean(A, cfg.voxel_m)
+    Pin, A = voxelised if voxelised is not None else _voxelise(object_points, A, cfg.voxel_m)
     P = to_grasp_frame(T, Pin)
     # only points that can come near the hand matter
     near = (np.abs(P[:, 0]) <= hand.palm_half_x + cfg.max_shift_x_m + 0.01) & (
@@ -327,8 +337,13 @@ def refine_for_clearance(
     if config.target_clear_m <= 0:
         return ClearanceRefinement(cands, (), tuple(hand_clearance(g.pose, g.width, avoid_points) for g in cands))
 
+    voxelised: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # one cloud for every candidate
+
     def slide(g: Grasp, rc: RefineConfig) -> tuple[Refinement, float]:
-        r = slide_clear(g, object_points, avoid_points, rc, table=table, scene_points=scene_points)
+        if rc.voxel_m not in voxelised:
+            voxelised[rc.voxel_m] = _voxelise(object_points, avoid_points, rc.voxel_m)
+        r = slide_clear(g, object_points, avoid_points, rc, table=table, scene_points=scene_points,
+                        voxelised=voxelised[rc.voxel_m])
         # the refinement measured the unmoved grasp exactly; a moved one is measured again on all points
         return r, (hand_clearance(r.grasp.pose, r.grasp.width, avoid_points) if r.moved else r.clearance_before_m)
 
