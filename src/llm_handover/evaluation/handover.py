@@ -313,6 +313,7 @@ class Record:
     #: per phase, what touched a neighbour (``hand``, ``arm``, ``object``)
     neighbour_touched_by: dict = field(default_factory=dict)
     carry_check: str = ""
+    neighbours_not_at_rest: int = 0  # fell off the table while settling: not measured
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
@@ -395,6 +396,7 @@ def _fill(rec: Record, res: Any) -> None:
         rec.neighbour_disturbed_in = getattr(res, "neighbour_disturbed_in", None)
         rec.neighbour_touched_by = {k: list(v) for k, v in getattr(res, "neighbour_touched_by", {}).items()}
         rec.carry_check = getattr(res, "carry_check", "")
+        rec.neighbours_not_at_rest = int(getattr(res, "neighbours_not_at_rest", 0))
 
 
 _PIPELINE_CACHE: dict[tuple, Any] = {}

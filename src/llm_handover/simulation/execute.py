@@ -226,6 +226,8 @@ class SimulationResult:
     neighbour_touched_by: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     #: cluttered scenes: the carry's clearance check ("clear", "lifted to 0.25 m (...)", ...)
     carry_check: str = ""
+    #: neighbours still moving when the robot started (fell off the table while settling): not measured
+    neighbours_not_at_rest: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """The ``simulation`` object of ``llm-handover run --simulate --json``."""
@@ -249,6 +251,8 @@ class SimulationResult:
                 out["neighbours"]["disturbed_in"] = self.neighbour_disturbed_in
             if self.carry_check:
                 out["neighbours"]["carry_check"] = self.carry_check
+            if self.neighbours_not_at_rest:
+                out["neighbours"]["not_at_rest"] = self.neighbours_not_at_rest
             if self.neighbour_touched_by:
                 out["neighbours"]["touched_by"] = {k: list(v) for k, v in self.neighbour_touched_by.items()}
         if self.slip_by_phase_m:
@@ -538,6 +542,10 @@ def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
     return path
 
 
+#: A neighbour faster than this (m/s) when the robot starts is not at rest (it fell off the table while
+#: settling) and is left out of the neighbour measurements
+NEIGHBOUR_REST_SPEED_M_S = 0.05
+
 #: How often (s) the contacts with the neighbours are read during the motion (what touched them): every
 #: step (a knock can last a few steps; ~10 us a neighbour a step)
 NEIGHBOUR_WATCH_S = 1.0 / 240.0
@@ -692,6 +700,7 @@ class _Episode:
         self.grasp_point_obj = np.zeros(3)
         self.neighbours: list[Any] = []  # the scene's other objects' bodies, and their poses at rest
         self.neighbour_rest: list[np.ndarray] = []
+        self.neighbour_at_rest: list[bool] = []  # per neighbour: at rest when the robot started
         self.neighbour_by_phase: dict[str, tuple[float, float]] = {}
         self.carry_check = ""  # cluttered scenes: how the carry cleared the neighbours (simulation/carry.py)
         self.neighbour_touched: dict[str, set[str]] = {}  # phase -> what touched a neighbour ("hand", "object", ...)
@@ -717,7 +726,9 @@ class _Episode:
         from llm_handover.simulation import world as W
 
         shift, turn = 0.0, 0.0
-        for nb_body, T0 in zip(self.neighbours, self.neighbour_rest):
+        for nb_body, T0, ok in zip(self.neighbours, self.neighbour_rest, self.neighbour_at_rest):
+            if not ok:  # already moving when the robot started (fell off the table): not the robot's doing
+                continue
             T = W.object_pose(self.c, nb_body)
             shift = max(shift, float(np.linalg.norm(T[:3, 3] - T0[:3, 3])))
             turn = max(turn, rotation_angle_deg(T[:3, :3] @ T0[:3, :3].T))
@@ -757,7 +768,8 @@ class _Episode:
         return {"neighbour_shift_m": shift, "neighbour_turn_deg": turn, "n_neighbours": len(self.neighbours),
                 "neighbour_by_phase": dict(self.neighbour_by_phase), "neighbour_disturbed_in": first,
                 "neighbour_touched_by": {k: tuple(sorted(v)) for k, v in self.neighbour_touched.items() if v},
-                "carry_check": self.carry_check, "neighbour_touched": touched}
+                "carry_check": self.carry_check, "neighbour_touched": touched,
+                "neighbours_not_at_rest": self.neighbour_at_rest.count(False)}
 
     def run(self, n: int) -> None:
         self.world.step(n)
@@ -815,6 +827,14 @@ def _place_object(ep: _Episode) -> tuple[np.ndarray, np.ndarray]:
         drift = np.eye(4)
     ep.hold_id = hold_id
     ep.neighbour_rest = [W.object_pose(c, nb_body) for nb_body in ep.neighbours]
+    # a neighbour still moving after settling (one placed over the table's edge falls off it) is left out
+    # of the neighbour measurements: whatever it does is not the robot's doing
+    pb = W.pybullet()
+    ep.neighbour_at_rest = [float(np.linalg.norm(pb.getBaseVelocity(b.body_id, physicsClientId=c)[0]))
+                            <= NEIGHBOUR_REST_SPEED_M_S for b in ep.neighbours]
+    if not all(ep.neighbour_at_rest):
+        log.info("%d neighbour(s) not at rest when the robot starts (off the table?): not measured",
+                 ep.neighbour_at_rest.count(False))
     return obj_now, drift
 
 
