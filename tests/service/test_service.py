@@ -321,7 +321,9 @@ def test_504_when_the_pipeline_passes_its_deadline_keeps_the_worker(server, scen
     itself, so the worker is not killed (no restart, the next request is answered at once)."""
     before = httpx.get(server["url"] + "/readyz").json()["restarts"]
     messages = []
-    for deadline_s in (0.12, 0.25, 0.5):  # short enough to pass mid-pipeline, long enough to start it
+    # short enough to pass mid-pipeline, long enough to start it: a finer ladder, since a loaded machine
+    # may spend the shortest ones before the pipeline starts
+    for deadline_s in (0.12, 0.18, 0.25, 0.35, 0.5, 0.7):
         with pytest.raises(ServiceRequestError) as e:
             server["client"].handover_scene(scenes["mug"], TASKS["mug"], "mug", deadline_s=deadline_s)
         assert e.value.status == 504 and e.value.type == "DeadlineExceeded"
