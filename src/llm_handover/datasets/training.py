@@ -433,6 +433,13 @@ def _instance_views(args: tuple) -> list[dict[str, Any]]:
     cls, family, inst, views, seed, max_points = args
     rng = np.random.default_rng([int(seed), _key(cls), _key(family), int(inst), 19])
     model = build_family_model(cls, family, rng)
+    return _model_views(model, rng, views, max_points, CLASSES.index(cls), family, inst)
+
+
+def _model_views(model: Any, rng: np.random.Generator, views: int, max_points: int, cls_index: int,
+                 family: str, instance: int) -> list[dict[str, Any]]:
+    """``views`` training records of one object model: a depth-dropout strength drawn once for the model
+    (when it has parts that drop depth), then per view a render and at most ``max_points`` of its points."""
     has_drop = any(_drops_depth(p) for ps in model.parts.values() for p in ps)
     drop = float(rng.uniform(0.0, 0.7)) if has_drop and rng.random() < 0.6 else 0.0
     out = []
@@ -445,7 +452,7 @@ def _instance_views(args: tuple) -> list[dict[str, Any]]:
             keep = np.sort(rng.choice(len(keep), max_points, replace=False))
         out.append({"points": tv.points_cam[keep], "normals": tv.normals_cam[keep].astype(np.float16),
                     "labels": tv.labels[keep], "table": np.r_[tv.table_normal_cam, tv.table_offset].astype(np.float32),
-                    "cls": CLASSES.index(cls), "family": family, "instance": inst, "view": v,
+                    "cls": cls_index, "family": family, "instance": instance, "view": v,
                     "distance": tv.distance_m, "elevation": tv.elevation_deg, "occluded": tv.occluded_share,
                     "n_valid": len(tv.points_cam)})
     return out
@@ -523,20 +530,7 @@ def _scan_views(args: tuple) -> list[dict[str, Any]]:
         rng = np.random.default_rng([int(seed), _key(name), int(c), 21])
         # a label-preserving size jitter per copy (real objects of one kind differ by about this much)
         model = apply_op(base, ("global", ((0.9, 1.1), (0.9, 1.1), (0.9, 1.1))), rng)
-        has_drop = any(_drops_depth(p) for ps in model.parts.values() for p in ps)
-        drop = float(rng.uniform(0.0, 0.7)) if has_drop and rng.random() < 0.6 else 0.0
-        for v in range(views):
-            tv = render_training_view(model, rng, drop_strength=drop)
-            if tv is None:
-                continue
-            keep = np.arange(len(tv.points_cam))
-            if len(keep) > max_points:
-                keep = np.sort(rng.choice(len(keep), max_points, replace=False))
-            out.append({"points": tv.points_cam[keep], "normals": tv.normals_cam[keep].astype(np.float16),
-                        "labels": tv.labels[keep], "table": np.r_[tv.table_normal_cam, tv.table_offset].astype(np.float32),
-                        "cls": CLASSES.index(model.object_class), "family": name, "instance": c, "view": v,
-                        "distance": tv.distance_m, "elevation": tv.elevation_deg, "occluded": tv.occluded_share,
-                        "n_valid": len(tv.points_cam)})
+        out += _model_views(model, rng, views, max_points, CLASSES.index(model.object_class), name, c)
     return out
 
 
