@@ -45,6 +45,15 @@ def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+def check_known_options(cls: type, options: Mapping[str, Any], what: str) -> None:
+    """Raise :class:`ConfigError` naming the keys of ``options`` that are no init field of the dataclass
+    ``cls`` (a backend's keyword options): ``unknown <what> option(s) [...]; known: [...]``."""
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    bad = sorted(set(options) - names)
+    if bad:
+        raise ConfigError(f"unknown {what} option(s) {bad}; known: {sorted(names)}")
+
+
 def config_from_dict(cls: type[C], data: Mapping[str, Any], where: str = "") -> C:
     """Build ``cls`` from ``data`` (as :func:`config_to_dict` writes it); missing keys keep their defaults."""
     if not isinstance(data, Mapping):

@@ -35,12 +35,13 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import farthest_point_sampling as farthest_point_indices  # noqa: F401 (re-exported)
 from llm_handover.core.geometry import voxel_mean as voxel_downsample  # noqa: F401 (re-exported)
 from llm_handover.core.types import Grasp, TablePlane
@@ -103,10 +104,7 @@ class AntipodalConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> "AntipodalConfig":
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - names)
-        if unknown:
-            raise ConfigError(f"unknown antipodal grasp option(s) {unknown}; known: {sorted(names)}")
+        check_known_options(cls, cfg, "antipodal grasp")
         for k in ("tilts_deg", "axial_tilts_deg", "rolls_deg", "depths_m"):
             if k in cfg:
                 cfg[k] = tuple(float(v) for v in cfg[k])

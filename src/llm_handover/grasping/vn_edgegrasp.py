@@ -51,16 +51,17 @@ import importlib
 import logging
 import os
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import voxel_mean
 from llm_handover.core.types import PANDA_MAX_WIDTH_M, Grasp, TablePlane
-from llm_handover.errors import BackendUnavailableError, ConfigError, NoFeasibleGraspError
+from llm_handover.errors import BackendUnavailableError, NoFeasibleGraspError
 from llm_handover.grasping.gripper import PANDA, PandaHand, hand_collides, hand_min_height
 
 log = logging.getLogger(__name__)
@@ -102,10 +103,7 @@ class VNEdgeGraspConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> VNEdgeGraspConfig:
-        names = {f.name for f in fields(cls)}
-        bad = sorted(set(cfg) - names)
-        if bad:
-            raise ConfigError(f"unknown vn-edgegrasp option(s) {bad}; known: {sorted(names)}")
+        check_known_options(cls, cfg, "vn-edgegrasp")
         return cls(**cfg)
 
 

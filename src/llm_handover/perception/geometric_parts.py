@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import pca, robust_circle
 from llm_handover.core.types import Mask, PartMask, RGBDFrame
-from llm_handover.errors import ConfigError
 from llm_handover.perception.cloud import bbox_of, voxel_downsample
 
 SOURCE = "geometric"
@@ -117,9 +117,7 @@ class GeometricConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> GeometricConfig:
-        bad = sorted(set(cfg) - set(cls.__dataclass_fields__))
-        if bad:
-            raise ConfigError(f"unknown geometric part option(s) {bad}; known: {sorted(cls.__dataclass_fields__)}")
+        check_known_options(cls, cfg, "geometric part")
         return cls(**cfg)
 
 

@@ -31,9 +31,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import backproject
 from llm_handover.core.types import Mask, RGBDFrame, TablePlane
-from llm_handover.errors import ConfigError, InputError
+from llm_handover.errors import InputError
 from llm_handover.perception.cloud import voxel_downsample
 
 log = logging.getLogger(__name__)
@@ -58,9 +59,7 @@ class InstanceConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> InstanceConfig:
-        bad = sorted(set(cfg) - set(cls.__dataclass_fields__))
-        if bad:
-            raise ConfigError(f"unknown instance-segmentation option(s) {bad}; known: {sorted(cls.__dataclass_fields__)}")
+        check_known_options(cls, cfg, "instance-segmentation")
         return cls(**cfg)
 
 

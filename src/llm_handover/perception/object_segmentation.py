@@ -20,10 +20,11 @@ from typing import Any, Protocol
 import numpy as np
 from scipy import ndimage
 
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import backproject
 from llm_handover.core.registry import Registry
 from llm_handover.core.types import Mask, RGBDFrame, TablePlane
-from llm_handover.errors import ConfigError, EmptyMaskError, InputError, NoTableError, ObjectNotFoundError
+from llm_handover.errors import EmptyMaskError, InputError, NoTableError, ObjectNotFoundError
 from llm_handover.perception.cloud import bbox_of, estimate_normals, voxel_downsample
 from llm_handover.perception.table import fit_table_plane
 
@@ -286,10 +287,7 @@ class DepthConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> DepthConfig:
-        known = set(cls.__dataclass_fields__)
-        bad = sorted(set(cfg) - known)
-        if bad:
-            raise ConfigError(f"unknown depth-segmenter option(s) {bad}; known: {sorted(known)}")
+        check_known_options(cls, cfg, "depth-segmenter")
         return cls(**cfg)
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from llm_handover.core.catalog import CLASS_PARTS
+from llm_handover.core.config import check_known_options
 from llm_handover.core.geometry import geometry_in_frame
 from llm_handover.core.registry import Registry
 from llm_handover.core.types import Mask, PartGeometry, PartMask, RGBDFrame
@@ -89,9 +90,7 @@ class DegradeConfig:
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> DegradeConfig:
-        bad = sorted(set(cfg) - set(cls.__dataclass_fields__))
-        if bad:
-            raise ConfigError(f"unknown gt-degraded option(s) {bad}; known: {sorted(cls.__dataclass_fields__)}")
+        check_known_options(cls, cfg, "gt-degraded")
         if isinstance(cfg.get("kinds"), str):
             cfg["kinds"] = tuple(k for k in cfg["kinds"].split(",") if k)
         c = cls(**cfg)
