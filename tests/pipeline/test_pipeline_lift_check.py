@@ -57,6 +57,5 @@ def test_another_object_lying_on_the_target_fails_typed_or_warns():
 
 
 def test_a_bad_setting_is_refused():
-    bad = PipelineConfig().with_overrides({"grasping": {"on_object_covered": "ignore"}})
-    with pytest.raises(ConfigError, match="on_object_covered"):
-        _lift_filter("stapler", _objseg(ROD), SEVERAL, bad)
+    with pytest.raises(ConfigError, match="on_object_covered"):  # when the config is read, before any run
+        PipelineConfig().with_overrides({"grasping": {"on_object_covered": "ignore"}})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from llm_handover.errors import ConfigError
 from llm_handover.grasping.antipodal import AntipodalConfig
 from llm_handover.grasping.lift import LiftCheckConfig
 from llm_handover.grasping.refine import RefineConfig
@@ -50,3 +51,7 @@ class GraspingConfig:
     # (antipodal.max_checked, 768, otherwise): the neighbours reject many, and at 768 checks a screwdriver
     # beside two others kept 3 grasps, none on its handle (dev set; 10, 7 on the handle, at 3000)
     clutter_max_checked: int = 2304
+
+    def __post_init__(self) -> None:
+        if self.on_object_covered not in ("fail", "warn"):
+            raise ConfigError(f"grasping.on_object_covered = {self.on_object_covered!r}; use 'fail' or 'warn'")

@@ -344,11 +344,7 @@ class _LiftFilter:
 
 def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig) -> _LiftFilter | None:
     """The lift check for a table with several objects (None with one object, as before it existed)."""
-    from llm_handover.errors import ConfigError
-
     g_cfg = config.grasping
-    if g_cfg.on_object_covered not in ("fail", "warn"):
-        raise ConfigError(f"grasping.on_object_covered = {g_cfg.on_object_covered!r}; use 'fail' or 'warn'")
     scene_pts = getattr(objseg, "scene_points_cam", None)
     if not (g_cfg.lift.enabled and _several(grounding) and objseg.table is not None and scene_pts is not None and len(scene_pts)):
         return None
