@@ -348,11 +348,10 @@ def test_batched_scoring_matches_the_one_by_one_score():
     the batched Rodrigues / levelling equal their one-matrix versions."""
     from scipy.spatial.transform import Rotation
 
-    from llm_handover.core.transforms import matrix_from_axis_angle, rotation_between
+    from llm_handover.core.transforms import matrices_from_axis_angle, matrix_from_axis_angle, rotation_between
     from llm_handover.handover.constraints import (
         DEFAULT_CONSTRAINTS,
         _levelling,
-        _rodrigues,
         _score,
         _scores,
         candidate_stack,
@@ -361,7 +360,7 @@ def test_batched_scoring_matches_the_one_by_one_score():
     rng = np.random.default_rng(5)
     axes, angles = rng.normal(size=(20, 3)), rng.uniform(-4, 4, 20)
     axes[3] = 0.0
-    assert np.allclose(_rodrigues(axes, angles), [matrix_from_axis_angle(a, t) for a, t in zip(axes, angles)],
+    assert np.allclose(matrices_from_axis_angle(axes, angles), [matrix_from_axis_angle(a, t) for a, t in zip(axes, angles)],
                        atol=1e-13)
     U = np.vstack([rng.normal(size=(8, 3)), [[0, 0, 2.0], [0, 0, -1.0]]])
     assert np.allclose(_levelling(U), [rotation_between(u, [0, 0, 1.0]) for u in U], atol=1e-13)

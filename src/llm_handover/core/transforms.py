@@ -109,6 +109,25 @@ def matrix_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     )
 
 
+def matrices_from_axis_angle(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """:func:`matrix_from_axis_angle` for many axes (n, 3) and angles (n,):
+    (n, 3, 3); an axis shorter than 1e-12 gives the identity."""
+    axes = np.asarray(axes, float).reshape(-1, 3)
+    angles = np.broadcast_to(np.asarray(angles_rad, float), (len(axes),))
+    n = np.linalg.norm(axes, axis=1)
+    ok = n >= 1e-12
+    x, y, z = (axes / np.where(ok, n, 1.0)[:, None]).T
+    c, s = np.cos(angles), np.sin(angles)
+    C = 1.0 - c
+    R = np.stack([
+        np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], axis=-1),
+        np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], axis=-1),
+        np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], axis=-1),
+    ], axis=1)
+    R[~ok] = np.eye(3)
+    return R
+
+
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smallest rotation that maps unit direction ``a`` onto unit direction ``b``."""
     a = np.asarray(a, float) / np.linalg.norm(a)

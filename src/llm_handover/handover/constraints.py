@@ -28,13 +28,13 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from llm_handover.core.registry import Registry
 from llm_handover.core.transforms import (
     angle_between_deg,
     check_transform,
-    matrix_from_axis_angle,
+    matrices_from_axis_angle,
     rotation_between,
 )
-from llm_handover.core.registry import Registry
 from llm_handover.core.types import Grasp, HandoverPlan
 from llm_handover.errors import ConfigError, InputError
 
@@ -250,25 +250,6 @@ class ConstrainedHandover:
     n_reachability_checks: int
 
 
-def _rodrigues(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
-    """:func:`~llm_handover.core.transforms.matrix_from_axis_angle` for many axes (n, 3) and angles (n,):
-    (n, 3, 3); an axis shorter than 1e-12 gives the identity."""
-    axes = np.asarray(axes, float).reshape(-1, 3)
-    angles = np.broadcast_to(np.asarray(angles_rad, float), (len(axes),))
-    n = np.linalg.norm(axes, axis=1)
-    ok = n >= 1e-12
-    x, y, z = (axes / np.where(ok, n, 1.0)[:, None]).T
-    c, s = np.cos(angles), np.sin(angles)
-    C = 1.0 - c
-    R = np.stack([
-        np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], axis=-1),
-        np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], axis=-1),
-        np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], axis=-1),
-    ], axis=1)
-    R[~ok] = np.eye(3)
-    return R
-
-
 def _levelling(U: np.ndarray) -> np.ndarray:
     """:func:`~llm_handover.core.transforms.rotation_between` from each row of ``U`` (n, 3) to world +z."""
     a = U / np.linalg.norm(U, axis=1, keepdims=True)
@@ -276,7 +257,7 @@ def _levelling(U: np.ndarray) -> np.ndarray:
     v = np.cross(a, z)
     c = a @ z
     nv = np.linalg.norm(v, axis=1)
-    out = _rodrigues(v, np.arctan2(nv, c))
+    out = matrices_from_axis_angle(v, np.arctan2(nv, c))
     for i in np.flatnonzero(nv < 1e-9):  # parallel (identity) or opposite (a half turn)
         out[i] = rotation_between(a[i], z)
     return out
@@ -294,21 +275,21 @@ def candidate_stack(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> 
         perp = np.cross(d, [1.0, 0.0, 0.0])
     perp /= np.linalg.norm(perp)
     rolls = np.linspace(0.0, 2 * np.pi, n_roll, endpoint=False)
-    about_d = _rodrigues(np.tile(d, (n_roll, 1)), rolls)
+    about_d = matrices_from_axis_angle(np.tile(d, (n_roll, 1)), rolls)
     aligned = about_d @ D0  # the paper's rule, every roll
     # tilts of every second roll by 20 and 38 deg about four axes perpendicular to the human axis
-    tilt_axes = _rodrigues(np.tile(d, (4, 1)), np.arange(4) * np.pi / 2) @ perp
+    tilt_axes = matrices_from_axis_angle(np.tile(d, (4, 1)), np.arange(4) * np.pi / 2) @ perp
     phis = np.repeat(np.radians([20.0, 38.0]), 4)
-    T = _rodrigues(np.tile(tilt_axes, (2, 1)), phis)
+    T = matrices_from_axis_angle(np.tile(tilt_axes, (2, 1)), phis)
     tilted = (T[:, None] @ aligned[None, ::2]).reshape(-1, 3, 3)
     # the resting orientation turned about the vertical, and tilted 10 deg either way about the
     # horizontal perpendicular to the grasp->human-part direction
     z = np.array([0.0, 0.0, 1.0])
-    Rz = _rodrigues(np.tile(z, (n_yaw, 1)), np.linspace(0.0, 2 * np.pi, n_yaw, endpoint=False))
+    Rz = matrices_from_axis_angle(np.tile(z, (n_yaw, 1)), np.linspace(0.0, 2 * np.pi, n_yaw, endpoint=False))
     h0 = np.cross(z, a if np.linalg.norm(np.cross(z, a)) > 1e-6 else [1.0, 0, 0])
     horiz = Rz @ h0
-    up10 = _rodrigues(horiz, np.full(n_yaw, np.radians(10.0))) @ Rz
-    down10 = _rodrigues(horiz, np.full(n_yaw, -np.radians(10.0))) @ Rz
+    up10 = matrices_from_axis_angle(horiz, np.full(n_yaw, np.radians(10.0))) @ Rz
+    down10 = matrices_from_axis_angle(horiz, np.full(n_yaw, -np.radians(10.0))) @ Rz
     yawed = np.stack([Rz, up10, down10], axis=1).reshape(-1, 3, 3)
     out = np.concatenate([aligned, tilted, yawed])
     if ctx.object_name in CONTAINER_CLASSES:
