@@ -31,6 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
+from llm_handover.core.geometry import plane_basis
 from llm_handover.core.transforms import check_points
 from llm_handover.core.types import Grasp
 from llm_handover.errors import InputError
@@ -136,9 +137,7 @@ def object_lift_hits(object_points: np.ndarray, obstacles: np.ndarray, up: np.nd
         return 0
     u = np.asarray(up, float)
     u = u / np.linalg.norm(u)
-    a = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(u, a)
+    a, b = plane_basis(u)
     cell = config.cell_m
     pad = int(np.ceil(config.close_m / cell)) + 2
     pa, pb, ph = P @ a, P @ b, P @ u
