@@ -193,7 +193,7 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
         pairs.add((min(a, b), max(a, b)))
     # bridges: each missing-depth pixel within bridge_px of two segments links them
     if invalid.any():
-        dist, (ir, ic) = ndimage.distance_transform_edt(seg == 0, return_indices=True)
+        dist = ndimage.distance_transform_edt(seg == 0)
         band = invalid & (dist <= cfg.bridge_px)
         lab_band, nb = ndimage.label(band | (seg > 0), structure=np.ones((3, 3)))
         for comp_id in range(1, nb + 1):

@@ -590,7 +590,6 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
     :class:`MotionPlanningError` when no motion exists. The approach: :func:`plan_approach`; the lift
     ``lift_height_m`` (default: the configured one) straight up, moving ``retreat_world`` sideways over its
     first third when given (:func:`lift_waypoints`)."""
-    cfg = panda.config
     grasp2world = grasptarget_from_grasp(grasp2world)
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
