@@ -15,7 +15,12 @@ Each miss where the target is visible is put in one of three bins:
   ``merged`` (the instance holding most of the target also holds >= 30 % of another object),
   ``split`` (no instance holds half of it) or ``lost``;
 * ``classification`` -- such a candidate exists but another one scored higher, or none scored enough;
-* ``ambiguity`` -- a same-class distractor and an AmbiguousTargetError or the other instance chosen.
+* ``referring`` -- a same-class distractor and a referring phrase in the request ("the mug on the left",
+  written by the generator from ground truth, read by ``reasoning.referring_from_task``), and not the target;
+* ``ambiguity`` -- a same-class distractor, no phrase, and the other instance chosen (AmbiguousTargetError
+  is the right answer there: ``right_or_ambiguous_without_phrase`` counts it).
+
+The request is the one ``eval handover --every-scene`` makes: "Hand me the <noun phrase>, ...".
 
 Per-instance accuracy: the argmax class of each classifier on every half-resolution instance that
 matches a ground-truth instance with IoU >= 0.5. Medians of the times, and the load.
@@ -40,6 +45,7 @@ from llm_handover.errors import HandoverError
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
 from llm_handover.perception.grounding import GroundingConfig, _candidates, classify_cloud, locate_target
 from llm_handover.perception.instances import segment_instances
+from llm_handover.reasoning import referring_from_task
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -90,7 +96,6 @@ def main() -> None:
     ious, t_seg = [], []
     t_ground: dict[str, list[float]] = defaultdict(list)
     outcome: dict[str, Counter] = defaultdict(Counter)
-    same: dict[str, Counter] = defaultdict(Counter)
     bins: dict[str, Counter] = defaultdict(Counter)
     inst_acc: dict[str, list[int]] = defaultdict(list)
     seg_kinds: Counter = Counter()
@@ -112,6 +117,11 @@ def main() -> None:
         pieces = segment_instances(sc.frame, full_resolution=False, colour_edge=edge) if edge > 0 else None
         kind = _segmentation_kind(half, gt, pieces=pieces)
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
+        ref = meta.get("referring") or {}
+        # the request a person makes (as eval handover --every-scene): the referring phrase when the scene has one
+        task = f"Hand me the {ref.get('noun_phrase') if ref.get('kind') else meta['object']}, I need to use it."
+        referring = referring_from_task(task, meta["object"])
+        group = "distinct" if not twin else ("twin, phrase" if referring else "twin, no phrase")
         visible = meta["instances"][0]["visible_fraction"] >= 0.5
         if visible:
             seg_kinds[kind or "target found"] += 1
@@ -128,16 +138,20 @@ def main() -> None:
         for v in variants:
             t0 = time.perf_counter()
             try:
-                objseg, g = locate_target(sc.frame, meta["object"], config=config(v))
+                objseg, g = locate_target(sc.frame, meta["object"], config=config(v), referring=referring)
                 res = "right" if _iou(objseg.mask.data, sc.object_mask.data) >= 0.3 else "wrong"
             except HandoverError as e:
                 res = type(e).__name__
             t_ground[v].append(time.perf_counter() - t0)
-            (same if twin else outcome)[v][(res, "visible" if visible else "hidden")] += 1
-            if visible and res != "right":
-                b = "ambiguity" if twin and (kind is None) else ("segmentation:" + kind if kind else "classification")
+            outcome[v][(group, res, "visible" if visible else "hidden")] += 1
+            # the right answer: the target, or with two of the class and no phrase the ambiguity error
+            ok = res == "right" or (group == "twin, no phrase" and res == "AmbiguousTargetError")
+            if visible and not ok:
+                b = ("segmentation:" + kind if kind else
+                     {"distinct": "classification", "twin, phrase": "referring"}.get(group, "ambiguity"))
                 bins[v][f"{b} ({res})"] += 1
-            log_line = f"{d.name}: {v} -> {res}" + (f" [{kind}]" if kind else "")
+            log_line = f"{d.name}: {v} [{group}{': ' + referring.text if referring else ''}] -> {res}" + (
+                f" [{kind}]" if kind else "")
             print(log_line, flush=True)
     ious = np.array(ious)
     report = {"scenes": len(dataset_scene_dirs(a.data)[: a.limit]),
@@ -147,12 +161,14 @@ def main() -> None:
                        "instance_iou_median": round(float(np.median(ious)), 3),
                        "segment_instances_s_median": round(statistics.median(t_seg), 3)})
     for v in variants:
-        vis = {k: n for k, n in (outcome[v] + same[v]).items() if k[1] == "visible"}
+        vis = {k: n for k, n in outcome[v].items() if k[2] == "visible"}
+        right = sum(n for k, n in vis.items() if k[1] == "right")
+        amb_ok = sum(n for k, n in vis.items() if k[0] == "twin, no phrase" and k[1] == "AmbiguousTargetError")
         report[v] = {
-            "right_target_visible": f"{vis.get(('right', 'visible'), 0)}/{sum(vis.values())}",
+            "right_target_visible": f"{right}/{sum(vis.values())}",
+            "right_or_ambiguous_without_phrase_target_visible": f"{right + amb_ok}/{sum(vis.values())}",
             "instance_accuracy": f"{sum(inst_acc[v])}/{len(inst_acc[v])}",
-            "grounding_distinct_classes": {f"{k[0]} ({k[1]})": n for k, n in sorted(outcome[v].items())},
-            "grounding_with_a_same_class_distractor": {f"{k[0]} ({k[1]})": n for k, n in sorted(same[v].items())},
+            "grounding": {f"{k[0]}: {k[1]} ({k[2]})": n for k, n in sorted(outcome[v].items())},
             "misses_target_visible": dict(sorted(bins[v].items())),
             "locate_target_s_median": round(statistics.median(t_ground[v]), 3),
         }

@@ -67,3 +67,18 @@ def test_target_pixel_argument():
     assert parse_target_pixel(None) is None
     with pytest.raises(InputError, match="--target-pixel must be two integers"):
         parse_target_pixel("320")
+
+
+def test_a_twin_scene_carries_a_true_referring_phrase():
+    """Scene 23 of seed 8181 holds two hammers; the phrase written for the target holds by ground truth."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+
+    cs = make_clutter_scene(23, seed=8181)
+    m = cs.gs.scene.meta
+    ref = m["referring"]
+    assert ref["twins"] and all(m["instances"][k - 1]["class"] == m["object"] for k in ref["twins"])
+    assert [ref["kind"], ref["value"]] in ref["holds"]
+    cols = {k: np.nonzero(cs.instance_image == k)[1].mean() for k in (1, *ref["twins"])}
+    if ["side", "right"] in ref["holds"]:
+        assert all(cols[1] > cols[k] for k in ref["twins"])
+    assert ref["noun_phrase"] == "hammer" if ref["kind"] is None else ref["value"] in ref["noun_phrase"]

@@ -180,3 +180,52 @@ def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
         assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
     assert np.array_equal(clf.predict_proba(R[:1]), flat.predict_proba(R[:1]))
     assert list(flat.classes_) == list(clf.classes_)
+
+
+def _moved(objseg, k, shift_cam, shift_px):
+    """The spoon as instance ``k``, moved by ``shift_cam`` (m, camera frame) and ``shift_px`` image columns."""
+    H, W = objseg.mask.data.shape
+    px = objseg.pixels + np.array([0, shift_px])
+    mask = np.zeros((H, W), bool)
+    mask[px[:, 0], px[:, 1]] = True
+    return Instance(id=k, mask=Mask(mask, f"instance {k}"), points_cam=objseg.points_cam + np.asarray(shift_cam),
+                    pixels=px, half_mask=mask[::2, ::2])
+
+
+def test_a_referring_phrase_picks_one_of_two_equally_likely_objects(spoon_scene, spoon_objseg):
+    from llm_handover.core.referring import ReferringPhrase
+
+    # the same spoon twice: instance 2 lies 12 cm to the camera's right and 10 cm farther, on the table
+    n = np.asarray(spoon_objseg.table.normal, float)
+    right, away = (v - (v @ n) * n for v in (np.array([1.0, 0, 0]), np.array([0, 0, 1.0])))
+    shift = 0.12 * right / np.linalg.norm(right) + 0.10 * away / np.linalg.norm(away)
+    seg = InstanceSegmentation((_moved(spoon_objseg, 1, (0, 0, 0), 0), _moved(spoon_objseg, 2, shift, 150)),
+                               spoon_objseg.table, None)
+    with pytest.raises(AmbiguousTargetError):  # no qualifier: ambiguous, the right answer
+        ground_target(seg, spoon_scene.frame, "spoon")
+    for phrase, want in ((ReferringPhrase("side", "left"), 1), (ReferringPhrase("side", "right"), 2),
+                         (ReferringPhrase("distance", "nearer"), 1), (ReferringPhrase("distance", "farther"), 2)):
+        g = ground_target(seg, spoon_scene.frame, "spoon", referring=phrase)
+        assert g.chosen == (want,) and g.method.startswith("referring:"), (phrase, g)
+        assert g.referring["value"] == phrase.value and 0 < g.margin <= 1
+
+
+def test_a_referring_phrase_in_a_generated_twin_scene():
+    """A generated scene with two hammers and the generator's phrase: the task parser reads it from the
+    request and grounding takes the target; without the phrase the same scene is not a silent wrong pick."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.reasoning import referring_from_task
+
+    cs = make_clutter_scene(23, seed=8181)
+    sc = cs.gs.scene
+    ref = sc.meta["referring"]
+    assert sc.meta["object"] == "hammer" and ref["kind"] == "colour" and ref["noun_phrase"] == "red hammer"
+    phrase = referring_from_task(f"Hand me the {ref['noun_phrase']}, I need to hammer a nail.", "hammer")
+    objseg, g = locate_target(sc.frame, "hammer", referring=phrase)
+    iou = (objseg.mask.data & sc.object_mask.data).sum() / (objseg.mask.data | sc.object_mask.data).sum()
+    assert g.method.startswith("referring:") and iou > 0.5
+    assert ["side", "right"] in ref["holds"]  # the target is also the hammer on the right, the twin on the left
+    for side, is_target in (("right", True), ("left", False)):
+        m = locate_target(sc.frame, "hammer", referring=referring_from_task(f"the hammer on the {side}", "hammer"))[0]
+        iou = (m.mask.data & sc.object_mask.data).sum() / (m.mask.data | sc.object_mask.data).sum()
+        assert (iou > 0.5) == is_target, (side, iou)

@@ -14,6 +14,11 @@ The scene folder keeps the single-object layout for the target (``object_mask.pn
 * ``meta.json["instances"]`` -- per instance: ``id``, ``class``, ``parts``, ``pixels`` (visible),
   ``unoccluded_pixels`` (the pixels it covers rendered alone), ``visible_fraction``, ``object2world``,
   ``center_of_mass_object``, ``mesh_dir`` (``meshes`` for the target, ``instances/<k>/meshes`` else);
+* ``meta.json["referring"]`` -- with a visible same-class distractor (else null): the ``twins``' ids,
+  the qualifiers that truly tell the target apart by ground truth (``holds``: image side as the camera
+  sees it, >= 40 px; camera distance, >= 4 cm; size, bounding-box volume >= 1.6x; colour name of its
+  most visible piece), the one drawn for the request (``kind``, ``value``; null in ``1 - referring_p``
+  of those scenes, which stay ambiguous) and ``noun_phrase`` ("mug on the left", or just "mug");
 * ``meta.json["clutter"]`` -- the placement: ``n_objects``, per distractor the gap (m) to its nearest
   neighbour and whether it touches (gap <= 2 mm).
 """
@@ -56,6 +61,9 @@ class ClutterConfig:
     gap_m: tuple[float, float] = (0.005, 0.04)
     same_class_p: float = 0.2
     frame_radius_m: float = 0.1
+    #: share of the scenes with a visible same-class distractor whose task names the target with a referring
+    #: phrase ("the mug on the left"); the rest say only "the mug" (ambiguous: the right answer is an error)
+    referring_p: float = 0.75
 
     def __post_init__(self) -> None:
         lo, hi = self.n_objects
@@ -122,6 +130,70 @@ def _instance_records(models: list, o2w: list[np.ndarray], instance_ids: list[in
         })
 
     return records
+
+
+#: a referring phrase must hold clearly: image columns this many pixels apart, camera depths this far
+#: apart (m), bounding-box volumes this many times apart
+SIDE_MIN_PX, DEPTH_MIN_M, SIZE_MIN_RATIO = 40.0, 0.04, 1.6
+
+
+def _box_volume(model: ObjectModel) -> float:
+    V = model.all_vertices()
+    V = V - V.mean(axis=0)
+    _, _, vt = np.linalg.svd(V[:: max(len(V) // 3000, 1)], full_matrices=False)
+    lo, hi = np.percentile(V @ vt.T, [2, 98], axis=0)
+    return float(np.prod(np.maximum(hi - lo, 0.004)))
+
+
+def _seen_colour(k: int, rc: Any, geom_obj: list[int], geom_piece: list) -> np.ndarray:
+    """The albedo (sRGB 0-1) of object ``k``'s piece that covers most of its visible pixels."""
+    labels, counts = np.unique(rc.label[rc.label > 0], return_counts=True)
+    best = max(((c, int(l) - 1) for l, c in zip(labels, counts) if geom_obj[int(l) - 1] == k), default=None)
+    piece = geom_piece[best[1]]
+    if piece.vertex_colors is not None:
+        return np.asarray(piece.vertex_colors, float)[:, :3].mean(axis=0)
+    return np.asarray(piece.material.rgb, float)
+
+
+def _referring_phrase(models: list, inst_img: np.ndarray, rc: Any, geom_obj: list[int], geom_piece: list,
+                      config: ClutterConfig, rng: np.random.Generator) -> dict[str, Any] | None:
+    """For a target with a visible (>= 200 px) same-class distractor: a qualifier that truly tells it
+    apart from every such twin by ground truth (image side, camera distance, size, colour name), one of
+    those that hold drawn at random -- or none in ``1 - referring_p`` of the scenes (``kind`` null). None
+    without a visible twin."""
+    from llm_handover.core.referring import ReferringPhrase, colour_name
+
+    twins = [k for k in range(1, len(models)) if models[k].object_class == models[0].object_class
+             and (inst_img == k + 1).sum() >= 200]
+    if not twins or not (inst_img == 1).any():
+        return None
+    def col(k: int) -> float:
+        return float(np.nonzero(inst_img == k + 1)[1].mean())
+
+    def depth(k: int) -> float:
+        return float(np.median(rc.depth[inst_img == k + 1]))
+
+    holds: list[tuple[str, str]] = []
+    c0 = col(0)
+    if all(col(k) <= c0 - SIDE_MIN_PX for k in twins) or all(col(k) >= c0 + SIDE_MIN_PX for k in twins):
+        holds.append(("side", "left" if c0 < col(twins[0]) else "right"))
+    d0 = depth(0)
+    if all(depth(k) <= d0 - DEPTH_MIN_M for k in twins) or all(depth(k) >= d0 + DEPTH_MIN_M for k in twins):
+        holds.append(("distance", "nearer" if d0 < depth(twins[0]) else "farther"))
+    v0 = _box_volume(models[0])
+    vs = [_box_volume(models[k]) for k in twins]
+    if all(v0 >= SIZE_MIN_RATIO * v for v in vs) or all(v >= SIZE_MIN_RATIO * v0 for v in vs):
+        holds.append(("size", "bigger" if v0 > vs[0] else "smaller"))
+    name0 = colour_name(_seen_colour(0, rc, geom_obj, geom_piece))
+    if all(colour_name(_seen_colour(k, rc, geom_obj, geom_piece)) != name0 for k in twins):
+        holds.append(("colour", name0))
+    out: dict[str, Any] = {"twins": [k + 1 for k in twins], "holds": [list(h) for h in holds],
+                           "kind": None, "value": None, "noun_phrase": models[0].object_class}
+    if holds and rng.random() < config.referring_p:
+        kind, value = holds[int(rng.integers(len(holds)))]
+        out.update(kind=kind, value=value,
+                   noun_phrase=ReferringPhrase(kind, value).noun_phrase(models[0].object_class))
+    return out
 
 
 def _place(models: list, config: ClutterConfig, rng: np.random.Generator) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
@@ -216,6 +288,8 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     H, W = rc.depth.shape
 
     records = _instance_records(models, o2w, instance_ids, inst_img, intrinsics, cam2world)
+    referring = _referring_phrase(models, inst_img, rc, geom_obj, geom_piece, config,
+                                  np.random.default_rng([int(seed), int(index), 97]))
 
     # 3D ground truth of the target: the single-object generator's sampling (the same draws from ``rng``)
     from llm_handover.datasets.generator import GENERATOR_VERSION, MIN_VISIBLE_PIXELS, _gt_points
@@ -244,6 +318,7 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
         "object_pixels": int(object_mask.sum()),
         "object_depth_valid_fraction": round(float(((depth > 0) & object_mask).sum() / max(int(object_mask.sum()), 1)), 4),
         "target_instance": 1,
+        "referring": referring,
         "instances": records,
         "clutter": {"n_objects": len(models), "placements": placements,
                     "n_touching": int(sum(p["touching"] for p in placements))},

@@ -98,8 +98,12 @@ def hardware_pairs() -> list[ObjectTask]:
     return out
 
 
-def task_text(pair: ObjectTask) -> str:
-    return f"Hand me the {pair.object}, I need to {pair.task}."
+def task_text(pair: ObjectTask, meta: dict | None = None) -> str:
+    """The request a person makes for ``pair``; with a cluttered scene's ``meta`` whose ``referring``
+    names the target among same-class objects ("mug on the left"), the request carries that phrase."""
+    ref = (meta or {}).get("referring") or {}
+    noun = ref.get("noun_phrase") if ref.get("kind") else None
+    return f"Hand me the {noun or pair.object}, I need to {pair.task}."
 
 
 # ------------------------------------------------------------------------------------------ cases
@@ -471,7 +475,7 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
             _PIPELINE_CACHE.clear()
             try:
                 _PIPELINE_CACHE[key] = run_pipeline(
-                    scene, task_text(pair), pair.object,
+                    scene, task_text(pair, scene.meta), pair.object,
                     PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
                                    **({"parts_backend": parts_backend} if parts_backend else {}), **pointed),
                 )

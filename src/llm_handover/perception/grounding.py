@@ -72,17 +72,24 @@ class GroundingConfig:
     # seed-7373 set, and doubled locate_target's time on single-object scenes (docs/clutter.md)
     piece_colour_edge: float = 0.0
     priors_path: str | None = None  # the baseline's samples (JSON as class_priors.json); None: the packaged ones
+    # a referring phrase ("the mug on the left") chooses among the objects whose posterior of the named
+    # class reaches this share of the best's (and ``min_posterior``)
+    referring_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
             raise ConfigError(f"grounding classifier {self.classifier!r} is unknown; use one of {list(CLASSIFIERS)}")
+        if not 0.0 < self.referring_ratio <= 1.0:
+            raise ConfigError(f"grounding referring_ratio must be in (0, 1], got {self.referring_ratio!r}; e.g. 0.5")
 
 
 @dataclass(frozen=True)
 class Grounding:
     """How the target was chosen. ``method``: ``single-instance`` | ``classifier:<name>`` |
-    ``unknown-class`` | ``target-pixel``; ``confidence``: the chosen candidate's posterior of the named
-    class (1.0 for a single instance or a pointed pixel); ``candidates``: per candidate its instance
+    ``unknown-class`` | ``target-pixel`` | ``referring:<name>`` (a referring phrase chose among several
+    of the class); ``confidence``: the chosen candidate's posterior of the named class (1.0 for a single
+    instance or a pointed pixel); ``margin``: to the next other object's posterior (with a referring
+    phrase: the relative gap of the quantity it compares); ``candidates``: per candidate its instance
     ids, pixel area, features, top classes and the named class's posterior."""
 
     method: str
@@ -94,9 +101,10 @@ class Grounding:
     candidates: tuple[dict[str, Any], ...] = field(default_factory=tuple)
     reason: str = ""
     level: str = "instances"  # which segmentation ``chosen`` indexes: "instances" or the finer "pieces"
+    referring: dict[str, str] | None = None  # the task's referring phrase (ReferringPhrase.to_dict), if any
 
     def to_dict(self) -> dict[str, Any]:
-        return {"method": self.method, "object": self.object_name, "chosen_instances": list(self.chosen),
+        return {"method": self.method, "referring": self.referring, "object": self.object_name, "chosen_instances": list(self.chosen),
                 "confidence": round(float(self.confidence), 4), "margin": round(float(self.margin), 4),
                 "n_instances": self.n_instances, "level": self.level, "reason": self.reason,
                 "candidates": list(self.candidates)}
@@ -346,11 +354,58 @@ def _prefer_whole(rows: list[dict], cands: list[_Cand], config: GroundingConfig)
     return 0
 
 
+def _measure(cand: _Cand, kind: str, value: str, colour_image: np.ndarray) -> float:
+    """The candidate's quantity a referring phrase compares, signed so that the largest is the one meant:
+    image column (right), camera distance (farther), bounding-box volume (bigger), closeness to a colour."""
+    from llm_handover.core.referring import colour_distance
+
+    if kind == "side":
+        q = float(cand.pixels[:, 1].mean())
+    elif kind == "distance":
+        q = float(np.median(np.linalg.norm(cand.points, axis=1)))
+    elif kind == "size":
+        P = cand.points - cand.points.mean(axis=0)
+        _, _, vt = np.linalg.svd(P[:: max(len(P) // 3000, 1)], full_matrices=False)
+        lo, hi = np.percentile(P @ vt.T, [2, 98], axis=0)
+        q = float(np.prod(np.maximum(hi - lo, 0.004)))
+    else:
+        rgb = np.median(colour_image[cand.pixels[:, 0], cand.pixels[:, 1]], axis=0) / 255.0
+        return -float(colour_distance(rgb, value)[0])
+    return -q if value in ("left", "nearer", "smaller") else q
+
+
+def _resolve_referring(rows: list[dict], cands: list[_Cand], referring: Any, config: GroundingConfig,
+                       colour_image: np.ndarray) -> tuple[dict, dict, float, str] | None:
+    """Among the distinct objects that name the class (best first, no shared segments; posterior >=
+    ``referring_ratio`` of the best and >= ``min_posterior``), the one the phrase picks, the runner-up
+    by the phrase, the relative gap of the compared quantity (the margin) and how it chose; None when fewer than two such objects (the phrase has nothing to
+    choose between)."""
+    floor = max(config.min_posterior, config.referring_ratio * rows[0]["score"])
+    chosen: list[dict] = []
+    for r in rows:
+        if r["score"] < floor:
+            break
+        h = cands[r["_k"]].half
+        if all((h & cands[c["_k"]].half).sum() <= 0.2 * min(h.sum(), cands[c["_k"]].half.sum()) for c in chosen):
+            chosen.append(r)
+    if len(chosen) < 2:
+        return None
+    q = [_measure(cands[r["_k"]], referring.kind, referring.value, colour_image) for r in chosen]
+    order = np.argsort(q)[::-1]
+    best, rival = chosen[order[0]], chosen[order[1]]
+    gap = (q[order[0]] - q[order[1]]) / max(abs(q[order[0]]), abs(q[order[1]]), 1e-9)
+    how = (f"the {referring.text or referring.value} of {len(chosen)} objects that look like it "
+           f"({referring.kind} {referring.value}; posteriors " + ", ".join(f"{r['score']:.2f}" for r in chosen) + ")")
+    return best, rival, gap, how
+
+
 def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tuple[int, int] | None = None,
-                  config: GroundingConfig = GroundingConfig(), pieces: Any = None) -> Grounding:
+                  config: GroundingConfig = GroundingConfig(), pieces: Any = None, referring: Any = None) -> Grounding:
     """Choose the candidate that ``object_name`` names among ``seg``'s instances of ``frame``. ``pieces``:
     an optional finer segmentation of the same frame (colour edges cut too); for a known class its
-    candidates compete with the instances' (``Grounding.level`` says which the chosen ids index)."""
+    candidates compete with the instances' (``Grounding.level`` says which the chosen ids index).
+    ``referring`` (a :class:`~llm_handover.core.referring.ReferringPhrase`: "the mug on the left")
+    chooses among several objects that look like the named class."""
     n = len(seg.instances)
     if n == 0:
         raise ObjectNotFoundError(f"no object on the table to be the {object_name!r}")
@@ -398,6 +453,9 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         return bool((cands[r["_k"]].half & hb).sum() <= 0.2 * cands[r["_k"]].half.sum())
 
     rival = next((r for r in rows if r is not best and other(r)), None)
+    referred = None if referring is None else _resolve_referring(rows, cands, referring, config, colour_image)
+    if referred is not None:
+        best, rival, referred_gap, referred_how = referred
     for r in rows:
         r.pop("_k")
     margin = best["score"] - (rival["score"] if rival else 0.0)
@@ -410,6 +468,11 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
             f"no object on the table looks like a {object_name} (best posterior {best['score']:.2f} < "
             f"{config.min_posterior:.2f} among {n} instances: {desc}); is it in view? point at it with "
             "--target-pixel u,v")
+    if referred is not None:
+        return Grounding(f"referring:{best['classifier'] if known else 'unknown-class'}", object_name,
+                         tuple(best["instances"]), float(best["score"]), float(referred_gap), n,
+                         candidates=tuple(rows), reason=referred_how, level=best["level"],
+                         referring=referring.to_dict())
     if rival is not None and rival["score"] >= config.ambiguity_ratio * best["score"]:
         raise AmbiguousTargetError(
             f"two objects are about equally likely to be the {object_name}: {name(best)} ({best['score']:.2f}) "
@@ -432,7 +495,7 @@ def _covers(objseg: Any, inst: Any) -> bool:
 
 def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", scene: Any = None,
                   target_pixel: tuple[int, int] | None = None, config: GroundingConfig = GroundingConfig(),
-                  **seg_cfg: Any):
+                  referring: Any = None, **seg_cfg: Any):
     """The pipeline's stage 2 on a table with any number of objects: ``(ObjectSegmentation, Grounding)``.
 
     Other backends than ``depth`` (``gt``, ``langsam``) segment the named object themselves and are
@@ -460,7 +523,7 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
                                                                     scene=scene, **seg_cfg)
     try:
-        g = ground_target(seg, frame, object_name, target_pixel, config, pieces=pieces)
+        g = ground_target(seg, frame, object_name, target_pixel, config, pieces=pieces, referring=referring)
     except (ObjectNotFoundError, AmbiguousTargetError) as e:
         # one object-sized instance (the rest fragments): the single-object segmenter's choice, unsure
         largest = max(i.area for i in seg.instances)

@@ -170,7 +170,7 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
     from llm_handover.part_reasoning import refine_parts
     from llm_handover.perception import locate_target, segment_parts
     from llm_handover.pipeline.checks import check_object_plausible, import_heavy_modules
-    from llm_handover.reasoning import reason_about_task, task_from_utterance
+    from llm_handover.reasoning import reason_about_task, referring_from_task, task_from_utterance
 
     frame = sc.frame
     part_names = list(CLASS_PARTS.get(obj, ()))
@@ -189,7 +189,8 @@ def _perceive_and_reason(sc: Scene, task: str, obj: str, config: PipelineConfig,
             tp = seg_cfg.target_pixel
             objseg, grounding = locate_target(frame, obj, backend=seg_cfg.backend, scene=sc,
                                               target_pixel=None if tp is None else (int(tp[1]), int(tp[0])),
-                                              config=seg_cfg.grounding, **backend_options(seg_cfg, seg_cfg.backend))
+                                              config=seg_cfg.grounding, referring=referring_from_task(task, obj),
+                                              **backend_options(seg_cfg, seg_cfg.backend))
         check_deadline("object segmentation")
         object_check = check_object_plausible(obj, objseg, frame)
         reasoning_parts = part_names

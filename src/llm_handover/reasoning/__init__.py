@@ -6,8 +6,9 @@ from llm_handover.reasoning.task import (
     candidate_parts,
     object_from_task,
     reason_about_task,
+    referring_from_task,
     task_from_utterance,
 )
 
-__all__ = ["ReasoningConfig", "TaskReasoning", "candidate_parts", "object_from_task", "reason_about_task",
+__all__ = ["ReasoningConfig", "TaskReasoning", "candidate_parts", "object_from_task", "reason_about_task", "referring_from_task",
            "task_from_utterance"]

@@ -175,3 +175,52 @@ def object_from_task(task: str) -> str:
     if m:
         return m.group(1).strip().lower()
     raise InputError(f"cannot tell which object the task {task!r} asks for; pass --object NAME")
+
+
+_BEFORE = {  # a word right before the noun ("the left mug", "the bigger mug") -> (kind, value)
+    **{w: ("side", "left") for w in ("left", "leftmost", "left-hand")},
+    **{w: ("side", "right") for w in ("right", "rightmost", "right-hand")},
+    **{w: ("distance", "nearer") for w in ("near", "nearer", "nearest", "closer", "closest", "front")},
+    **{w: ("distance", "farther") for w in ("far", "farther", "farthest", "further", "furthest", "back", "rear")},
+    **{w: ("size", "bigger") for w in ("big", "bigger", "biggest", "large", "larger", "largest")},
+    **{w: ("size", "smaller") for w in ("small", "smaller", "smallest", "little", "tiny")},
+    "gray": ("colour", "grey"),
+}
+_AFTER = (  # words after the noun ("the mug on the left", "the mug nearest to you")
+    (r"(?:on|to|at)\s+(?:the|your|my)\s+left|on\s+the\s+left(?:-hand)?\s+side", ("side", "left")),
+    (r"(?:on|to|at)\s+(?:the|your|my)\s+right|on\s+the\s+right(?:-hand)?\s+side", ("side", "right")),
+    (r"(?:nearest|closest|nearer|closer)\s+(?:to\s+)?(?:you|the\s+camera|the\s+robot)|in\s+(?:the\s+)?front",
+     ("distance", "nearer")),
+    (r"(?:farthest|furthest|farther|further)\s+(?:away\s+)?(?:from\s+)?(?:you|the\s+camera|the\s+robot)?|"
+     r"(?:at|in)\s+the\s+back|behind", ("distance", "farther")),
+)
+
+
+def referring_from_task(task: str, object_name: str) -> "ReferringPhrase | None":
+    """The qualifier that says which ``object_name`` the task means, or None: "hand me the mug on the
+    left" -> side/left; "the bigger mug" -> size/bigger; "the red mug" -> colour/red. Read from the words
+    right before the noun (one or two) and right after it; the object noun itself stays as it is."""
+    from llm_handover.core.referring import COLOUR_NAMES, ReferringPhrase
+
+    low = " ".join(task.lower().split())
+    noun = object_name.strip().lower()
+    names = [noun + "es", noun + "s", noun] + (["cup"] if noun == "mug" else [])
+    m = None
+    for n in names:
+        m = re.search(rf"\b(?:the|that|this|a|an|your)\s+((?:[a-z\-]+\s+){{0,2}}){re.escape(n)}\b", low)
+        if m:
+            break
+    if m is None:
+        return None
+    for w in reversed(m.group(1).split()):
+        if w in _BEFORE:
+            k, v = _BEFORE[w]
+            return ReferringPhrase(k, v, f"{w} {noun}")
+        if w in COLOUR_NAMES:
+            return ReferringPhrase("colour", w, f"{w} {noun}")
+    rest = low[m.end():m.end() + 60]
+    for pattern, (k, v) in _AFTER:
+        a = re.match(rf"\s*(?:that\s+is\s+|which\s+is\s+|)({pattern})", rest)
+        if a:
+            return ReferringPhrase(k, v, f"{noun} {a.group(1)}")
+    return None
