@@ -81,16 +81,18 @@ def main() -> None:
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
                          "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
-                         "ending in /nopieces (no colour-edge pieces)")
+                         "ending in /nopieces (no colour-edge pieces) and/or /learned (the learned region merge)")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
+        v, learned = (v[: -len("/learned")], True) if v.endswith("/learned") else (v, False)
         v, nopieces = (v[: -len("/nopieces")], True) if v.endswith("/nopieces") else (v, False)
         name, _, priors = v.partition("@")
         return GroundingConfig(classifier=name, priors_path=priors or None,
-                               **({"piece_colour_edge": 0.0} if nopieces else {}))
+                               **({"piece_colour_edge": 0.0} if nopieces else {}),
+                               **({"instance_merge": "learned"} if learned else {}))
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
@@ -116,6 +118,10 @@ def main() -> None:
         edge = GroundingConfig().piece_colour_edge
         pieces = segment_instances(sc.frame, full_resolution=False, colour_edge=edge) if edge > 0 else None
         kind = _segmentation_kind(half, gt, pieces=pieces)
+        merges = {config(v).instance_merge for v in variants}
+        kind_by_merge = {m: kind if m == "rules" else
+                         _segmentation_kind(segment_instances(sc.frame, full_resolution=False, merge=m), gt)
+                         for m in merges}
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
         ref = meta.get("referring") or {}
         # the request a person makes (as eval handover --every-scene): the referring phrase when the scene has one
@@ -124,7 +130,8 @@ def main() -> None:
         group = "distinct" if not twin else ("twin, phrase" if referring else "twin, no phrase")
         visible = meta["instances"][0]["visible_fraction"] >= 0.5
         if visible:
-            seg_kinds[kind or "target found"] += 1
+            for m, k in kind_by_merge.items():
+                seg_kinds[f"{m}: {k or 'target found'}"] += 1
         for inst in half.instances:
             ids, cnt = np.unique(gt[inst.mask.data], return_counts=True)
             cnt, ids = cnt[ids > 0], ids[ids > 0]
@@ -146,6 +153,7 @@ def main() -> None:
             outcome[v][(group, res, "visible" if visible else "hidden")] += 1
             # the right answer: the target, or with two of the class and no phrase the ambiguity error
             ok = res == "right" or (group == "twin, no phrase" and res == "AmbiguousTargetError")
+            kind = kind_by_merge[config(v).instance_merge]
             if visible and not ok:
                 b = ("segmentation:" + kind if kind else
                      {"distinct": "classification", "twin, phrase": "referring"}.get(group, "ambiguity"))

@@ -229,3 +229,23 @@ def test_a_referring_phrase_in_a_generated_twin_scene():
         m = locate_target(sc.frame, "hammer", referring=referring_from_task(f"the hammer on the {side}", "hammer"))[0]
         iou = (m.mask.data & sc.object_mask.data).sum() / (m.mask.data | sc.object_mask.data).sum()
         assert (iou > 0.5) == is_target, (side, iou)
+
+
+def test_the_learned_merge_separates_touching_objects_and_keeps_a_single_one():
+    """Dev scene 14 of seed 5000 (the black mug against the wooden hammer handle, one instance by the
+    rules): the learned region merge keeps the mug apart; the single spoon stays one instance."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
+
+    cs = make_clutter_scene(14, seed=5000)
+    gt = cs.gs.scene.object_mask.data
+    seg = segment_instances(cs.gs.scene.frame, full_resolution=False, merge="learned")
+    assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) > 0.6
+    p = merge_probabilities(np.zeros((1, len(PAIR_FEATURES))))
+    assert p.shape == (1,) and 0.0 <= p[0] <= 1.0
+    from llm_handover.datasets import make_scene
+
+    spoon = make_scene("spoon", instance=0, pose=0, seed=3).scene
+    assert len(segment_instances(spoon.frame, full_resolution=False, merge="learned")) == 1
+    with pytest.raises(Exception, match="instance merge 'magic' is unknown"):
+        segment_instances(spoon.frame, merge="magic")

@@ -75,10 +75,14 @@ class GroundingConfig:
     # a referring phrase ("the mug on the left") chooses among the objects whose posterior of the named
     # class reaches this share of the best's (and ``min_posterior``)
     referring_ratio: float = 0.5
+    # the instance segmentation's step 2 (perception.instances.InstanceConfig.merge): "rules" or "learned"
+    instance_merge: str = "rules"
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
             raise ConfigError(f"grounding classifier {self.classifier!r} is unknown; use one of {list(CLASSIFIERS)}")
+        if self.instance_merge not in ("rules", "learned"):
+            raise ConfigError(f"grounding instance_merge {self.instance_merge!r} is unknown; use 'rules' or 'learned'")
         if not 0.0 < self.referring_ratio <= 1.0:
             raise ConfigError(f"grounding referring_ratio must be in (0, 1], got {self.referring_ratio!r}; e.g. 0.5")
 
@@ -510,7 +514,7 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
         return objseg, Grounding(f"segmenter:{backend}", object_name, (), 1.0, 1.0, 1,
                                  reason=f"the {backend} segmenter's mask of the named object")
     seg_impl = OS.make_object_segmenter("depth", **seg_cfg)
-    seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
+    seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False, merge=config.instance_merge)
     pieces = None
     if config.piece_colour_edge > 0 and object_name in CLASSES and target_pixel is None and len(seg):
         pieces = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,

@@ -22,7 +22,8 @@ docs/perception.md). With one instance the pipeline keeps the single-object segm
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,16 @@ class InstanceConfig:
     # from the scissor it touches only partly, 0.03 over-segments single tools; grounding scores unions
     # of up to three touching instances, so a tool cut at its colour boundaries can be joined again
     colour_edge: float = 0.0
+    # step 2's decision: "rules" (fragments and same-coloured segments join) or "learned" (an
+    # over-segmentation with colour edges cut at ``learned_colour_edge``, then a region-merge classifier on
+    # features of each pair of adjacent segments, trained on generated clutter: merge_pairs.json)
+    merge: str = "rules"
+    learned_colour_edge: float = 0.03
+    merge_threshold: float = 0.5  # the learned merge joins a pair whose merge probability reaches this
+
+    def __post_init__(self) -> None:
+        if self.merge not in ("rules", "learned"):
+            raise InputError(f"instance merge {self.merge!r} is unknown; use 'rules' or 'learned'")
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> InstanceConfig:
@@ -177,20 +188,19 @@ def _chroma_mean(frame: RGBDFrame, m: np.ndarray, st: int) -> np.ndarray:
     return np.median(rgb / s, axis=0)
 
 
-def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
-    """Step 2: fragments and same-coloured linked segments join (union-find over segment pairs)."""
+def _segment_pairs(frame: RGBDFrame, cl: Any, seg: np.ndarray, cfg: InstanceConfig) -> tuple[set, set]:
+    """The pairs of segments that meet: directly (adjacent pixels, across a depth step) and all, i.e.
+    also through a short band of missing depth (``bridge_px``)."""
     st = cl.stride
-    if n <= 1:
-        return seg, [1] * n
     Hs, Ws = seg.shape
     invalid = ~frame.valid_depth[::st, ::st][:Hs, :Ws]
-    areas = np.bincount(seg.ravel(), minlength=n + 1).astype(float)
     # which segments meet: directly (across a depth step) or through a short band of missing depth
     grown = ndimage.grey_dilation(seg, footprint=np.ones((3, 3)))
     pairs: set[tuple[int, int]] = set()
     touch = (seg > 0) & (grown > 0) & (grown != seg)
     for a, b in zip(seg[touch], grown[touch]):
         pairs.add((min(a, b), max(a, b)))
+    direct = set(pairs)
     # bridges: each missing-depth pixel within bridge_px of two segments links them
     if invalid.any():
         dist = ndimage.distance_transform_edt(seg == 0)
@@ -202,8 +212,13 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
             for i in range(len(inside)):
                 for j in range(i + 1, len(inside)):
                     pairs.add((int(inside[i]), int(inside[j])))
-    if not pairs:
-        return seg, [1] * n
+    return direct, pairs
+
+
+def _segment_clouds(frame: RGBDFrame, cl: Any, seg: np.ndarray):
+    """A cached accessor: segment k's points (camera frame, 4 mm voxels)."""
+    st = cl.stride
+    Hs, Ws = seg.shape
     depth = frame.depth_m[::st, ::st][:Hs, :Ws]
     intr = frame.intrinsics
     clouds: dict[int, np.ndarray] = {}
@@ -217,6 +232,113 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
             clouds[k] = p[rep]
         return clouds[k]
 
+    return cloud
+
+
+#: the learned merge's features of a pair of adjacent segments (the smaller one first; -1: no direct border)
+PAIR_FEATURES = ("log_area_small", "log_area_ratio", "gap_3d_m", "chroma_distance", "brightness_difference",
+                 "border_length_rel", "border_depth_continuous", "border_step_rel", "border_colour_difference",
+                 "top_height_ratio", "border_height_rel", "log_area_big")
+
+
+def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set,
+                  cloud: Any) -> dict[tuple[int, int], np.ndarray]:
+    """:data:`PAIR_FEATURES` of every pair of segments of ``seg`` (half resolution) in ``pairs``:
+    sizes, 3D gap, colour and brightness difference, and along their shared border (``direct`` pairs)
+    how much of it is depth-continuous, the depth step, the colour step and the height of the join
+    relative to the two sides (a valley between two objects, a ridge or a plane within one)."""
+    st = cl.stride
+    Hs, Ws = seg.shape
+    z = frame.depth_m[::st, ::st][:Hs, :Ws].astype(np.float64)
+    thr = np.maximum(0.006, 3.5 * st * z / frame.intrinsics.fx)
+    rgb = ndimage.uniform_filter(np.asarray(frame.color, np.float32), size=(5, 5, 1))[::st, ::st][:Hs, :Ws] / 255.0
+    ssum = rgb.sum(axis=2, keepdims=True) + 0.12
+    col = np.concatenate([rgb[..., :2] / ssum, rgb.max(axis=2, keepdims=True) * 0.5], axis=2)
+    r, c = np.nonzero(z > 0)
+    intr = frame.intrinsics
+    P = np.column_stack([(c * st - intr.cx) * z[r, c] / intr.fx, (r * st - intr.cy) * z[r, c] / intr.fy, z[r, c]])
+    height = np.full((Hs, Ws), np.nan)
+    height[r, c] = cl.table.signed_distance(P)
+    border: dict[tuple[int, int], list] = {}
+    for A, B, sl_a, sl_b in ((seg[:, :-1], seg[:, 1:], np.s_[:, :-1], np.s_[:, 1:]),
+                             (seg[:-1, :], seg[1:, :], np.s_[:-1, :], np.s_[1:, :])):
+        m = (A > 0) & (B > 0) & (A != B)
+        if not m.any():
+            continue
+        a, b = A[m], B[m]
+        za, zb = z[sl_a][m], z[sl_b][m]
+        step = np.where((za > 0) & (zb > 0), np.abs(za - zb) / thr[sl_a][m], np.nan)
+        cdiff = np.linalg.norm(col[sl_a][m] - col[sl_b][m], axis=1)
+        hh = np.nanmean(np.column_stack([height[sl_a][m], height[sl_b][m]]), axis=1)
+        for k in range(len(a)):
+            border.setdefault((int(min(a[k], b[k])), int(max(a[k], b[k]))), []).append((step[k], cdiff[k], hh[k]))
+    areas = np.bincount(seg.ravel(), minlength=n + 1).astype(float)
+    stats = {}
+    for k in range(1, n + 1):
+        mk = seg == k
+        hk = height[mk]
+        hk = hk[np.isfinite(hk)]
+        ck = col[mk]
+        stats[k] = (np.median(ck[:, :2], axis=0), float(np.median(ck[:, 2])),
+                    float(np.percentile(hk, 98)) if len(hk) else 0.0, float(np.median(hk)) if len(hk) else 0.0)
+    out = {}
+    for a, b in sorted(pairs):
+        sm, bg = (a, b) if areas[a] <= areas[b] else (b, a)
+        pa, pb = cloud(a), cloud(b)
+        gap = float(cKDTree(pa).query(pb, k=1)[0].min()) if len(pa) and len(pb) else 1.0
+        f = [np.log(areas[sm]), np.log(areas[sm] / areas[bg]), gap,
+             float(np.linalg.norm(stats[a][0] - stats[b][0])), abs(stats[a][1] - stats[b][1]),
+             -1.0, -1.0, -1.0, -1.0, stats[sm][2] / max(stats[bg][2], 0.002), -1.0, np.log(areas[bg])]
+        rows = np.array(border.get((a, b), []), float)
+        if (a, b) in direct and len(rows):
+            steps = rows[:, 0][np.isfinite(rows[:, 0])]
+            hb = rows[:, 2][np.isfinite(rows[:, 2])]
+            f[5] = len(rows) / np.sqrt(areas[sm])
+            f[6] = float((steps <= 1.0).mean()) if len(steps) else 0.0
+            f[7] = float(min(np.median(steps), 20.0)) if len(steps) else 20.0
+            f[8] = float(np.median(rows[:, 1]))
+            f[10] = float(np.median(hb)) / max(min(stats[a][3], stats[b][3]), 0.002) if len(hb) else -1.0
+        out[(a, b)] = np.array(f, float)
+    return out
+
+
+@lru_cache(maxsize=2)
+def _merge_forest(path: str | None = None) -> Any:
+    """The region-merge classifier: extra trees fitted once per process on ``merge_pairs.json``'s samples
+    (``benchmarks/fit_merge_model.py``)."""
+    import json
+    from importlib import resources
+
+    from sklearn.ensemble import ExtraTreesClassifier
+
+    text = (open(path).read() if path else
+            resources.files("llm_handover.perception").joinpath("merge_pairs.json").read_text())
+    d = json.loads(text)
+    if list(d["features"]) != list(PAIR_FEATURES):
+        raise InputError(f"merge samples {path or 'merge_pairs.json'} have features {d['features']}, "
+                         f"not {list(PAIR_FEATURES)}; rebuild them with benchmarks/fit_merge_model.py")
+    clf = ExtraTreesClassifier(n_estimators=200, min_samples_leaf=2, random_state=0, n_jobs=1)
+    clf.fit(np.asarray(d["X"], float), np.asarray(d["y"], int))
+    return clf
+
+
+def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
+    """P(the two segments are one object) for rows of :data:`PAIR_FEATURES`."""
+    clf = _merge_forest(path)
+    return clf.predict_proba(np.atleast_2d(X))[:, list(clf.classes_).index(1)]
+
+
+def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
+    """Step 2: fragments and same-coloured linked segments join (union-find over segment pairs); with
+    ``cfg.merge == "learned"`` the region-merge classifier decides instead."""
+    st = cl.stride
+    if n <= 1:
+        return seg, [1] * n
+    areas = np.bincount(seg.ravel(), minlength=n + 1).astype(float)
+    direct, pairs = _segment_pairs(frame, cl, seg, cfg)
+    if not pairs:
+        return seg, [1] * n
+    cloud = _segment_clouds(frame, cl, seg)
     parent = list(range(n + 1))
 
     def find(k: int) -> int:
@@ -225,6 +347,8 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
             k = parent[k]
         return k
 
+    if cfg.merge == "learned":
+        return _learned_merge(frame, cl, seg, n, pairs, direct, cloud, cfg)
     chroma = {k: _chroma_mean(frame, seg == k, st) for k in range(1, n + 1)}
     # fragments first (smallest pair member first), then same-coloured pairs
     for a, b in sorted(pairs, key=lambda p: min(areas[p[0]], areas[p[1]])):
@@ -242,6 +366,38 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
         same_colour = float(np.linalg.norm(chroma[a] - chroma[b])) < cfg.colour_merge
         if fragment or same_colour:
             parent[max(ra, rb)] = min(ra, rb)
+    return _relabel(seg, n, find)
+
+
+def _learned_merge(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set, cloud: Any,
+                   cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
+    """Average-linkage agglomeration on the region-merge classifier's probabilities: the two groups of
+    segments whose pairs (those that meet, within ``merge_distance_m``) have the highest mean merge
+    probability join, while that mean reaches ``merge_threshold`` -- two pieces of one tool join, and a
+    chain of likely joins cannot pull in a neighbour that is unlike the group."""
+    feats = pair_features(frame, cl, seg, n, pairs, direct, cloud)
+    keys = [k for k in sorted(feats) if feats[k][2] <= cfg.merge_distance_m]
+    prob = dict(zip(keys, merge_probabilities(np.array([feats[k] for k in keys])))) if keys else {}
+    group = {k: {k} for k in range(1, n + 1)}  # root -> its segments
+    root = list(range(n + 1))
+    while True:
+        link: dict[tuple[int, int], list[float]] = {}
+        for (a, b), pr in prob.items():
+            ra, rb = root[a], root[b]
+            if ra != rb:
+                link.setdefault((min(ra, rb), max(ra, rb)), []).append(pr)
+        if not link:
+            break
+        (ra, rb), ps = max(link.items(), key=lambda kv: float(np.mean(kv[1])))
+        if float(np.mean(ps)) < cfg.merge_threshold:
+            break
+        group[ra] |= group.pop(rb)
+        for k in group[ra]:
+            root[k] = ra
+    return _relabel(seg, n, lambda k: root[k])
+
+
+def _relabel(seg: np.ndarray, n: int, find: Any) -> tuple[np.ndarray, list[int]]:
     roots = np.array([find(k) for k in range(n + 1)])
     uniq = sorted(set(roots[1:].tolist()))
     remap = np.zeros(n + 1, np.int32)
@@ -268,7 +424,10 @@ def segment_instances(frame: RGBDFrame, segmenter: Any = None, full_resolution: 
     c = InstanceConfig.from_kwargs(**cfg)
     seg_impl = segmenter if segmenter is not None else DepthSegmenter()
     cl = clusters if clusters is not None else seg_impl.clusters(frame)
-    seg, n = _segments(frame, cl, c)
+    if c.merge == "learned" and c.colour_edge == 0:  # over-segment, the classifier joins
+        seg, n = _segments(frame, cl, replace(c, colour_edge=c.learned_colour_edge))
+    else:
+        seg, n = _segments(frame, cl, c)
     seg, merged_from = _merge_segments(frame, cl, seg, n, c)
     n = int(seg.max())
     H, W = frame.shape
