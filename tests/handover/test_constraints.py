@@ -348,10 +348,14 @@ def test_batched_scoring_matches_the_one_by_one_score():
     the batched Rodrigues / levelling equal their one-matrix versions."""
     from scipy.spatial.transform import Rotation
 
-    from llm_handover.core.transforms import matrices_from_axis_angle, matrix_from_axis_angle, rotation_between
+    from llm_handover.core.transforms import (
+        matrices_from_axis_angle,
+        matrix_from_axis_angle,
+        rotation_between,
+        rotations_between,
+    )
     from llm_handover.handover.constraints import (
         DEFAULT_CONSTRAINTS,
-        _levelling,
         _score,
         _scores,
         candidate_stack,
@@ -363,7 +367,9 @@ def test_batched_scoring_matches_the_one_by_one_score():
     assert np.allclose(matrices_from_axis_angle(axes, angles), [matrix_from_axis_angle(a, t) for a, t in zip(axes, angles)],
                        atol=1e-13)
     U = np.vstack([rng.normal(size=(8, 3)), [[0, 0, 2.0], [0, 0, -1.0]]])
-    assert np.allclose(_levelling(U), [rotation_between(u, [0, 0, 1.0]) for u in U], atol=1e-13)
+    assert np.allclose(rotations_between(U, [0, 0, 1.0]), [rotation_between(u, [0, 0, 1.0]) for u in U], atol=1e-13)
+    b = rng.normal(size=3)
+    assert np.allclose(rotations_between(U, b), [rotation_between(u, b) for u in U], atol=1e-13)
     for cls, parts, human in (("mug", ("body", "rim", "handle"), "handle"), ("knife", ("handle", "blade"), "handle")):
         R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
         G = transform_from(R, [0.0, 0.02, 0.05])

@@ -145,6 +145,19 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return matrix_from_axis_angle(v, np.arctan2(np.linalg.norm(v), c))
 
 
+def rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`rotation_between` from each row of ``a`` (n, 3) to the one direction ``b``: (n, 3, 3)."""
+    a = np.asarray(a, float).reshape(-1, 3)
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.asarray(b, float) / np.linalg.norm(b)
+    v = np.cross(a, b)
+    nv = np.linalg.norm(v, axis=1)
+    out = matrices_from_axis_angle(v, np.arctan2(nv, a @ b))
+    for i in np.flatnonzero(nv < 1e-9):  # parallel (identity) or opposite (a half turn)
+        out[i] = rotation_between(a[i], b)
+    return out
+
+
 def orthonormal_frame_from_z_y(z_axis: np.ndarray, y_hint: np.ndarray) -> np.ndarray:
     """Rotation whose +z is ``z_axis`` and whose +y is ``y_hint`` made orthogonal to it (x = y x z)."""
     z = np.asarray(z_axis, float)

@@ -34,6 +34,7 @@ from llm_handover.core.transforms import (
     check_transform,
     matrices_from_axis_angle,
     rotation_between,
+    rotations_between,
 )
 from llm_handover.core.types import Grasp, HandoverPlan
 from llm_handover.errors import ConfigError, InputError
@@ -250,19 +251,6 @@ class ConstrainedHandover:
     n_reachability_checks: int
 
 
-def _levelling(U: np.ndarray) -> np.ndarray:
-    """:func:`~llm_handover.core.transforms.rotation_between` from each row of ``U`` (n, 3) to world +z."""
-    a = U / np.linalg.norm(U, axis=1, keepdims=True)
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(a, z)
-    c = a @ z
-    nv = np.linalg.norm(v, axis=1)
-    out = matrices_from_axis_angle(v, np.arctan2(nv, c))
-    for i in np.flatnonzero(nv < 1e-9):  # parallel (identity) or opposite (a half turn)
-        out[i] = rotation_between(a[i], z)
-    return out
-
-
 def candidate_stack(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> np.ndarray:
     """Object rotations ``D`` to try, as one (n, 3, 3) array: the paper's axis rule with every roll about
     the human axis, tilts of it up to 40 deg, and the resting orientation turned about the vertical (with
@@ -295,7 +283,7 @@ def candidate_stack(ctx: HandoverContext, n_roll: int = 24, n_yaw: int = 24) -> 
     if ctx.object_name in CONTAINER_CLASSES:
         # each orientation also levelled exactly: the smallest extra rotation that brings the container's
         # up axis to world +z (the rolls above come in 15 deg steps, so the best is up to 7.5 deg off)
-        out = np.concatenate([out, _levelling(out @ ctx.up_world) @ out])
+        out = np.concatenate([out, rotations_between(out @ ctx.up_world, [0.0, 0.0, 1.0]) @ out])
     return out
 
 
