@@ -10,8 +10,7 @@ AmbiguousTargetError is the right answer there).
 Each miss where the target is visible is put in one of three bins:
 
 * ``segmentation`` -- no grounding candidate (an instance or a union of touching instances, the
-  half-resolution segments grounding scores, of the instances or of the finer colour-edge pieces)
-  overlaps the true target with IoU >= 0.5; sub-kinds
+  half-resolution segments grounding scores, of the variant's instance segmentation) overlaps the true target with IoU >= 0.5; sub-kinds
   ``merged`` (the instance holding most of the target also holds >= 30 % of another object),
   ``split`` (no instance holds half of it) or ``lost``;
 * ``classification`` -- such a candidate exists but another one scored higher, or none scored enough;
@@ -52,18 +51,17 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
 
 
-def _segmentation_kind(seg, gt: np.ndarray, target: int = 1, pieces=None) -> str | None:
-    """None when a grounding candidate (of ``seg`` or of the finer ``pieces``) matches the target
-    (IoU >= 0.5), else merged / split / lost (of ``seg``'s instances)."""
+def _segmentation_kind(seg, gt: np.ndarray, target: int = 1) -> str | None:
+    """None when a grounding candidate of ``seg`` matches the target (IoU >= 0.5), else merged / split /
+    lost (of ``seg``'s instances)."""
     g = gt == target
-    for level in (seg, pieces) if pieces is not None else (seg,):
-        by_id = {i.id: i for i in level.instances}
-        for cand in _candidates(level):
-            m = np.zeros_like(g)
-            for k in cand:
-                m |= by_id[k].mask.data
-            if _iou(m, g) >= 0.5:
-                return None
+    by_id = {i.id: i for i in seg.instances}
+    for cand in _candidates(seg):
+        m = np.zeros_like(g)
+        for k in cand:
+            m |= by_id[k].mask.data
+        if _iou(m, g) >= 0.5:
+            return None
     best = max(seg.instances, key=lambda i: (i.mask.data & g).sum(), default=None)
     if best is None or (best.mask.data & g).sum() < 0.1 * g.sum():
         return "lost"
@@ -81,18 +79,18 @@ def main() -> None:
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
                          "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
-                         "ending in /nopieces (no colour-edge pieces) and/or /learned (the learned region merge)")
+                         "ending in /learned (the learned region merge) or /rules")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
-        v, learned = (v[: -len("/learned")], True) if v.endswith("/learned") else (v, False)
-        v, nopieces = (v[: -len("/nopieces")], True) if v.endswith("/nopieces") else (v, False)
+        merge = GroundingConfig().instance_merge
+        for m in ("learned", "rules"):
+            if v.endswith("/" + m):
+                v, merge = v[: -len(m) - 1], m
         name, _, priors = v.partition("@")
-        return GroundingConfig(classifier=name, priors_path=priors or None,
-                               **({"piece_colour_edge": 0.0} if nopieces else {}),
-                               **({"instance_merge": "learned"} if learned else {}))
+        return GroundingConfig(classifier=name, priors_path=priors or None, instance_merge=merge)
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
@@ -115,13 +113,12 @@ def main() -> None:
                 if g.sum() >= 200:
                     ious.append(max([_iou(i.mask.data, g) for i in seg.instances] + [0.0]))
         half = segment_instances(sc.frame, full_resolution=False)
-        edge = GroundingConfig().piece_colour_edge
-        pieces = segment_instances(sc.frame, full_resolution=False, colour_edge=edge) if edge > 0 else None
-        kind = _segmentation_kind(half, gt, pieces=pieces)
-        merges = {config(v).instance_merge for v in variants}
-        kind_by_merge = {m: kind if m == "rules" else
-                         _segmentation_kind(segment_instances(sc.frame, full_resolution=False, merge=m), gt)
-                         for m in merges}
+        kind_by_merge = {}
+        for m in {config(v).instance_merge for v in variants}:
+            # as locate_target: the learned merge when the rules find more than one instance
+            seg_m = half if m == "rules" or len(half) <= 1 else segment_instances(
+                sc.frame, full_resolution=False, merge="learned", clusters=half.clusters)
+            kind_by_merge[m] = _segmentation_kind(seg_m, gt)
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
         ref = meta.get("referring") or {}
         # the request a person makes (as eval handover --every-scene): the referring phrase when the scene has one

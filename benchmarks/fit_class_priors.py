@@ -5,8 +5,9 @@ at load time on the samples this script writes: the shape features of perceived 
 
 * with the class of the generated single object the depth segmenter found (mask IoU >= 0.5), and
 * on generated cluttered scenes, for every grounding candidate (an instance or a union of up to three
-  touching instances, of the instance segmentation and of the finer colour-edge pieces grounding also
-  scores) that matches a ground-truth object with IoU >= 0.5, with that object's class; with ``--none``
+  touching instances, of the instance segmentation and of a finer one whose colour edges cut too at
+  ``--colour-edge`` (0.045: the packaged priors were fitted so, when grounding also scored those pieces;
+  0: the instances only)) that matches a ground-truth object with IoU >= 0.5, with that object's class; with ``--none``
   also the candidates that match none (IoU < 0.25: two objects merged, a piece of one) as the class
   ``none`` -- what is not one object -- capped at twice the mean count of a class (seeded draw). On the
   dev set (seed 5000) ``--none`` did not help (right object 44/57 either way, 3 more silent wrong
@@ -34,7 +35,6 @@ from llm_handover.io.scene import load_scene
 from llm_handover.perception.grounding import (
     FEATURE_NAMES,
     NONE_CLASS,
-    GroundingConfig,
     _candidates,
     cloud_features,
 )
@@ -71,8 +71,8 @@ def _clutter_samples(data: Path, samples: dict[str, list], piece_edge: float) ->
         gts = {k: gt == k for k in classes}
         try:
             seg = segment_instances(sc.frame, full_resolution=False)
-            levels = [seg, segment_instances(sc.frame, full_resolution=False, clusters=seg.clusters,
-                                             colour_edge=piece_edge)]
+            levels = [seg] + ([segment_instances(sc.frame, full_resolution=False, clusters=seg.clusters,
+                                                 colour_edge=piece_edge)] if piece_edge > 0 else [])
         except Exception:  # noqa: BLE001
             continue
         seen: set[bytes] = set()
@@ -110,6 +110,8 @@ def main() -> None:
                     default=[Path("/tmp/llm_handover_prior_clutter2000"), Path("/tmp/llm_handover_prior_clutter3000")])
     ap.add_argument("--clutter-seeds", type=int, nargs="*", default=[2000, 3000])
     ap.add_argument("--clutter-scenes", type=int, nargs="*", default=[80, 120])
+    ap.add_argument("--colour-edge", type=float, default=0.045,
+                    help="also the candidates of a segmentation with colour edges cut at this (0: instances only)")
     ap.add_argument("--none", action="store_true", help="add 'none' samples (candidates that are not one object)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/class_priors.json")
     a = ap.parse_args()
@@ -120,7 +122,7 @@ def main() -> None:
         generate_dataset(a.data, instances=a.instances, poses=a.poses, seed=a.seed)
     samples: dict[str, list[list[float]]] = {c: [] for c in (*CLASSES, NONE_CLASS)}
     skipped = _single_samples(a.data, samples)
-    edge = GroundingConfig().piece_colour_edge
+    edge = a.colour_edge
     n_pos = n_none = 0
     for path, seed, n in zip(a.clutter_data, a.clutter_seeds, a.clutter_scenes):
         if not (path / "index.json").exists():

@@ -24,8 +24,14 @@ import numpy as np
 
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
-from llm_handover.perception.instances import (PAIR_FEATURES, InstanceConfig, _segment_clouds, _segment_pairs,
-                                               _segments, pair_features)
+from llm_handover.perception.instances import (
+    PAIR_FEATURES,
+    InstanceConfig,
+    _segment_clouds,
+    _segment_pairs,
+    _segments,
+    pair_features,
+)
 from llm_handover.perception.object_segmentation import DepthSegmenter
 
 

@@ -26,7 +26,7 @@ def test_run_with_a_referring_phrase_takes_the_named_one_of_two(tmp_path, capsys
     # the grasp is on the left hammer, the distractor: the instance image around the grasp centre's pixel
     t = np.asarray(res["grasp"]["pose"])[:3, 3]
     K = cs.gs.scene.frame.intrinsics
-    u, v = int(round(K.fx * t[0] / t[2] + K.cx)), int(round(K.fy * t[1] / t[2] + K.cy))
+    u, v = round(K.fx * t[0] / t[2] + K.cx), round(K.fy * t[1] / t[2] + K.cy)
     ids, counts = np.unique(cs.instance_image[v - 12:v + 13, u - 12:u + 13], return_counts=True)
     on = int(ids[ids > 0][np.argmax(counts[ids > 0])])
     assert on in cs.gs.scene.meta["referring"]["twins"], (on, u, v)

@@ -121,51 +121,6 @@ def test_classifier_variants_and_a_bad_name(spoon_objseg):
         GroundingConfig(classifier="shape-oracle")
 
 
-def _split_instance(objseg, k, keep):
-    """The spoon's pixels with ``keep`` (a boolean over its points) as an instance of its own."""
-    m = np.zeros_like(objseg.mask.data)
-    px = objseg.pixels[keep]
-    m[px[:, 0], px[:, 1]] = True
-    return Instance(id=k, mask=Mask(m, f"piece {k}"), points_cam=objseg.points_cam[keep], pixels=px,
-                    half_mask=m[::2, ::2])
-
-
-def test_pieces_do_not_cut_a_single_object(spoon_scene, spoon_objseg):
-    """A spoon its colours cut in two (the pieces level) is chosen whole when the whole names it as well."""
-    from llm_handover.perception.instances import InstanceSegmentation as IS
-
-    whole = IS((_instance(spoon_objseg, 1),), spoon_objseg.table, None)
-    x = spoon_objseg.pixels[:, 1]
-    left = x < np.median(x)
-    pieces = IS((_split_instance(spoon_objseg, 1, left), _split_instance(spoon_objseg, 2, ~left)),
-                spoon_objseg.table, None)
-    g = ground_target(whole, spoon_scene.frame, "spoon", pieces=pieces)
-    assert g.level == "instances" and g.chosen == (1,)
-    assert {r["level"] for r in g.candidates} == {"instances", "pieces"}
-
-
-def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
-    """Dev scene 14 of seed 5000: a black mug touching a wooden hammer handle at the same depth is one
-    depth instance; the colour-edge pieces hold the mug, which grounding then chooses."""
-    from llm_handover.datasets.clutter import make_clutter_scene
-    from llm_handover.perception.grounding import GroundingConfig
-
-    cs = make_clutter_scene(14, seed=5000)
-    sc = cs.gs.scene
-    assert sc.meta["object"] == "mug"
-    gt = sc.object_mask.data
-    seg = segment_instances(sc.frame, full_resolution=False)
-    assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) < 0.5  # merged
-    objseg, g = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.045))
-    assert g.level == "pieces"
-    assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
-    try:  # without the pieces: the merged instance, or no mug at all
-        objseg, _ = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.0))
-        assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() < 0.5
-    except ObjectNotFoundError:
-        pass
-
-
 def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
     """FlatForest (all trees walked at once) returns exactly the scikit-learn forest's probabilities, on
     the packaged samples and on perturbed ones that land in other leaves."""
@@ -237,10 +192,18 @@ def test_the_learned_merge_separates_touching_objects_and_keeps_a_single_one():
     from llm_handover.datasets.clutter import make_clutter_scene
     from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
 
+    from llm_handover.perception.grounding import GroundingConfig
+
     cs = make_clutter_scene(14, seed=5000)
-    gt = cs.gs.scene.object_mask.data
-    seg = segment_instances(cs.gs.scene.frame, full_resolution=False, merge="learned")
-    assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) > 0.6
+    sc = cs.gs.scene
+    gt = sc.object_mask.data
+    iou = lambda m: (m & gt).sum() / (m | gt).sum()
+    rules = segment_instances(sc.frame, full_resolution=False)
+    assert max(iou(i.mask.data) for i in rules.instances) < 0.5  # merged with the hammer by the rules
+    seg = segment_instances(sc.frame, full_resolution=False, merge="learned")
+    assert max(iou(i.mask.data) for i in seg.instances) > 0.6
+    objseg, g = locate_target(sc.frame, "mug", config=GroundingConfig(instance_merge="learned"))
+    assert iou(objseg.mask.data) > 0.6 and g.method.startswith("classifier:")
     p = merge_probabilities(np.zeros((1, len(PAIR_FEATURES))))
     assert p.shape == (1,) and 0.0 <= p[0] <= 1.0
     from llm_handover.datasets import make_scene

@@ -1,10 +1,9 @@
 """Grounding the target: which object on the table the task's noun names.
 
 :func:`locate_target` is the one call the pipeline makes. It segments every instance on the table
-(:mod:`llm_handover.perception.instances`) and, for a known class, a second time with colour edges cut
-too (``GroundingConfig.piece_colour_edge``: the *pieces*, which separate touching objects of different
-colours that the depth steps leave merged). The candidates are every instance and every connected set
-of up to three touching instances, and the same of the pieces; with one instance and one piece the
+(:mod:`llm_handover.perception.instances`; with ``GroundingConfig.instance_merge = "learned"`` and more
+than one instance, the learned region merge decides which segments are one object). The candidates are
+every instance and every connected set of up to three touching instances; with one instance the
 single-object segmenter's result is returned unchanged. Each candidate is scored by
 :func:`classify_cloud` (``GroundingConfig.classifier``):
 
@@ -18,8 +17,7 @@ single-object segmenter's result is returned unchanged. Each candidate is scored
 * ``part-net``: #19's learned shape head (:func:`llm_handover.perception.part_net.classify_object`);
 * ``trees*part-net``: the normalised product of both.
 
-A piece loses to an instance that holds it and names the object about as well (a tool its colours cut
-stays whole). For a class outside the 12 (``--object whisk``): no prior; among the single instances of
+For a class outside the 12 (``--object whisk``): no prior; among the single instances of
 at least ``min_rel_area`` of the largest one's area (fragments are not objects), the one least like any
 known class (score 1 - its best known-class posterior), reported as ``unknown-class``.
 
@@ -27,7 +25,9 @@ The target is the candidate with the highest posterior of the named class. Error
 :class:`~llm_handover.errors.ObjectNotFoundError` when no candidate reaches ``min_posterior``;
 :class:`~llm_handover.errors.AmbiguousTargetError` when the runner-up (a different object) reaches
 ``ambiguity_ratio`` of the best -- both name the candidates and say to point with ``--target-pixel``.
-``target_pixel`` (row, col) picks the instance under it and skips the classification.
+``target_pixel`` (row, col) picks the instance under it and skips the classification. A referring
+phrase (:class:`~llm_handover.core.referring.ReferringPhrase`, read from the task: "the mug on the left")
+chooses among the objects that look like the named class, by image side, camera distance, size or colour.
 """
 
 from __future__ import annotations
@@ -66,16 +66,12 @@ class GroundingConfig:
     pick_radius_px: float = 12.0  # --target-pixel: nearest instance within this many pixels
     min_rel_area: float = 0.2  # a class outside the 12: candidates with >= this share of the largest's area
     classifier: str = BASELINE  # one of CLASSIFIERS
-    # a second, finer segmentation whose colour edges (instances.InstanceConfig.colour_edge) cut too:
-    # its pieces and their unions are candidates as well (a mug merged with the hammer it touches); 0: off.
-    # Off by default: 0.045 found 5 more targets on the seed-5000 dev set but 48 vs 49 of 60 on the fresh
-    # seed-7373 set, and doubled locate_target's time on single-object scenes (docs/clutter.md)
-    piece_colour_edge: float = 0.0
     priors_path: str | None = None  # the baseline's samples (JSON as class_priors.json); None: the packaged ones
     # a referring phrase ("the mug on the left") chooses among the objects whose posterior of the named
     # class reaches this share of the best's (and ``min_posterior``)
     referring_ratio: float = 0.5
     # the instance segmentation's step 2 (perception.instances.InstanceConfig.merge): "rules" or "learned"
+    # (applied when the rules find more than one instance: a single object keeps its result and its time)
     instance_merge: str = "rules"
 
     def __post_init__(self) -> None:
@@ -104,13 +100,12 @@ class Grounding:
     n_instances: int
     candidates: tuple[dict[str, Any], ...] = field(default_factory=tuple)
     reason: str = ""
-    level: str = "instances"  # which segmentation ``chosen`` indexes: "instances" or the finer "pieces"
     referring: dict[str, str] | None = None  # the task's referring phrase (ReferringPhrase.to_dict), if any
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": self.method, "referring": self.referring, "object": self.object_name, "chosen_instances": list(self.chosen),
                 "confidence": round(float(self.confidence), 4), "margin": round(float(self.margin), 4),
-                "n_instances": self.n_instances, "level": self.level, "reason": self.reason,
+                "n_instances": self.n_instances, "reason": self.reason,
                 "candidates": list(self.candidates)}
 
 
@@ -318,14 +313,13 @@ def _candidates(seg: Any, max_size: int = 3) -> list[tuple[int, ...]]:
 
 @dataclass
 class _Cand:
-    level: str  # "instances" | "pieces"
     ids: tuple[int, ...]
     half: np.ndarray  # half-resolution mask (the segments)
     points: np.ndarray
     pixels: np.ndarray
 
 
-def _level_candidates(seg: Any, level: str, known: bool, config: GroundingConfig) -> list[_Cand]:
+def _instance_candidates(seg: Any, known: bool, config: GroundingConfig) -> list[_Cand]:
     by_id = {i.id: i for i in seg.instances}
     cands = _candidates(seg)
     if not known:
@@ -336,26 +330,9 @@ def _level_candidates(seg: Any, level: str, known: bool, config: GroundingConfig
     out = []
     for cand in cands:
         half = np.logical_or.reduce([by_id[k].half_mask for k in cand])
-        out.append(_Cand(level, tuple(cand), half, np.vstack([by_id[k].points_cam for k in cand]),
+        out.append(_Cand(tuple(cand), half, np.vstack([by_id[k].points_cam for k in cand]),
                          np.vstack([by_id[k].pixels for k in cand])))
     return out
-
-
-def _prefer_whole(rows: list[dict], cands: list[_Cand], config: GroundingConfig) -> int:
-    """Index of the row to choose: the best, unless it is a piece and a candidate of the instance level
-    that holds it (>= 90 % of its segments) names the object about as well (``ambiguity_ratio``): a tool
-    whose colours cut it into pieces stays whole."""
-    best = rows[0]
-    if best["level"] != "pieces":
-        return 0
-    hb = cands[best["_k"]].half
-    nb = max(int(hb.sum()), 1)
-    for i, r in enumerate(rows):
-        c = cands[r["_k"]]
-        if (r["level"] == "instances" and r["score"] >= config.ambiguity_ratio * best["score"]
-                and (c.half & hb).sum() >= 0.9 * nb):
-            return i
-    return 0
 
 
 def _measure(cand: _Cand, kind: str, value: str, colour_image: np.ndarray) -> float:
@@ -404,11 +381,8 @@ def _resolve_referring(rows: list[dict], cands: list[_Cand], referring: Any, con
 
 
 def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tuple[int, int] | None = None,
-                  config: GroundingConfig = GroundingConfig(), pieces: Any = None, referring: Any = None) -> Grounding:
-    """Choose the candidate that ``object_name`` names among ``seg``'s instances of ``frame``. ``pieces``:
-    an optional finer segmentation of the same frame (colour edges cut too); for a known class its
-    candidates compete with the instances' (``Grounding.level`` says which the chosen ids index).
-    ``referring`` (a :class:`~llm_handover.core.referring.ReferringPhrase`: "the mug on the left")
+                  config: GroundingConfig = GroundingConfig(), referring: Any = None) -> Grounding:
+    """Choose the candidate that ``object_name`` names among ``seg``'s instances of ``frame``. ``referring`` (a :class:`~llm_handover.core.referring.ReferringPhrase`: "the mug on the left")
     chooses among several objects that look like the named class."""
     n = len(seg.instances)
     if n == 0:
@@ -423,15 +397,11 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         return Grounding("target-pixel", object_name, (inst.id,), 1.0, 1.0, n,
                          reason=f"the instance under pixel u={c}, v={r} ({inst.area} px)")
     known = object_name in CLASSES
-    use_pieces = known and pieces is not None and len(pieces) > 1
-    if n == 1 and not use_pieces:
+    if n == 1:
         return Grounding("single-instance", object_name, (seg.instances[0].id,), 1.0, 1.0, 1,
                          reason="the only object on the table")
     colour_image = np.asarray(frame.color, float)
-    cands = _level_candidates(seg, "instances", known, config)
-    if use_pieces:
-        seen = {c.half.tobytes() for c in cands}
-        cands += [c for c in _level_candidates(pieces, "pieces", known, config) if c.half.tobytes() not in seen]
+    cands = _instance_candidates(seg, known, config)
     rows = []
     for k, cand in enumerate(cands):
         if len(cand.points) < 10:
@@ -440,23 +410,16 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         post, f, clf = classify_cloud(cand.points, seg.table, config, colors=colour_image[px[:, 0], px[:, 1]] / 255.0)
         top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
-        rows.append({"level": cand.level, "instances": list(cand.ids), "pixels": int(len(px)),
+        rows.append({"instances": list(cand.ids), "pixels": int(len(px)),
                      "features": {k2: round(float(v), 3) for k2, v in zip(FEATURE_NAMES, f)},
                      "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
                      "classifier": clf, "_k": k})
     if not rows:
         raise ObjectNotFoundError(f"no instance on the table has enough depth to be recognised as the {object_name!r}")
     rows.sort(key=lambda r: (-r["score"], -r["pixels"]))
-    best = rows[_prefer_whole(rows, cands, config)]
-    hb = cands[best["_k"]].half
-    # the runner-up that is a different object: no instance in common with the best (the same level),
-    # at most 20 % of its segments in the best's (the other level)
-    def other(r: dict) -> bool:
-        if r["level"] == best["level"]:
-            return not set(r["instances"]) & set(best["instances"])
-        return bool((cands[r["_k"]].half & hb).sum() <= 0.2 * cands[r["_k"]].half.sum())
-
-    rival = next((r for r in rows if r is not best and other(r)), None)
+    best = rows[0]
+    # the runner-up that is a different object: no instance in common with the best
+    rival = next((r for r in rows if r is not best and not set(r["instances"]) & set(best["instances"])), None)
     referred = None if referring is None else _resolve_referring(rows, cands, referring, config, colour_image)
     if referred is not None:
         best, rival, referred_gap, referred_how = referred
@@ -464,7 +427,7 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         r.pop("_k")
     margin = best["score"] - (rival["score"] if rival else 0.0)
     method = f"classifier:{best['classifier']}" if known else "unknown-class"
-    name = lambda r: ("piece(s) " if r["level"] == "pieces" else "instance(s) ") + "+".join(map(str, r["instances"]))
+    name = lambda r: "instance(s) " + "+".join(map(str, r["instances"]))
     desc = "; ".join(f"{name(r)}: {r['score']:.2f} "
                      f"(looks like {r['top_classes'][0][0]} {r['top_classes'][0][1]:.2f})" for r in rows[:4])
     if known and best["score"] < config.min_posterior:
@@ -475,8 +438,7 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
     if referred is not None:
         return Grounding(f"referring:{best['classifier'] if known else 'unknown-class'}", object_name,
                          tuple(best["instances"]), float(best["score"]), float(referred_gap), n,
-                         candidates=tuple(rows), reason=referred_how, level=best["level"],
-                         referring=referring.to_dict())
+                         candidates=tuple(rows), reason=referred_how, referring=referring.to_dict())
     if rival is not None and rival["score"] >= config.ambiguity_ratio * best["score"]:
         raise AmbiguousTargetError(
             f"two objects are about equally likely to be the {object_name}: {name(best)} ({best['score']:.2f}) "
@@ -486,10 +448,8 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
            f"next other object {0.0 if rival is None else rival['score']:.2f})" if known else
            f"{object_name!r} is not one of the 12 known classes: the object least like any of them "
            f"(unlike-known score {best['score']:.2f}, next {0.0 if rival is None else rival['score']:.2f})")
-    if best["level"] == "pieces":
-        how += f"; {name(best)} of the colour-edge segmentation"
     return Grounding(method, object_name, tuple(best["instances"]), float(best["score"]), float(margin), n,
-                     candidates=tuple(rows), reason=how, level=best["level"])
+                     candidates=tuple(rows), reason=how)
 
 
 def _covers(objseg: Any, inst: Any) -> bool:
@@ -514,38 +474,34 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
         return objseg, Grounding(f"segmenter:{backend}", object_name, (), 1.0, 1.0, 1,
                                  reason=f"the {backend} segmenter's mask of the named object")
     seg_impl = OS.make_object_segmenter("depth", **seg_cfg)
-    seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False, merge=config.instance_merge)
-    pieces = None
-    if config.piece_colour_edge > 0 and object_name in CLASSES and target_pixel is None and len(seg):
-        pieces = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,
-                                   colour_edge=config.piece_colour_edge)
+    seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
+    if config.instance_merge == "learned" and len(seg) > 1:  # several objects: the learned merge decides
+        seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,
+                                merge="learned")
     single = len(seg) <= 1 and target_pixel is None
-    if single and (pieces is None or len(pieces) <= 1):
+    if single:
         objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene, **seg_cfg)
         return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
                                  len(seg), reason="one object on the table: the single-object segmenter's choice")
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
                                                                     scene=scene, **seg_cfg)
     try:
-        g = ground_target(seg, frame, object_name, target_pixel, config, pieces=pieces, referring=referring)
+        g = ground_target(seg, frame, object_name, target_pixel, config, referring=referring)
     except (ObjectNotFoundError, AmbiguousTargetError) as e:
         # one object-sized instance (the rest fragments): the single-object segmenter's choice, unsure
         largest = max(i.area for i in seg.instances)
         sized = [i for i in seg.instances if i.area >= config.min_rel_area * largest]
-        if old is None or len(sized) != 1 or not _covers(old, sized[0]) or (
-                isinstance(e, AmbiguousTargetError) and not single):
+        if old is None or len(sized) != 1 or not _covers(old, sized[0]) or isinstance(e, AmbiguousTargetError):
             raise
         log.info("grounding: %s; the only object-sized instance is taken", e)
         return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
                               reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
                                      f"it does not look like a {object_name} to the classifier: {e}")
-    if single and g.level == "instances":  # the pieces did not beat the whole: the single-object result
-        return old, replace(g, method="single-instance", reason=f"{g.reason}; one object on the table")
     if old is not None and g.method.startswith("classifier:"):
-        kept = _keep_single_object(old, seg if g.level == "instances" else pieces, g, object_name, config)
+        kept = _keep_single_object(old, seg, g, object_name, config)
         if kept is not None:
             return old, kept
-    return _finish_grounded(frame, seg_impl, seg if g.level == "instances" else pieces, g), g
+    return _finish_grounded(frame, seg_impl, seg, g), g
 
 
 def _keep_single_object(old: Any, seg: Any, g: Grounding, object_name: str, config: GroundingConfig) -> Grounding | None:
@@ -558,7 +514,7 @@ def _keep_single_object(old: Any, seg: Any, g: Grounding, object_name: str, conf
     p_old = post.get(object_name, 0.0)
     if p_old < config.ambiguity_ratio * g.confidence:
         return None
-    log.info("grounding: the single-object segmenter's choice (%s %s, posterior %.2f)", g.level, inside, p_old)
+    log.info("grounding: the single-object segmenter's choice (instances %s, posterior %.2f)", inside, p_old)
     return replace(g, method=f"{g.method}+single-object", chosen=inside, confidence=float(p_old),
                    reason=f"{g.reason}; the single-object segmenter's choice holds it and names the "
                           f"{object_name} as well (posterior {p_old:.2f})")

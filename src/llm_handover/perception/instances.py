@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -246,7 +247,10 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
     """:data:`PAIR_FEATURES` of every pair of segments of ``seg`` (half resolution) in ``pairs``:
     sizes, 3D gap, colour and brightness difference, and along their shared border (``direct`` pairs)
     how much of it is depth-continuous, the depth step, the colour step and the height of the join
-    relative to the two sides (a valley between two objects, a ridge or a plane within one)."""
+    relative to the two sides (a valley between two objects, a ridge or a plane within one).
+
+    (The grounding classifier's posteriors of the union and of the parts as four more features gave the
+    same right-object counts on the dev sets at twice the time, so they are not used.)"""
     st = cl.stride
     Hs, Ws = seg.shape
     z = frame.depth_m[::st, ::st][:Hs, :Ws].astype(np.float64)
@@ -311,15 +315,17 @@ def _merge_forest(path: str | None = None) -> Any:
 
     from sklearn.ensemble import ExtraTreesClassifier
 
-    text = (open(path).read() if path else
+    text = (Path(path).read_text() if path else
             resources.files("llm_handover.perception").joinpath("merge_pairs.json").read_text())
     d = json.loads(text)
     if list(d["features"]) != list(PAIR_FEATURES):
         raise InputError(f"merge samples {path or 'merge_pairs.json'} have features {d['features']}, "
                          f"not {list(PAIR_FEATURES)}; rebuild them with benchmarks/fit_merge_model.py")
+    from llm_handover.perception.grounding import FlatForest
+
     clf = ExtraTreesClassifier(n_estimators=200, min_samples_leaf=2, random_state=0, n_jobs=1)
     clf.fit(np.asarray(d["X"], float), np.asarray(d["y"], int))
-    return clf
+    return FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
