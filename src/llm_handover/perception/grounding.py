@@ -71,8 +71,10 @@ class GroundingConfig:
     # class reaches this share of the best's (and ``min_posterior``)
     referring_ratio: float = 0.5
     # the instance segmentation's step 2 (perception.instances.InstanceConfig.merge): "rules" or "learned"
-    # (applied when the rules find more than one instance: a single object keeps its result and its time)
-    instance_merge: str = "rules"
+    # (applied when the rules find more than one instance: a single object keeps its result and its time).
+    # On the dev sets "learned" was right or correctly ambiguous in 55 / 49 of 60 scenes, "rules" 55 / 47
+    # (seeds 8181 / 5100, docs/clutter.md), with fewer silent wrong choices
+    instance_merge: str = "learned"
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
