@@ -293,14 +293,16 @@ class Outcome:
     target_iou: float | None = None
 
 
-def _lift_keep(points_cam: np.ndarray, scene_pts: np.ndarray | None, table: TablePlane):
-    """The pipeline's lift check (grasping.lift) for the GT half of a cluttered case (identity otherwise)."""
+def _lift_keep(points_cam: np.ndarray, scene_pts: np.ndarray | None, table: TablePlane,
+               hand_pts: np.ndarray | None = None):
+    """The pipeline's lift check (grasping.lift) for the GT half of a cluttered case (identity otherwise);
+    the hand against ``hand_pts`` (the neighbours' occupancy; None: ``scene_pts``)."""
     if scene_pts is None or not len(scene_pts):
         return lambda grasps: grasps
     from llm_handover.grasping.lift import check_lift
 
     def keep(grasps):
-        chk = check_lift(list(grasps), points_cam, scene_pts, table)
+        chk = check_lift(list(grasps), points_cam, scene_pts, table, hand_obstacles=hand_pts)
         return tuple(grasps[i] for i in chk.kept)
 
     return keep
@@ -315,10 +317,12 @@ def _success(case: CaseData, grasp: Any, gt_points: Mapping[str, np.ndarray], hu
 
 
 def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequence[str], reasoner: Any,
-                seed: int = 0, k: int = 10) -> list[Outcome]:
-    """The lower table for one case: ground-truth object/part points and human part."""
+                seed: int = 0, k: int = 10, clutter: Any = None) -> list[Outcome]:
+    """The lower table for one case: ground-truth object/part points and human part. ``clutter``: the
+    :class:`~llm_handover.grasping.clutter.ClutterGraspConfig` of a cluttered case (None: the default)."""
     from llm_handover import grasping, selection
     from llm_handover.grasping import GraspingConfig
+    from llm_handover.grasping.clutter import neighbour_occupancy, with_robot_part_grasps
 
     sc = case.scene
     frame = sc.frame
@@ -341,19 +345,28 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     obj_geom = geometry_from_points(points_cam, "object")
     gt_points = split_human_region(pair.object, human_part, case.gt_points_cam, case.cam2object())
     t_in = (time.perf_counter() - t0) * 1e3
-    scene_pts = case.neighbours_visible_cam
-    keep = _lift_keep(points_cam, scene_pts, table)
+    visible = case.neighbours_visible_cam
+    c_cfg = clutter if clutter is not None else GraspingConfig().clutter
+    # as the pipeline: the neighbours with their unseen volume for the hand, their visible points for the cover test
+    scene_pts = neighbour_occupancy(visible, table, c_cfg) if visible is not None and len(visible) else visible
+    keep = _lift_keep(points_cam, visible, table, scene_pts)
     try:
         t1 = time.perf_counter()
         more = {"max_checked": GraspingConfig().clutter_max_checked} if case.cluttered else {}  # as the pipeline
         gset = grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed, **more)
         t_gen = (time.perf_counter() - t1) * 1e3
         t2 = time.perf_counter()
+        preferred = selection.off_part_mask(part_points, human_part)  # as the pipeline does
+        pool = keep(gset.grasps)
+        if case.cluttered:
+            pool, _ = with_robot_part_grasps(pool, preferred, part_points, human_part, lambda seeds: keep(
+                grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed + 500,
+                                         n_samples=c_cfg.robot_part_samples, seed_points=seeds, **more).grasps), c_cfg)
         div = selection.diverse_subset(
-            keep(gset.grasps), k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
+            pool, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
             regenerate=lambda a: keep(grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts,
                                                                seed=seed + 1000 * a, **more).grasps),
-            preferred=selection.off_part_mask(part_points, human_part),  # as the pipeline does
+            preferred=preferred,
         )
         t_div = (time.perf_counter() - t2) * 1e3
     except NoFeasibleGraspError as e:

@@ -101,6 +101,11 @@ class AntipodalConfig:
     max_points: int = 2000  # object cloud cap (voxel size grows to meet it)
     max_collision_cloud: int = 1200
     viewpoint: tuple[float, float, float] | None = (0.0, 0.0, 0.0)
+    # seeds only on the object points within ``seed_radius_m`` of these (K, 3) points (None: anywhere):
+    # a planner re-sampling where it needs grasps (grasping.clutter); contacts and collisions still use
+    # the whole cloud
+    seed_points: Any = None
+    seed_radius_m: float = 0.006
 
     @classmethod
     def from_kwargs(cls, **cfg: Any) -> "AntipodalConfig":
@@ -256,8 +261,13 @@ def _seed_frames(P: np.ndarray, Nrm: np.ndarray, tree: cKDTree, rng: np.random.G
                  table: TablePlane | None, cfg: AntipodalConfig, st: _Stats) -> tuple[np.ndarray, np.ndarray]:
     """The seed points ``ps`` (S, 3) -- FPS from a random start (the seed varies the sample) -- and the hand
     orientations to try at each, ``R`` (S, O, 3, 3) with columns x, y, z (approach)."""
-    S = min(cfg.n_samples, len(P))
-    seeds = farthest_point_indices(P, S, start=int(rng.integers(len(P))))
+    region = _seed_region(P, cfg)
+    if region is None:
+        S = min(cfg.n_samples, len(P))
+        seeds = farthest_point_indices(P, S, start=int(rng.integers(len(P))))
+    else:
+        S = min(cfg.n_samples, len(region))
+        seeds = region[farthest_point_indices(P[region], S, start=int(rng.integers(len(region))))]
     st.n_seeds = S
     ps = P[seeds]
     kf = min(16, len(P))
@@ -306,6 +316,19 @@ def _seed_frames(P: np.ndarray, Nrm: np.ndarray, tree: cKDTree, rng: np.random.G
             x = np.cross(y, a)
             Rs.append(np.stack([x, y, a], axis=-1))
     return ps, np.stack(Rs, axis=1)
+
+
+def _seed_region(P: np.ndarray, cfg: AntipodalConfig) -> np.ndarray | None:
+    """Rows of ``P`` the seeds may be drawn from (``cfg.seed_points``; None: every row, also when no row
+    lies near them)."""
+    if cfg.seed_points is None:
+        return None
+    Q = np.asarray(cfg.seed_points, float).reshape(-1, 3)
+    if not len(Q):
+        return None
+    d, _ = cKDTree(Q).query(P, distance_upper_bound=cfg.seed_radius_m)
+    rows = np.flatnonzero(np.isfinite(d))
+    return rows if len(rows) else None
 
 
 @dataclass(frozen=True)

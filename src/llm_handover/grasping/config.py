@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from llm_handover.errors import ConfigError
 from llm_handover.grasping.antipodal import AntipodalConfig
+from llm_handover.grasping.clutter import ClutterGraspConfig
 from llm_handover.grasping.lift import LiftCheckConfig
 from llm_handover.grasping.refine import RefineConfig
 
@@ -51,6 +52,9 @@ class GraspingConfig:
     # (antipodal.max_checked, 768, otherwise): the neighbours reject many, and at 768 checks a screwdriver
     # beside two others kept 3 grasps, none on its handle (dev set; 10, 7 on the handle, at 3000)
     clutter_max_checked: int = 2304
+    # several objects on the table: the neighbours' unseen volume and re-sampling on the robot's part
+    # (grasping.clutter)
+    clutter: ClutterGraspConfig = field(default_factory=ClutterGraspConfig)
 
     def __post_init__(self) -> None:
         if self.on_object_covered not in ("fail", "warn"):

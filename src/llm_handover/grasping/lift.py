@@ -166,18 +166,24 @@ def _disk(r: int) -> np.ndarray:
 
 
 def check_lift(grasps: Sequence[Grasp], object_points: np.ndarray, obstacles: np.ndarray, table,
-               config: LiftCheckConfig = LiftCheckConfig(), hand: PandaHand = PANDA) -> LiftCheck:
+               config: LiftCheckConfig = LiftCheckConfig(), hand: PandaHand = PANDA,
+               hand_obstacles: np.ndarray | None = None) -> LiftCheck:
     """The lift check of ``grasps`` (one frame with ``object_points``, ``obstacles`` and the
-    :class:`~llm_handover.core.types.TablePlane` ``table``, whose normal is the lift direction)."""
+    :class:`~llm_handover.core.types.TablePlane` ``table``, whose normal is the lift direction).
+    ``hand_obstacles``: the points the hand's lift is checked against instead of ``obstacles`` (the
+    neighbours with their unseen volume, grasping.clutter); the cover test always uses ``obstacles``."""
     if table is None:
         raise InputError("the lift check needs the table plane (its normal is the lift direction)")
     Q = check_points(obstacles, "obstacles")
     Q = Q[table.signed_distance(Q) > config.table_band_m]
+    H = Q if hand_obstacles is None else check_points(hand_obstacles, "hand_obstacles")
+    if hand_obstacles is not None:
+        H = H[table.signed_distance(H) > config.table_band_m]
     up = np.asarray(table.normal, float)
     if not grasps:
         return LiftCheck((), (), 0, False)
     poses = np.stack([np.asarray(g.pose, float) for g in grasps])
-    hits = hand_lift_hits(poses, np.array([g.width for g in grasps]), Q, up, config.height_m, config.margin_m, hand)
+    hits = hand_lift_hits(poses, np.array([g.width for g in grasps]), H, up, config.height_m, config.margin_m, hand)
     kept = tuple(int(i) for i in np.flatnonzero(hits <= config.max_points))
     all_hit = not kept
     if all_hit:  # nothing clears: keep every grasp, fewest hits first (the selector still chooses)

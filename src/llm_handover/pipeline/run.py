@@ -128,9 +128,9 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         gset = gen.generate(config.seed)
     check_deadline("grasp generation")
     with timer("grasp_selection"):
-        lift_filter = _lift_filter(obj, objseg, grounding, config)
+        lift_filter = _lift_filter(obj, objseg, grounding, config, gen.obstacles_cam)
         candidates, refined, holds, sel, regenerations = _select(task, obj, reasoning, objseg, side, gset, gen,
-                                                                 config, reasoner, lift_filter)
+                                                                 config, reasoner, lift_filter, _several(grounding))
     check_deadline("grasp selection")
 
     plan, container, up_world = None, None, None
@@ -273,7 +273,9 @@ class _GraspCloud:
 @dataclass(frozen=True)
 class _Generator:
     cloud: _GraspCloud
-    generate: Callable[[int], Any]  # seed -> GraspSet
+    generate: Callable[..., Any]  # (seed, **generator options) -> GraspSet
+    #: the points the hand must clear: the scene's, with several objects their unseen volume too (grasping.clutter)
+    obstacles_cam: np.ndarray | None = None
 
 
 def _several(grounding: Any) -> bool:
@@ -304,23 +306,30 @@ def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Ti
     g_cfg = config.grasping
     opts = backend_options(g_cfg, "vn-edgegrasp" if g_cfg.backend == "edgegrasp" else g_cfg.backend)
     n_samples = opts.pop("n_samples", None)  # None: the backend's default
+    obstacles = getattr(objseg, "scene_points_cam", None)
     if several and g_cfg.backend == "antipodal":
         opts["max_checked"] = max(int(opts.get("max_checked", 0)), int(g_cfg.clutter_max_checked))
+    if several and obstacles is not None and len(obstacles):
+        from llm_handover.grasping.clutter import neighbour_occupancy
 
-    def generate(seed: int):
-        return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table,
-                               scene_points_cam=getattr(objseg, "scene_points_cam", None), backend=g_cfg.backend,
-                               n_samples=n_samples, seed=seed, **{**opts, **cloud.options})
+        with timer("neighbour_occupancy"):
+            obstacles = neighbour_occupancy(obstacles, objseg.table, g_cfg.clutter)
 
-    return completion, _Generator(cloud, generate)
+    def generate(seed: int, **more: Any):
+        return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table, scene_points_cam=obstacles,
+                               backend=g_cfg.backend, seed=seed, **{"n_samples": n_samples, **opts, **cloud.options, **more})
+
+    return completion, _Generator(cloud, generate, obstacles)
 
 
 class _LiftFilter:
     """Several objects on the table: the generated grasps without those whose lift hits a neighbour
     (grasping.lift); the object lying under another fails (or warns) once, at the first check."""
 
-    def __init__(self, obj: str, objseg: Any, obstacles: np.ndarray, config: PipelineConfig):
+    def __init__(self, obj: str, objseg: Any, obstacles: np.ndarray, config: PipelineConfig,
+                 hand_obstacles: np.ndarray | None = None):
         self.obj, self.objseg, self.obstacles, self.config = obj, objseg, obstacles, config
+        self.hand_obstacles = hand_obstacles  # the hand's lift is checked against these (None: ``obstacles``)
         self.last: Any = None
 
     def __call__(self, grasps: Sequence[Grasp]) -> tuple[Grasp, ...]:
@@ -328,7 +337,8 @@ class _LiftFilter:
         from llm_handover.grasping.lift import check_lift
 
         g_cfg = self.config.grasping
-        chk = check_lift(list(grasps), self.objseg.points_cam, self.obstacles, self.objseg.table, g_cfg.lift)
+        chk = check_lift(list(grasps), self.objseg.points_cam, self.obstacles, self.objseg.table, g_cfg.lift,
+                         hand_obstacles=self.hand_obstacles)
         first, self.last = self.last is None, chk
         if first and chk.covered:
             msg = (f"another object lies on the {self.obj}: {chk.object_hits} of its points are on top of it, and "
@@ -342,19 +352,23 @@ class _LiftFilter:
         return tuple(grasps[i] for i in chk.kept)
 
 
-def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig) -> _LiftFilter | None:
-    """The lift check for a table with several objects (None with one object, as before it existed)."""
+def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig,
+                 hand_obstacles: np.ndarray | None = None) -> _LiftFilter | None:
+    """The lift check for a table with several objects (None with one object, as before it existed); the
+    hand is checked against ``hand_obstacles`` (the neighbours' occupancy), the object's cover against
+    the visible points."""
     g_cfg = config.grasping
     scene_pts = getattr(objseg, "scene_points_cam", None)
     if not (g_cfg.lift.enabled and _several(grounding) and objseg.table is not None and scene_pts is not None and len(scene_pts)):
         return None
-    return _LiftFilter(obj, objseg, np.asarray(scene_pts, float), config)
+    return _LiftFilter(obj, objseg, np.asarray(scene_pts, float), config, hand_obstacles)
 
 
 def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, gset: Any, gen: _Generator,
-            config: PipelineConfig, reasoner: Any, lift_filter: _LiftFilter | None = None):
+            config: PipelineConfig, reasoner: Any, lift_filter: _LiftFilter | None = None, several: bool = False):
     """Stage 5 (with the paper's bounded regeneration inside selection.diverse_subset), after the
-    clearance refinement and the hold estimates of the diverse candidates (grasping)."""
+    clearance refinement and the hold estimates of the diverse candidates (grasping). ``several``: the
+    sampler runs again on the robot's side when the neighbours left too few grasps there (grasping.clutter)."""
     from llm_handover.grasping import hold_estimates, refine_for_clearance
     from llm_handover.reasoning import task_from_utterance
     from llm_handover.selection import diverse_subset, off_part_mask, select_grasp
@@ -363,10 +377,18 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     part_points_cam, human_part = side.part_points_cam, side.human_part
     object_geometry_cam = geometry_in_frame(objseg.points_cam, "object", None)
     keep = lift_filter if lift_filter is not None else (lambda grasps: grasps)
+    preferred = off_part_mask(part_points_cam, human_part) if s_cfg.prefer_off_human_part else None
+    pool = keep(gset.grasps)
+    if several and g_cfg.backend == "antipodal":
+        from llm_handover.grasping.clutter import with_robot_part_grasps
+
+        c_cfg = g_cfg.clutter
+        pool, _ = with_robot_part_grasps(pool, preferred, part_points_cam, human_part, lambda seeds: keep(gen.generate(
+            config.seed + 500, n_samples=c_cfg.robot_part_samples, seed_points=seeds).grasps), c_cfg)
     diverse = diverse_subset(
-        keep(gset.grasps), k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
+        pool, k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
         regenerate=lambda attempt: keep(gen.generate(config.seed + 1000 * attempt).grasps),
-        preferred=off_part_mask(part_points_cam, human_part) if s_cfg.prefer_off_human_part else None,
+        preferred=preferred,
     )
     human_pts = part_points_cam.get(human_part)
     if human_pts is not None and len(human_pts) and g_cfg.hidden_side and side.hidden is None:
@@ -377,8 +399,7 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     cloud = gen.cloud
     refined = refine_for_clearance(
         list(diverse.grasps), cloud.points_cam, human_pts, g_cfg.refine, relaxed_overlap_m=g_cfg.relaxed_overlap_m,
-        success_clearance_m=g_cfg.success_clearance_m, table=objseg.table,
-        scene_points=getattr(objseg, "scene_points_cam", None))
+        success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=gen.obstacles_cam)
     candidates = list(refined.candidates)
     holds = hold_estimates(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table,
                            g_cfg.hold_model, object_name=obj)

@@ -1,0 +1,108 @@
+"""Grasps among neighbours: what the generator sees of the other objects, and where it samples again.
+
+Applied only when grounding saw more than one object on the table (one object: nothing changes).
+
+* **The neighbours' unseen volume** (:func:`neighbour_occupancy`). The camera sees the near side of every
+  other object; a hand planned against those points alone may close onto a neighbour's hidden back.
+  Conservatively, each visible neighbour point stands for the ray behind it: the points are extruded
+  away from the camera along their view rays by ``hidden_depth_m`` (cut at the table), the extrusion's
+  shell only (:func:`llm_handover.core.geometry.extrude_along_view`). The approach, closing-finger and
+  lift checks then see that volume. The test of "another object lies on the target"
+  (grasping.lift) keeps the visible points: an extruded neighbour behind the target is not on it.
+* **Re-sampling on the robot's part** (:func:`needs_robot_part_grasps`). The neighbours' points remove
+  candidates; when fewer than ``robot_part_min`` of the remaining ones lie off the person's part, the
+  sampler runs once more with its seeds on the points of the other parts (a planner re-samples where it
+  needs grasps), and those join the pool.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from llm_handover.core.geometry import extrude_along_view
+from llm_handover.core.types import Grasp, TablePlane
+from llm_handover.errors import ConfigError, NoFeasibleGraspError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ClutterGraspConfig:
+    """Grasping with several objects on the table (metres). ``hidden_depth_m``: the neighbours' visible
+    points extruded this far behind themselves along the view rays (0: off); ``hidden_step_m`` the
+    extrusion's spacing; ``voxel_m`` the occupancy's voxel size. ``robot_part_min``: re-sample on the
+    parts other than the person's when fewer pool candidates than this lie there (0: off);
+    ``robot_part_samples`` seeds of that run."""
+
+    hidden_depth_m: float = 0.03
+    hidden_step_m: float = 0.006
+    voxel_m: float = 0.005
+    robot_part_min: int = 5
+    robot_part_samples: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("hidden_depth_m", "hidden_step_m", "voxel_m"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0 or (name != "hidden_depth_m" and v == 0):
+                raise ConfigError(f"grasping.clutter.{name} = {v!r}; use a positive distance in metres")
+        if self.robot_part_min < 0 or self.robot_part_samples < 1:
+            raise ConfigError(f"grasping.clutter: robot_part_min = {self.robot_part_min} must be >= 0 and "
+                              f"robot_part_samples = {self.robot_part_samples} >= 1")
+
+
+def neighbour_occupancy(scene_points_cam: np.ndarray, table: TablePlane | None,
+                        config: ClutterGraspConfig = ClutterGraspConfig()) -> np.ndarray:
+    """The neighbours' visible points (camera frame, camera at the origin) plus their unseen volume
+    behind them, ``config.hidden_depth_m`` along the view rays, above ``table``; voxel means."""
+    P = np.asarray(scene_points_cam, float).reshape(-1, 3)
+    if not len(P) or config.hidden_depth_m <= 0:
+        return P
+    return extrude_along_view(P, config.hidden_depth_m, step_m=config.hidden_step_m, table=table,
+                              voxel_m=config.voxel_m)
+
+
+def off_part_points(part_points_cam: Mapping[str, np.ndarray], human_part: str | None) -> np.ndarray:
+    """The points of every part other than the person's (``a+b``: neither); (0, 3) when none."""
+    human = set(human_part.split("+")) if human_part else set()
+    pts = [np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if n not in human and len(p)]
+    return np.vstack(pts) if pts and human else np.zeros((0, 3))
+
+
+def needs_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
+                            config: ClutterGraspConfig = ClutterGraspConfig()) -> bool:
+    """Whether fewer than ``robot_part_min`` of ``pool`` lie off the person's part (``preferred``, the
+    mask of :func:`llm_handover.selection.off_part_mask`; None: no human part, nothing to do)."""
+    if preferred is None or config.robot_part_min <= 0:
+        return False
+    n = int(np.count_nonzero(preferred(list(pool)))) if len(pool) else 0
+    return n < config.robot_part_min
+
+
+def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
+                           part_points_cam: Mapping[str, np.ndarray], human_part: str | None,
+                           generate_on: Callable[[np.ndarray], Sequence[Grasp]],
+                           config: ClutterGraspConfig = ClutterGraspConfig()) -> tuple[list[Grasp], int]:
+    """``pool`` plus, when :func:`needs_robot_part_grasps`, the grasps of ``generate_on(seed_points)`` -- the
+    caller's sampler (same checks as the pool's) seeded on :func:`off_part_points`. Returns the pool and how
+    many grasps joined it (a sampler finding none adds none)."""
+    out = list(pool)
+    if not needs_robot_part_grasps(out, preferred, config):
+        return out, 0
+    seeds = off_part_points(part_points_cam, human_part)
+    if not len(seeds):
+        return out, 0
+    try:
+        new = list(generate_on(seeds))
+    except NoFeasibleGraspError as e:
+        log.info("robot-part re-sampling found no grasp: %s", e)
+        return out, 0
+    log.info("robot-part re-sampling: %d grasps joined a pool of %d", len(new), len(out))
+    return out + new, len(new)
+
+
+__all__ = ["ClutterGraspConfig", "needs_robot_part_grasps", "neighbour_occupancy", "off_part_points",
+           "with_robot_part_grasps"]
