@@ -3,7 +3,7 @@
 noise), one table side by side.
 
     PYTHONPATH=src python3 benchmarks/bench_clutter_eval.py --clutter DATA_C --alone DATA_A --out OUT \
-        [--grounding pipeline|pointed] [--reuse] [--limit N]
+        [--grounding pipeline|pointed] [--reuse] [--limit N] [--jobs 2]
 
 Rows: target found (the pipeline's mask IoU >= 0.3 with the true target, target >= 50 % visible), the
 grasp on the target, robot-grasp success (`eval grasps`, end to end, ours: the paper's metric plus, with
@@ -12,13 +12,15 @@ same on the cases whose target was found (alone: the same cases), HSR (`eval han
 --constraints on --every-scene`), simulated handovers without a neighbour collision, and those refused
 because another object lies on the target. ``--grounding pointed`` is the oracle that points at the true
 target (--target-pixel), to separate grounding from grasping. ``--reuse`` reprints from OUT's JSON files.
-Prints the machine load (uptime) before and after.
+``--jobs N`` runs the four evaluations in N processes (longest first; each process one torch/BLAS thread).
+Prints the machine load (uptime) before and after, and each evaluation's wall time.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import time
 from pathlib import Path
@@ -33,19 +35,47 @@ def _suffix(name: str) -> str:
     return name.split("_", 1)[1] if "_" in name else name
 
 
-def _run(data: Path, out: Path, grounding: str, limit: int | None, reuse: bool) -> tuple[dict, dict]:
-    from llm_handover.evaluation import grasps as G
-    from llm_handover.evaluation import handover as H
+def _eval(kind: str, data: Path, out: Path, grounding: str, limit: int | None) -> tuple[str, str, float]:
+    """One evaluation (``grasps`` or ``handover``) of one set into ``out/<kind>/``; returns its wall time."""
+    t0 = time.perf_counter()
+    if kind == "grasps":
+        from llm_handover.evaluation import grasps as G
 
-    g_p, h_p = out / "grasps" / "grasps.json", out / "handover" / "handover.json"
-    if not (reuse and g_p.exists()):
         G.run_eval(out / "grasps", data=data, grounding=grounding, limit=limit)
-    if not (reuse and h_p.exists()):
+    else:
+        from llm_handover.evaluation import handover as H
+
         (out / "handover").mkdir(parents=True, exist_ok=True)
         rep = H.evaluate(mode="pipeline", data=data, constraints=(True,), every_scene=True, grounding=grounding)
-        h_p.write_text(json.dumps(rep, indent=1, default=float))
+        (out / "handover" / "handover.json").write_text(json.dumps(rep, indent=1, default=float))
         (out / "handover" / "handover.md").write_text(H.markdown_report(rep))
-    return json.loads(g_p.read_text()), json.loads(h_p.read_text())
+    return kind, str(out), time.perf_counter() - t0
+
+
+def _json(out: Path, kind: str) -> dict:
+    return json.loads((out / kind / f"{kind}.json").read_text())
+
+
+def _run_all(sets: dict[str, Path], out: Path, grounding: str, limit: int | None, reuse: bool, jobs: int) -> dict:
+    """The four evaluations (``sets``: name -> data), ``jobs`` at a time, the longest (clutter handovers)
+    first; returns {(set, kind): wall s} of those run."""
+    todo = [(kind, name) for name in sets for kind in ("handover", "grasps")
+            if not (reuse and (out / name / kind / f"{kind}.json").exists())]
+    walls: dict = {}
+    if jobs <= 1:
+        for kind, name in todo:
+            walls[(name, kind)] = _eval(kind, sets[name], out / name, grounding, limit)[2]
+        return walls
+    for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # one thread per process
+        os.environ.setdefault(v, "1")
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(_eval, kind, sets[name], out / name, grounding, limit): (name, kind) for kind, name in todo}
+        for f, key in futs.items():
+            walls[key] = f.result()[2]
+    return walls
 
 
 def _pct(a: int, n: int) -> str:
@@ -57,6 +87,10 @@ def table(gc: dict, ga: dict, hc: dict, ha: dict) -> str:
     oc, oa = e2e(gc), {(_suffix(o["case"]), o["task"]): o for o in e2e(ga)}
     found = [o for o in oc if (o.get("target_iou") or 0) >= 0.3]
     pairs = [(o, oa[(_suffix(o["case"]), o["task"])]) for o in found if (_suffix(o["case"]), o["task"]) in oa]
+    gt = lambda g: {(_suffix(o["case"]), o["task"]): o for o in g["outcomes"] if o["half"] == "gt" and o["method"] == "llm"}  # noqa: E731
+    gtc, gta = gt(gc), gt(ga)
+    gt_pairs = [(c, gta[k]) for k, c in gtc.items() if k in gta]
+    gs_c, gs_a = sum(c["success"] for c, _ in gt_pairs), sum(a["success"] for _, a in gt_pairs)
     s_c, s_a = sum(o["success"] for o in oc), sum(o["success"] for o in oa.values())
     r_c = s_c / len(oc) if oc else 0.0
     r_a = s_a / len(oa) if oa else 0.0
@@ -69,6 +103,8 @@ def table(gc: dict, ga: dict, hc: dict, ha: dict) -> str:
     ran = cl.get("n_simulated_with_neighbours", 0)
     rows = [
         ("grounding", gc.get("grounding", "pipeline"), "-"),
+        ("eval handover: right object (target >= 50 % visible, mask IoU >= 0.3)",
+         _pct(cl.get("target_found", 0), cl.get("n_target_visible", 0)), "-"),
         ("eval grasps: target found (mask IoU >= 0.3)", _pct(len(found), len(oc)), "-"),
         ("eval grasps: grasp on the target", _pct(sum(not o["reason"].startswith(("off_object", "pipeline failed"))
                                                       for o in oc), len(oc)), "-"),
@@ -77,10 +113,14 @@ def table(gc: dict, ga: dict, hc: dict, ha: dict) -> str:
         ("  grasps that would hit a neighbour (rule 5)", str(sum(o["reason"].startswith("hits_neighbour") for o in oc)), "-"),
         ("  on the cases whose target was found", _pct(pf_c, len(pairs)), _pct(pf_a, len(pairs))),
         ("  ratio there", f"{100 * pf_c / pf_a:.0f} %" if pf_a else "-", ""),
+        ("eval grasps: ground-truth inputs (llm)", _pct(gs_c, len(gt_pairs)), _pct(gs_a, len(gt_pairs))),
+        ("  ratio there", f"{100 * gs_c / gs_a:.0f} %" if gs_a else "-", ""),
+        ("  GT inputs: grasps that would hit a neighbour (rule 5)",
+         str(sum(c["reason"].startswith("hits_neighbour") for c, _ in gt_pairs)), "-"),
         ("eval handover: HSR", _pct(hsr(rec_c), len(rec_c)), _pct(hsr(list(rec_a.values())), len(rec_a))),
         ("  HSR where the target was found", _pct(sum(c["success"] for c, _ in same), len(same)),
          _pct(sum(a["success"] for _, a in same), len(same))),
-        ("  no neighbour collision (simulated handovers)",
+        ("  **no neighbour collision** (simulated handovers)",
          _pct(ran - cl.get("neighbour_disturbed", 0), ran), "-"),
         ("  refused: another object lies on the target", str(cl.get("target_covered", 0)), "-"),
         ("  disturbed neighbours by phase", str(cl.get("disturbed_in", {})), "-"),
@@ -98,17 +138,18 @@ def main() -> None:
     ap.add_argument("--grounding", choices=("pipeline", "pointed"), default="pipeline")
     ap.add_argument("--limit", type=int, default=None, help="eval grasps: only the first N scenes")
     ap.add_argument("--reuse", action="store_true", help="reprint from the JSON files already in --out")
+    ap.add_argument("--jobs", type=int, default=1, help="evaluations run in parallel processes (default 1)")
     a = ap.parse_args()
-    print(_uptime())
+    print(_uptime(), flush=True)
     t0 = time.perf_counter()
-    gc, hc = _run(a.clutter, a.out / "clutter", a.grounding, a.limit, a.reuse)
-    t1 = time.perf_counter()
-    ga, ha = _run(a.alone, a.out / "alone", a.grounding, a.limit, a.reuse)
-    t2 = time.perf_counter()
+    walls = _run_all({"clutter": a.clutter, "alone": a.alone}, a.out, a.grounding, a.limit, a.reuse, a.jobs)
+    gc, hc = _json(a.out / "clutter", "grasps"), _json(a.out / "clutter", "handover")
+    ga, ha = _json(a.out / "alone", "grasps"), _json(a.out / "alone", "handover")
     text = table(gc, ga, hc, ha)
     (a.out / "clutter_table.md").write_text(text + "\n")
     print(text)
-    print(f"wall: cluttered {t1 - t0:.0f} s, alone {t2 - t1:.0f} s")
+    print("wall: " + ", ".join(f"{n} {k} {w:.0f} s" for (n, k), w in walls.items())
+          + f"; total {time.perf_counter() - t0:.0f} s with --jobs {a.jobs}")
     print(_uptime())
 
 
