@@ -41,6 +41,9 @@ VARIANTS = {
     "resample": dict(hidden_depth_m=0.0),
     "occupancy": dict(robot_part_min=0),
     "both": {},
+    "both-border": dict(robot_part_clear_m=0.0),  # the trigger counts grasps at the parts' border
+    "both-rich": dict(robot_part_tilts_deg=(0.0, -35.0, 35.0, -60.0, 60.0), robot_part_axial_tilts_deg=(-35.0, 35.0),
+                      robot_part_rolls_deg=(0.0, 22.5, 45.0, 67.5, 90.0, 112.5, 135.0, 157.5)),
 }
 
 

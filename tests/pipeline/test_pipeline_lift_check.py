@@ -59,3 +59,22 @@ def test_another_object_lying_on_the_target_fails_typed_or_warns():
 def test_a_bad_setting_is_refused():
     with pytest.raises(ConfigError, match="on_object_covered"):  # when the config is read, before any run
         PipelineConfig().with_overrides({"grasping": {"on_object_covered": "ignore"}})
+
+
+def test_with_several_objects_the_generator_and_the_lift_see_the_neighbours_unseen_volume():
+    from llm_handover.pipeline.run import _generator, _Timer
+
+    # the camera looks down -z from above: the neighbour's visible top, 10 cm from the box
+    cam_table = TablePlane(normal=np.array([0.0, 0.0, -1.0]), offset=0.70, frame="cam")
+    top = ROD + [0.1, 0.0, 0.6]
+    box = _box() + [0.0, 0.0, 0.6]
+    objseg = SimpleNamespace(points_cam=box, normals_cam=np.tile([0.0, 0.0, -1.0], (len(box), 1)), table=cam_table,
+                             scene_points_cam=top, mask=None)
+    _, one = _generator(None, objseg, PipelineConfig(), _Timer(), several=False)
+    assert one.obstacles_cam is top  # one object: the scene points as they are
+    timer = _Timer()
+    _, gen = _generator(None, objseg, PipelineConfig(), timer, several=True)
+    occ = gen.obstacles_cam
+    assert len(occ) > len(top) and occ[:, 2].max() > top[:, 2].max() + 0.02 and "neighbour_occupancy" in timer.ms
+    f = _lift_filter("stapler", objseg, SEVERAL, PipelineConfig(), occ)
+    assert f.hand_obstacles is occ and f.obstacles is not occ  # the cover test keeps the visible points

@@ -361,7 +361,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         if case.cluttered:
             pool, _ = with_robot_part_grasps(pool, preferred, part_points, human_part, lambda seeds: keep(
                 grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed + 500,
-                                         n_samples=c_cfg.robot_part_samples, seed_points=seeds, **more).grasps), c_cfg)
+                                         seed_points=seeds, **c_cfg.generator_options(), **more).grasps), c_cfg)
         div = selection.diverse_subset(
             pool, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
             regenerate=lambda a: keep(grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts,

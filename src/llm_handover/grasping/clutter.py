@@ -43,6 +43,18 @@ class ClutterGraspConfig:
     voxel_m: float = 0.005
     robot_part_min: int = 5
     robot_part_samples: int = 64
+    # a pool grasp counts for the robot's part only this far from the person's part (the metric's and the
+    # selection's 2 cm: a grasp at the parts' border leaves the person nothing to hold)
+    robot_part_clear_m: float = 0.02
+    # the re-sampling's hand orientations (more than the first run's: the neighbours block some approaches)
+    robot_part_tilts_deg: tuple[float, ...] = (0.0, -35.0, 35.0)
+    robot_part_axial_tilts_deg: tuple[float, ...] = ()
+    robot_part_rolls_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0)
+
+    def generator_options(self) -> dict:
+        """The antipodal options of the re-sampling run (besides its seeds)."""
+        return {"n_samples": self.robot_part_samples, "tilts_deg": self.robot_part_tilts_deg,
+                "axial_tilts_deg": self.robot_part_axial_tilts_deg, "rolls_deg": self.robot_part_rolls_deg}
 
     def __post_init__(self) -> None:
         for name in ("hidden_depth_m", "hidden_step_m", "voxel_m"):
@@ -73,13 +85,22 @@ def off_part_points(part_points_cam: Mapping[str, np.ndarray], human_part: str |
 
 
 def needs_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
-                            config: ClutterGraspConfig = ClutterGraspConfig()) -> bool:
+                            config: ClutterGraspConfig = ClutterGraspConfig(),
+                            human_points: np.ndarray | None = None) -> bool:
     """Whether fewer than ``robot_part_min`` of ``pool`` lie off the person's part (``preferred``, the
-    mask of :func:`llm_handover.selection.off_part_mask`; None: no human part, nothing to do)."""
+    mask of :func:`llm_handover.selection.off_part_mask`; None: no human part, nothing to do) and, given
+    ``human_points``, at least ``robot_part_clear_m`` from them."""
     if preferred is None or config.robot_part_min <= 0:
         return False
-    n = int(np.count_nonzero(preferred(list(pool)))) if len(pool) else 0
-    return n < config.robot_part_min
+    if not len(pool):
+        return True
+    ok = np.asarray(preferred(list(pool)), bool)
+    if human_points is not None and len(human_points) and config.robot_part_clear_m > 0:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(np.asarray(human_points, float).reshape(-1, 3)).query(np.array([g.center for g in pool]))
+        ok &= d >= config.robot_part_clear_m
+    return int(np.count_nonzero(ok)) < config.robot_part_min
 
 
 def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
@@ -90,7 +111,9 @@ def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[
     caller's sampler (same checks as the pool's) seeded on :func:`off_part_points`. Returns the pool and how
     many grasps joined it (a sampler finding none adds none)."""
     out = list(pool)
-    if not needs_robot_part_grasps(out, preferred, config):
+    human = set(human_part.split("+")) if human_part else set()
+    hp = [np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if n in human and len(p)]
+    if not needs_robot_part_grasps(out, preferred, config, np.vstack(hp) if hp else None):
         return out, 0
     seeds = off_part_points(part_points_cam, human_part)
     if not len(seeds):

@@ -384,7 +384,7 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
 
         c_cfg = g_cfg.clutter
         pool, _ = with_robot_part_grasps(pool, preferred, part_points_cam, human_part, lambda seeds: keep(gen.generate(
-            config.seed + 500, n_samples=c_cfg.robot_part_samples, seed_points=seeds).grasps), c_cfg)
+            config.seed + 500, seed_points=seeds, **c_cfg.generator_options()).grasps), c_cfg)
     diverse = diverse_subset(
         pool, k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
         regenerate=lambda attempt: keep(gen.generate(config.seed + 1000 * attempt).grasps),
