@@ -30,13 +30,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val", required=True, help="folder of validation shards (held-out families)")
     ap.add_argument("--arch", default="pointnet,edge")
     ap.add_argument("--max-shards", type=int, default=0, help="use only the first N training shards (0: all)")
-    ap.add_argument("--points", type=int, default=256)
+    ap.add_argument("--points", type=int, default=0, help="points per object (default 256; with --init: its own)")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--budget-min", type=float, default=30.0, help="training minutes per architecture")
     ap.add_argument("--max-epochs", type=int, default=60)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--weight-power", type=float, default=0.5,
+                    help="part loss weight = the part's share of the view to this negative power (0.5: 1/sqrt, 1: 1/share)")
+    ap.add_argument("--init", default="", help="fine-tune this exported .npz (its architecture and points; batch norms frozen)")
     ap.add_argument("--out", default="src/llm_handover/data/part_net.npz")
     ap.add_argument("--work-dir", default="/tmp/part_net_runs", help="per-architecture exports and the JSON report")
     args = ap.parse_args(argv)
@@ -65,18 +68,29 @@ def main(argv: list[str] | None = None) -> int:
     report = {"train_views": len(tr), "train_instances": n_inst, "train_shards": len(shards), "val_views": len(va), "train_dir": args.train, "val_dir": args.val,
               "torch": torch.__version__, "threads": args.threads, "runs": []}
     best = None
+    init = None
+    args.points = args.points or (0 if args.init else 256)
+    if args.init:
+        from llm_handover.perception.part_net import load_part_net
+
+        init = load_part_net(args.init)
+        args.arch, args.points = init.arch, args.points or init.n_points
     for arch in [a for a in args.arch.split(",") if a]:
         model, hist = T.train(tr, va, arch, n_points=args.points, batch=args.batch, budget_s=args.budget_min * 60,
-                              max_epochs=args.max_epochs, lr=args.lr, seed=args.seed, threads=args.threads)
+                              max_epochs=args.max_epochs, lr=args.lr, seed=args.seed, threads=args.threads, init=init,
+                              weight_power=args.weight_power)
         hist.update(T.evaluate(model, va, args.points))
         model.eval()
         cfg = {"points": args.points, "seed": args.seed, "train_views": len(tr), "epochs": hist["n_epochs"],
-               "train_seconds": hist["train_seconds"], "val": {k: hist[k] for k in ("val_point_acc", "val_part_iou", "val_class_acc")}}
+               "train_seconds": hist["train_seconds"], "weight_power": args.weight_power,
+               "val": {k: hist[k] for k in ("val_point_acc", "val_part_iou", "val_small_part_iou", "val_class_acc")}}
+        if init is not None:
+            cfg["fine_tuned_from"] = {k: init.config.get(k) for k in ("epochs", "train_views", "seed", "weight_power")}
         path = f"{stem}_{arch}.npz"
         model.export(cfg).to_npz(path)
         hist["path"] = path
         report["runs"].append(hist)
-        log.info("%s: %s", arch, {k: hist[k] for k in ("val_point_acc", "val_part_iou", "val_class_acc", "train_seconds")})
+        log.info("%s: %s", arch, {k: hist[k] for k in ("val_point_acc", "val_part_iou", "val_small_part_iou", "val_class_acc", "train_seconds")})
         if best is None or hist["val_part_iou"] > best["val_part_iou"]:
             best = hist
     shutil.copyfile(best["path"], args.out)
@@ -84,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     report["total_seconds"] = round(time.time() - t0, 1)
     with open(f"{stem}_report.json", "w") as f:
         json.dump(report, f, indent=1)
-    print(json.dumps({r["arch"]: {k: r[k] for k in ("val_point_acc", "val_part_iou", "val_class_acc", "n_epochs", "train_seconds")}
+    print(json.dumps({r["arch"]: {k: r[k] for k in ("val_point_acc", "val_part_iou", "val_small_part_iou", "val_class_acc", "n_epochs", "train_seconds")}
                       for r in report["runs"]}))
     return 0
 

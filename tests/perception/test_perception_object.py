@@ -203,6 +203,35 @@ def test_thin_object_with_mostly_missing_depth_is_found_from_fragments():
     assert seg.heights.min() > 0.0
 
 
+def _screwdriver_with_shiny_shaft(seed: int = 0):
+    """A handle with full depth and a thin shiny shaft beside it whose depth survives only in small
+    islands (each far below the minimum cluster size), as the generator's steel shafts do."""
+    sc = render([Prim("cyl_x", (0.014, 0.10), (-0.04, 0.0, 0.014), (200, 60, 40), "handle"),
+                 Prim("cyl_x", (0.003, 0.09), (0.055, 0.0, 0.014), (150, 150, 155), "shaft")],
+                meta={"object": "screwdriver"}, noise_m=0.0003, seed=seed)
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    shaft = sc.part_masks["shaft"].data
+    keep = ndimage.binary_dilation(rng.random(shaft.shape) < 0.03, iterations=1)
+    depth = sc.frame.depth_m.copy()
+    depth[ndimage.binary_dilation(shaft, iterations=1) & ~keep & ~sc.part_masks["handle"].data] = 0.0
+    fr = RGBDFrame(color=sc.frame.color, depth_m=depth, intrinsics=sc.frame.intrinsics, cam2world=sc.frame.cam2world)
+    return sc, fr
+
+
+def test_fragments_of_a_shiny_shaft_join_the_object():
+    sc, fr = _screwdriver_with_shiny_shaft()
+    shaft = sc.part_masks["shaft"].data
+    assert 0 < (shaft & fr.valid_depth).sum() < 0.4 * shaft.sum()  # the shaft's depth is mostly lost
+    on_shaft = lambda seg: int(shaft[seg.pixels[:, 0], seg.pixels[:, 1]].sum())  # noqa: E731
+    without = segment_object(fr, "screwdriver", join_fragments=False)
+    joined = segment_object(fr, "screwdriver")
+    assert on_shaft(without) < 0.3 * on_shaft(joined)  # speckle removal used to drop the shaft's points
+    assert on_shaft(joined) > 0.35 * (shaft & fr.valid_depth).sum()
+    assert joined.mask.iou(sc.object_mask) > without.mask.iou(sc.object_mask)
+
+
 def test_empty_table_with_depth_holes_still_finds_nothing():
     sc = render([], meta={}, noise_m=0.0003, seed=1)
     rng = np.random.default_rng(1)

@@ -277,6 +277,7 @@ class DepthConfig:
     merge_distance_m: float = 0.02  # clusters this close (3D) to the target join it
     bridge_px: int = 16  # ... and clusters linked to it through missing depth within this many pixels
     bridge_max_m: float = 0.12  # ... if no farther than this in 3D
+    join_fragments: bool = True  # speckle-sized fragments clearly above the table join the target when near it in 3D
     fill_by_colour: bool = True  # assign depth-less pixels next to the object by colour
     max_fill_reach_px: int = 120  # depth-less object pixels are looked for up to the object's size, capped
     normal_voxel_m: float = 0.003
@@ -390,6 +391,8 @@ class DepthSegmenter:
         cl = self.clusters(frame)
         target, how = choose_target(cl.labels, cl.n, cl.labels.shape, cfg.min_rel_area)
         obj2 = self._merge_near(frame, cl.labels, cl.n, target, cl.labels == target, cfg, cl.stride)
+        if cfg.join_fragments:
+            obj2 = self._join_near_fragments(frame, cl, obj2)
         obj = self.full_resolution(frame, cl, obj2)
         name = f" for {object_name!r}" if object_name else ""
         return _finish(frame, obj, cl.table, self.name, how + name, cfg, n_candidates=cl.n, cloud=cl.cloud)
@@ -494,6 +497,54 @@ class DepthSegmenter:
         labels = np.where(above2, remap[glab], 0).astype(np.int32)
         log.info("no single cluster above the table; %d group(s) of fragments joined through missing depth", int(keep.sum()))
         return labels, int(keep.sum())
+
+    def _join_near_fragments(self, frame: RGBDFrame, cl: TableClusters, obj2: np.ndarray, max_rounds: int = 8) -> np.ndarray:
+        """Fragments of the above-table mask smaller than a cluster (removed as speckle in step 1) that
+        stand clearly above the table (median height over twice the threshold) and lie within
+        ``merge_distance_m`` (3D) of the object join it, repeatedly, so a chain of fragments joins too: a
+        shiny screwdriver shaft or spoon handle whose depth is mostly lost shows as such fragments, and
+        without them the shaft and tip are not part of the object at all."""
+        from scipy.spatial import cKDTree
+
+        cfg, st, thr = self.cfg, cl.stride, cl.threshold_m
+        frag = cl.above & (cl.labels == 0)
+        if not frag.any() or not obj2.any():
+            return obj2
+        flab, fn = ndimage.label(frag, structure=np.ones((3, 3)))
+        sl = ndimage.find_objects(flab)
+        med = ndimage.median(cl.heights, flab, np.arange(1, fn + 1))
+        g = int(cfg.bridge_max_m * 1000) // st  # fragments are looked for near the object's image box only
+        depth, intr = frame.depth_m[::st, ::st], frame.intrinsics
+
+        def pts_of(r, c):
+            z = depth[r, c].astype(np.float64)
+            return np.column_stack([(c * st - intr.cx) * z / intr.fx, (r * st - intr.cy) * z / intr.fy, z])
+
+        cand = {i + 1 for i in range(fn) if sl[i] is not None and np.asarray(med)[i] > 2 * thr}
+        out = obj2.copy()
+        new = obj2
+        tree_pts = np.zeros((0, 3))
+        for _ in range(max_rounds):
+            r, c = np.nonzero(new)
+            p = pts_of(r, c)
+            tree_pts = np.concatenate([tree_pts, p[voxel_downsample(p, 0.004)[0]]])
+            tree = cKDTree(tree_pts)
+            r0, c0, r1, c1 = bbox_of(out)
+            joined = []
+            for i in sorted(cand):
+                s = sl[i - 1]
+                if s[0].start > r1 + g or s[0].stop < r0 - g or s[1].start > c1 + g or s[1].stop < c0 - g:
+                    continue
+                fr, fc = np.nonzero(flab[s] == i)
+                d, _ = tree.query(pts_of(fr + s[0].start, fc + s[1].start), k=1)
+                if d.min() <= cfg.merge_distance_m:
+                    joined.append(i)
+            if not joined:
+                break
+            cand -= set(joined)
+            new = np.isin(flab, joined)
+            out |= new
+        return out
 
     @staticmethod
     def _merge_near(frame, labels, n, target, obj, cfg: DepthConfig, st) -> np.ndarray:

@@ -175,8 +175,11 @@ class ViewSet:
                        np.concatenate([v.family for v in sets]))
 
 
-def make_batch(vs: ViewSet, idx: np.ndarray, n_points: int, rng: np.random.Generator, augment: bool):
-    """(features (B, n, 12), labels (B, n), class (B,), onehot (B, 12), point weights (B, n))."""
+def make_batch(vs: ViewSet, idx: np.ndarray, n_points: int, rng: np.random.Generator, augment: bool,
+               weight_power: float = 0.5):
+    """(features (B, n, 12), labels (B, n), class (B,), onehot (B, 12), point weights (B, n)). A point's
+    loss weight is its part's share of the view's sample to the power ``-weight_power`` (0.5: 1/sqrt(share);
+    1: 1/share, every part of a view weighs the same), normalised to mean 1 per view."""
     B = len(idx)
     F = np.empty((B, n_points, PN.N_FEATURES), np.float32)
     Y = np.empty((B, n_points), np.int64)
@@ -202,7 +205,7 @@ def make_batch(vs: ViewSet, idx: np.ndarray, n_points: int, rng: np.random.Gener
         y = vs.labels[i][sel]
         Y[bi] = y
         cnt = np.bincount(y, minlength=PN.MAX_PARTS).astype(np.float64)
-        w = 1.0 / np.sqrt(np.maximum(cnt[y] / len(y), 1e-3))
+        w = np.maximum(cnt[y] / len(y), 1e-3) ** -weight_power
         W[bi] = w / w.mean()
     onehot = np.zeros((B, len(CLASSES)), np.float32)
     onehot[np.arange(B), vs.cls[idx]] = 1.0
@@ -214,10 +217,11 @@ SLOT_MASK = torch.tensor(np.stack([PN.slot_mask(c) for c in CLASSES]))
 
 def train(train_vs: ViewSet, val_vs: ViewSet | None, arch: str, n_points: int = 512, batch: int = 32,
           budget_s: float = 1200.0, max_epochs: int = 60, lr: float = 2e-3, seed: int = 0, threads: int = 2,
-          log_every_s: float = 60.0, init: PN.PartNet | None = None) -> tuple[TorchPartNet, dict]:
+          log_every_s: float = 60.0, init: PN.PartNet | None = None, weight_power: float = 0.5) -> tuple[TorchPartNet, dict]:
     """Train one architecture for at most ``budget_s`` seconds (or ``max_epochs``); cosine learning rate
     over the planned epochs (estimated after the first epoch). Returns the model and a history.
-    ``init``: fine-tune this exported network instead (its architecture; batch norms frozen)."""
+    ``init``: fine-tune this exported network instead (its architecture; batch norms frozen).
+    ``weight_power``: the part loss weights of :func:`make_batch`."""
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
@@ -225,7 +229,8 @@ def train(train_vs: ViewSet, val_vs: ViewSet | None, arch: str, n_points: int = 
     arch = model.arch
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     t0 = time.time()
-    hist: dict = {"arch": arch, "epochs": [], "points": n_points, "batch": batch, "fine_tuned": init is not None}
+    hist: dict = {"arch": arch, "epochs": [], "points": n_points, "batch": batch, "fine_tuned": init is not None,
+                  "weight_power": weight_power}
     planned = max_epochs
     epoch = 0
     lr_now = lr
@@ -238,7 +243,7 @@ def train(train_vs: ViewSet, val_vs: ViewSet | None, arch: str, n_points: int = 
         tl, nb = 0.0, 0
         for bstart in range(0, len(order) - batch + 1, batch):
             idx = order[bstart : bstart + batch]
-            F, Y, C, OH, W = make_batch(train_vs, idx, n_points, rng, augment=True)
+            F, Y, C, OH, W = make_batch(train_vs, idx, n_points, rng, augment=True, weight_power=weight_power)
             F, Y, C, OH, W = map(torch.from_numpy, (F, Y, C, OH, W))
             logits, cls = model(F, OH)
             logits = logits.masked_fill(~SLOT_MASK[C][:, None, :], -1e4)
@@ -272,10 +277,11 @@ def train(train_vs: ViewSet, val_vs: ViewSet | None, arch: str, n_points: int = 
 
 @torch.no_grad()
 def evaluate(model: TorchPartNet, vs: ViewSet, n_points: int, seed: int = 123) -> dict:
-    """Point accuracy, mean part IoU (over views and their parts) and class accuracy on ``vs``."""
+    """Point accuracy, mean part IoU (over views and their parts), the mean IoU of small parts (under 10 %
+    of a view's points) and class accuracy on ``vs``."""
     model.eval()
     rng = np.random.default_rng(seed)
-    acc, ious, cacc = [], [], []
+    acc, ious, small, cacc = [], [], [], []
     for b in range(0, len(vs), 64):
         idx = np.arange(b, min(b + 64, len(vs)))
         F, Y, C, OH, _ = make_batch(vs, idx, n_points, rng, augment=False)
@@ -288,6 +294,9 @@ def evaluate(model: TorchPartNet, vs: ViewSet, n_points: int, seed: int = 123) -
             for p in np.unique(Y[i]):
                 inter = ((pred[i] == p) & (Y[i] == p)).sum()
                 ious.append(inter / ((pred[i] == p) | (Y[i] == p)).sum())
+                if (Y[i] == p).mean() < 0.1:
+                    small.append(ious[-1])
     model.train()
     return {"val_point_acc": round(float(np.mean(acc)), 4), "val_part_iou": round(float(np.mean(ious)), 4),
+            "val_small_part_iou": round(float(np.mean(small)), 4) if small else None,
             "val_class_acc": round(float(np.mean(cacc)), 4)}
