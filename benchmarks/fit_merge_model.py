@@ -9,6 +9,12 @@ seeds that no evaluation uses (generated for training: clutter seeds 2000 / 3000
 
     PYTHONPATH=src python3 benchmarks/fit_merge_model.py DIR [DIR ...] [--single-limit N] [--out FILE]
 
+The packaged samples (8748 pairs; 167 s at load ~9 on 2 cores):
+
+    llm-handover dataset generate --clutter --scenes 80 --seed 2000 --out data/c2000    # and 120 of 3000, 6000
+    llm-handover dataset generate --instances 5 --poses 3 --seed 1000 --out data/s1000
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c2000 data/c3000 data/c6000 data/s1000 --single-limit 90
+
 Prints the sample counts, 5-fold cross-validated accuracy and the run time.
 """
 

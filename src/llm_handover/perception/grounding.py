@@ -451,7 +451,7 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
            f"{object_name!r} is not one of the 12 known classes: the object least like any of them "
            f"(unlike-known score {best['score']:.2f}, next {0.0 if rival is None else rival['score']:.2f})")
     return Grounding(method, object_name, tuple(best["instances"]), float(best["score"]), float(margin), n,
-                     candidates=tuple(rows), reason=how)
+                     candidates=tuple(rows), reason=how, referring=None if referring is None else referring.to_dict())
 
 
 def _covers(objseg: Any, inst: Any) -> bool:
