@@ -63,7 +63,10 @@ class InstanceConfig:
     # features of each pair of adjacent segments, trained on generated clutter: merge_pairs.json)
     merge: str = "rules"
     learned_colour_edge: float = 0.03
-    merge_threshold: float = 0.5  # the learned merge joins a pair whose merge probability reaches this
+    # the learned merge joins two groups whose mean pair merge probability reaches this. 0.7 was right or
+    # correctly ambiguous in 58 / 50 of 60 dev scenes (seeds 8181 / 5100; 0.5: 55 / 49) but splits the real
+    # spat_1 whisk (an object outside the 12 classes, whose grounding takes single instances), so 0.5
+    merge_threshold: float = 0.5
 
     def __post_init__(self) -> None:
         if self.merge not in ("rules", "learned"):
