@@ -15,7 +15,12 @@ Each miss where the target is visible is put in one of three bins:
   ``merged`` (the instance holding most of the target also holds >= 30 % of another object),
   ``split`` (no instance holds half of it) or ``lost``;
 * ``classification`` -- such a candidate exists but another one scored higher, or none scored enough;
-* ``ambiguity`` -- a same-class distractor and an AmbiguousTargetError or the other instance chosen.
+* ``referring`` -- a same-class distractor and a referring phrase in the request ("the mug on the left",
+  written by the generator from ground truth, read by ``reasoning.referring_from_task``), and not the target;
+* ``ambiguity`` -- a same-class distractor, no phrase, and the other instance chosen (AmbiguousTargetError
+  is the right answer there: ``right_or_ambiguous_without_phrase`` counts it).
+
+The request is the one ``eval handover --every-scene`` makes: "Hand me the <noun phrase>, ...".
 
 Per-instance accuracy: the argmax class of each classifier on every half-resolution instance that
 matches a ground-truth instance with IoU >= 0.5. Medians of the times, and the load.
@@ -40,6 +45,7 @@ from llm_handover.errors import HandoverError
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
 from llm_handover.perception.grounding import GroundingConfig, _candidates, classify_cloud, locate_target
 from llm_handover.perception.instances import segment_instances
+from llm_handover.reasoning import referring_from_task
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -75,22 +81,23 @@ def main() -> None:
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
                          "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
-                         "ending in /nopieces (no colour-edge pieces)")
+                         "ending in /nopieces (no colour-edge pieces) and/or /learned (the learned region merge)")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
+        v, learned = (v[: -len("/learned")], True) if v.endswith("/learned") else (v, False)
         v, nopieces = (v[: -len("/nopieces")], True) if v.endswith("/nopieces") else (v, False)
         name, _, priors = v.partition("@")
         return GroundingConfig(classifier=name, priors_path=priors or None,
-                               **({"piece_colour_edge": 0.0} if nopieces else {}))
+                               **({"piece_colour_edge": 0.0} if nopieces else {}),
+                               **({"instance_merge": "learned"} if learned else {}))
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
     t_ground: dict[str, list[float]] = defaultdict(list)
     outcome: dict[str, Counter] = defaultdict(Counter)
-    same: dict[str, Counter] = defaultdict(Counter)
     bins: dict[str, Counter] = defaultdict(Counter)
     inst_acc: dict[str, list[int]] = defaultdict(list)
     seg_kinds: Counter = Counter()
@@ -111,10 +118,20 @@ def main() -> None:
         edge = GroundingConfig().piece_colour_edge
         pieces = segment_instances(sc.frame, full_resolution=False, colour_edge=edge) if edge > 0 else None
         kind = _segmentation_kind(half, gt, pieces=pieces)
+        merges = {config(v).instance_merge for v in variants}
+        kind_by_merge = {m: kind if m == "rules" else
+                         _segmentation_kind(segment_instances(sc.frame, full_resolution=False, merge=m), gt)
+                         for m in merges}
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
+        ref = meta.get("referring") or {}
+        # the request a person makes (as eval handover --every-scene): the referring phrase when the scene has one
+        task = f"Hand me the {ref.get('noun_phrase') if ref.get('kind') else meta['object']}, I need to use it."
+        referring = referring_from_task(task, meta["object"])
+        group = "distinct" if not twin else ("twin, phrase" if referring else "twin, no phrase")
         visible = meta["instances"][0]["visible_fraction"] >= 0.5
         if visible:
-            seg_kinds[kind or "target found"] += 1
+            for m, k in kind_by_merge.items():
+                seg_kinds[f"{m}: {k or 'target found'}"] += 1
         for inst in half.instances:
             ids, cnt = np.unique(gt[inst.mask.data], return_counts=True)
             cnt, ids = cnt[ids > 0], ids[ids > 0]
@@ -128,16 +145,21 @@ def main() -> None:
         for v in variants:
             t0 = time.perf_counter()
             try:
-                objseg, g = locate_target(sc.frame, meta["object"], config=config(v))
+                objseg, g = locate_target(sc.frame, meta["object"], config=config(v), referring=referring)
                 res = "right" if _iou(objseg.mask.data, sc.object_mask.data) >= 0.3 else "wrong"
             except HandoverError as e:
                 res = type(e).__name__
             t_ground[v].append(time.perf_counter() - t0)
-            (same if twin else outcome)[v][(res, "visible" if visible else "hidden")] += 1
-            if visible and res != "right":
-                b = "ambiguity" if twin and (kind is None) else ("segmentation:" + kind if kind else "classification")
+            outcome[v][(group, res, "visible" if visible else "hidden")] += 1
+            # the right answer: the target, or with two of the class and no phrase the ambiguity error
+            ok = res == "right" or (group == "twin, no phrase" and res == "AmbiguousTargetError")
+            kind = kind_by_merge[config(v).instance_merge]
+            if visible and not ok:
+                b = ("segmentation:" + kind if kind else
+                     {"distinct": "classification", "twin, phrase": "referring"}.get(group, "ambiguity"))
                 bins[v][f"{b} ({res})"] += 1
-            log_line = f"{d.name}: {v} -> {res}" + (f" [{kind}]" if kind else "")
+            log_line = f"{d.name}: {v} [{group}{': ' + referring.text if referring else ''}] -> {res}" + (
+                f" [{kind}]" if kind else "")
             print(log_line, flush=True)
     ious = np.array(ious)
     report = {"scenes": len(dataset_scene_dirs(a.data)[: a.limit]),
@@ -147,12 +169,14 @@ def main() -> None:
                        "instance_iou_median": round(float(np.median(ious)), 3),
                        "segment_instances_s_median": round(statistics.median(t_seg), 3)})
     for v in variants:
-        vis = {k: n for k, n in (outcome[v] + same[v]).items() if k[1] == "visible"}
+        vis = {k: n for k, n in outcome[v].items() if k[2] == "visible"}
+        right = sum(n for k, n in vis.items() if k[1] == "right")
+        amb_ok = sum(n for k, n in vis.items() if k[0] == "twin, no phrase" and k[1] == "AmbiguousTargetError")
         report[v] = {
-            "right_target_visible": f"{vis.get(('right', 'visible'), 0)}/{sum(vis.values())}",
+            "right_target_visible": f"{right}/{sum(vis.values())}",
+            "right_or_ambiguous_without_phrase_target_visible": f"{right + amb_ok}/{sum(vis.values())}",
             "instance_accuracy": f"{sum(inst_acc[v])}/{len(inst_acc[v])}",
-            "grounding_distinct_classes": {f"{k[0]} ({k[1]})": n for k, n in sorted(outcome[v].items())},
-            "grounding_with_a_same_class_distractor": {f"{k[0]} ({k[1]})": n for k, n in sorted(same[v].items())},
+            "grounding": {f"{k[0]}: {k[1]} ({k[2]})": n for k, n in sorted(outcome[v].items())},
             "misses_target_visible": dict(sorted(bins[v].items())),
             "locate_target_s_median": round(statistics.median(t_ground[v]), 3),
         }
