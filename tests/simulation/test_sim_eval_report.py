@@ -60,3 +60,22 @@ def test_clutter_section_counts_disturbances_by_phase_and_refusals():
     assert cl["disturbed_in"] == {"lift": 1} and cl["carry_lifted_higher"] == 1
     assert rep["failure_breakdown"]["constraints"]["target_covered"] == 1
     assert "refused because another object lies on the target: 1" in markdown_report(rep)
+
+
+def test_clutter_section_counts_an_ambiguity_as_right_only_without_a_referring_phrase():
+    from llm_handover.errors import AmbiguousTargetError
+    from llm_handover.evaluation.handover import _clutter_record, _upstream_failure
+    from llm_handover.io.scene import Scene
+
+    recs = []
+    for i, kind in enumerate((None, "side")):  # twins without a phrase / with "the mug on the left"
+        meta = {"instances": [{"visible_fraction": 1.0}, {"visible_fraction": 1.0}],
+                "referring": {"twins": [2], "kind": kind, "value": "left" if kind else None}}
+        r = Record(f"clutter_{i:03d}_mug", "mug", "drink", "conventional easy", True, False, None)
+        _clutter_record(r, Scene(frame=None, meta=meta))
+        _upstream_failure(r, AmbiguousTargetError("two objects are about equally likely to be the mug"))
+        recs.append(r)
+    assert [r.ambiguity_is_right for r in recs] == [True, False]
+    cl = build_report(recs, "pipeline", 1, SimulationConfig(), 1.0)["clutter"]
+    assert cl["target_found"] == 0 and cl["right_or_correctly_ambiguous"] == 1
+    assert cl["grounding_errors"]["AmbiguousTargetError"] == 2

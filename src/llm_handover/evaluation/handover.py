@@ -309,6 +309,8 @@ class Record:
     #: target was chosen, and the largest move of another object in the simulation
     n_objects: int = 1
     target_visible_fraction: float | None = None
+    #: a same-class twin is visible and the request has no referring phrase: AmbiguousTargetError is right
+    ambiguity_is_right: bool = False
     target_iou: float | None = None
     grounding: str = ""
     neighbour_shift_m: float | None = None
@@ -415,6 +417,8 @@ def _clutter_record(rec: Record, scene: Any) -> None:
     rec.n_objects = max(len(instances), 1)
     if instances:
         rec.target_visible_fraction = float(instances[0].get("visible_fraction", 1.0))
+    ref = (scene.meta or {}).get("referring")
+    rec.ambiguity_is_right = bool(ref) and not ref.get("kind")
 
 
 def _upstream_failure(rec: Record, e: Exception) -> None:
@@ -705,6 +709,10 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
             "right_object_rate": (sum(r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU for r in vis)
                                   / len(vis)) if vis else None,
             "grounding_errors": {k: sum(r.grounding == k for r in cl) for k in ("AmbiguousTargetError", "ObjectNotFoundError")},
+            # the right object, or AmbiguousTargetError where two of the class stand and the request names no one
+            "right_or_correctly_ambiguous": sum((r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU)
+                                                or (r.ambiguity_is_right and r.grounding == "AmbiguousTargetError")
+                                                for r in vis),
             "n_simulated_with_neighbours": len(ran),
             "neighbour_disturbed": sum(r.cause == "neighbour_disturbed" for r in cl),
             "no_neighbour_collision_rate": (sum(r.cause != "neighbour_disturbed" for r in ran) / len(ran)) if ran else None,
@@ -796,7 +804,9 @@ def markdown_report(rep: dict[str, Any]) -> str:
         lines += ["", "## Several objects on the table", "",
                   f"{cl['n']} handovers on cluttered scenes (grounding: {cl.get('grounding', 'pipeline')}); target visible (>= 50 % of it) in {cl['n_target_visible']}: "
                   f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
-                  f"({_pct(cl['right_object_rate'])}); grounding errors {cl['grounding_errors']}; a neighbour knocked "
+                  f"({_pct(cl['right_object_rate'])}); right or correctly ambiguous (two of the class, no referring "
+                  f"phrase: AmbiguousTargetError) in {cl.get('right_or_correctly_ambiguous', cl['target_found'])}; "
+                  f"grounding errors {cl['grounding_errors']}; a neighbour knocked "
                   f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
                   f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])}; by phase "
                   f"{cl.get('disturbed_in', {})}); refused because another object lies on the target: "
