@@ -68,3 +68,19 @@ def test_edgegrasp_only_row_scores_the_generators_best_grasp(tmp_path, monkeypat
                      gt_methods=("planner", E.EDGEGRASP_ONLY))
     out = [o for o in res["outcomes"] if o["method"] == E.EDGEGRASP_ONLY]
     assert len(out) == 1 and not out[0]["success"] and out[0]["reason"] == "no_feasible_grasp: vn_edgegrasp_low_score"
+
+
+def test_eval_grasps_request_carries_the_referring_phrase_only_in_clutter():
+    """A cluttered scene with two of the target's class: the request names which one, as ``eval
+    handover`` does, and the task parser reads the phrase back; otherwise the request is the bare task."""
+    from llm_handover.core.catalog import ObjectTask
+    from llm_handover.reasoning import referring_from_task
+
+    pair = ObjectTask(object="mug", task="drink coffee", group="conventional easy")
+    assert E.task_text(pair) == "drink coffee"
+    assert E.task_text(pair, {"referring": {"kind": None, "noun_phrase": "mug"}}) == "drink coffee"
+    meta = {"referring": {"kind": "side", "value": "left", "noun_phrase": "mug on the left"}}
+    text = E.task_text(pair, meta)
+    assert "mug on the left" in text and "drink coffee" in text
+    ref = referring_from_task(text, "mug")
+    assert ref is not None and (ref.kind, ref.value) == ("side", "left")

@@ -102,9 +102,15 @@ GT_HUMAN_PARTS: dict[tuple[str, str], str] = {
 }
 
 
-def task_text(pair: ObjectTask) -> str:
+def task_text(pair: ObjectTask, meta: dict | None = None) -> str:
     """The task given to the pipeline: the pair's post-handover task, as in the paper's table and the
-    reasoning benchmark (the object name is passed separately)."""
+    reasoning benchmark (the object name is passed separately). A cluttered scene whose ``meta`` has a
+    ``referring`` phrase for the target among same-class objects gets the request that says it, as
+    ``eval handover`` gives it (:func:`llm_handover.evaluation.handover.task_text`)."""
+    if ((meta or {}).get("referring") or {}).get("kind"):
+        from llm_handover.evaluation.handover import task_text as request_text
+
+        return request_text(pair, meta)
     return pair.task
 
 
@@ -430,7 +436,7 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
     cfg = pipeline.PipelineConfig(selector="llm", seed=seed, k_diverse=k, write_artifacts=False, **pointed)
     t0 = time.perf_counter()
     try:
-        res = pipeline.run_pipeline(case.scene, task_text(pair), object_name=pair.object, config=cfg, reasoner=reasoner)
+        res = pipeline.run_pipeline(case.scene, task_text(pair, case.scene.meta if case.cluttered else None), object_name=pair.object, config=cfg, reasoner=reasoner)
     except HandoverError as e:
         why = f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
         if isinstance(e, NoFeasibleGraspError):
