@@ -121,51 +121,6 @@ def test_classifier_variants_and_a_bad_name(spoon_objseg):
         GroundingConfig(classifier="shape-oracle")
 
 
-def _split_instance(objseg, k, keep):
-    """The spoon's pixels with ``keep`` (a boolean over its points) as an instance of its own."""
-    m = np.zeros_like(objseg.mask.data)
-    px = objseg.pixels[keep]
-    m[px[:, 0], px[:, 1]] = True
-    return Instance(id=k, mask=Mask(m, f"piece {k}"), points_cam=objseg.points_cam[keep], pixels=px,
-                    half_mask=m[::2, ::2])
-
-
-def test_pieces_do_not_cut_a_single_object(spoon_scene, spoon_objseg):
-    """A spoon its colours cut in two (the pieces level) is chosen whole when the whole names it as well."""
-    from llm_handover.perception.instances import InstanceSegmentation as IS
-
-    whole = IS((_instance(spoon_objseg, 1),), spoon_objseg.table, None)
-    x = spoon_objseg.pixels[:, 1]
-    left = x < np.median(x)
-    pieces = IS((_split_instance(spoon_objseg, 1, left), _split_instance(spoon_objseg, 2, ~left)),
-                spoon_objseg.table, None)
-    g = ground_target(whole, spoon_scene.frame, "spoon", pieces=pieces)
-    assert g.level == "instances" and g.chosen == (1,)
-    assert {r["level"] for r in g.candidates} == {"instances", "pieces"}
-
-
-def test_touching_objects_of_two_colours_are_told_apart_by_the_pieces():
-    """Dev scene 14 of seed 5000: a black mug touching a wooden hammer handle at the same depth is one
-    depth instance; the colour-edge pieces hold the mug, which grounding then chooses."""
-    from llm_handover.datasets.clutter import make_clutter_scene
-    from llm_handover.perception.grounding import GroundingConfig
-
-    cs = make_clutter_scene(14, seed=5000)
-    sc = cs.gs.scene
-    assert sc.meta["object"] == "mug"
-    gt = sc.object_mask.data
-    seg = segment_instances(sc.frame, full_resolution=False)
-    assert max((i.mask.data & gt).sum() / (i.mask.data | gt).sum() for i in seg.instances) < 0.5  # merged
-    objseg, g = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.045))
-    assert g.level == "pieces"
-    assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() > 0.6
-    try:  # without the pieces: the merged instance, or no mug at all
-        objseg, _ = locate_target(sc.frame, "mug", config=GroundingConfig(piece_colour_edge=0.0))
-        assert (objseg.mask.data & gt).sum() / (objseg.mask.data | gt).sum() < 0.5
-    except ObjectNotFoundError:
-        pass
-
-
 def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
     """FlatForest (all trees walked at once) returns exactly the scikit-learn forest's probabilities, on
     the packaged samples and on perturbed ones that land in other leaves."""
@@ -180,3 +135,80 @@ def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
         assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
     assert np.array_equal(clf.predict_proba(R[:1]), flat.predict_proba(R[:1]))
     assert list(flat.classes_) == list(clf.classes_)
+
+
+def _moved(objseg, k, shift_cam, shift_px):
+    """The spoon as instance ``k``, moved by ``shift_cam`` (m, camera frame) and ``shift_px`` image columns."""
+    H, W = objseg.mask.data.shape
+    px = objseg.pixels + np.array([0, shift_px])
+    mask = np.zeros((H, W), bool)
+    mask[px[:, 0], px[:, 1]] = True
+    return Instance(id=k, mask=Mask(mask, f"instance {k}"), points_cam=objseg.points_cam + np.asarray(shift_cam),
+                    pixels=px, half_mask=mask[::2, ::2])
+
+
+def test_a_referring_phrase_picks_one_of_two_equally_likely_objects(spoon_scene, spoon_objseg):
+    from llm_handover.core.referring import ReferringPhrase
+
+    # the same spoon twice: instance 2 lies 12 cm to the camera's right and 10 cm farther, on the table
+    n = np.asarray(spoon_objseg.table.normal, float)
+    right, away = (v - (v @ n) * n for v in (np.array([1.0, 0, 0]), np.array([0, 0, 1.0])))
+    shift = 0.12 * right / np.linalg.norm(right) + 0.10 * away / np.linalg.norm(away)
+    seg = InstanceSegmentation((_moved(spoon_objseg, 1, (0, 0, 0), 0), _moved(spoon_objseg, 2, shift, 150)),
+                               spoon_objseg.table, None)
+    with pytest.raises(AmbiguousTargetError):  # no qualifier: ambiguous, the right answer
+        ground_target(seg, spoon_scene.frame, "spoon")
+    for phrase, want in ((ReferringPhrase("side", "left"), 1), (ReferringPhrase("side", "right"), 2),
+                         (ReferringPhrase("distance", "nearer"), 1), (ReferringPhrase("distance", "farther"), 2)):
+        g = ground_target(seg, spoon_scene.frame, "spoon", referring=phrase)
+        assert g.chosen == (want,) and g.method.startswith("referring:"), (phrase, g)
+        assert g.referring["value"] == phrase.value and 0 < g.margin <= 1
+
+
+def test_a_referring_phrase_in_a_generated_twin_scene():
+    """A generated scene with two hammers and the generator's phrase: the task parser reads it from the
+    request and grounding takes the target; without the phrase the same scene is not a silent wrong pick."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.reasoning import referring_from_task
+
+    cs = make_clutter_scene(23, seed=8181)
+    sc = cs.gs.scene
+    ref = sc.meta["referring"]
+    assert sc.meta["object"] == "hammer" and ref["kind"] == "colour" and ref["noun_phrase"] == "red hammer"
+    phrase = referring_from_task(f"Hand me the {ref['noun_phrase']}, I need to hammer a nail.", "hammer")
+    objseg, g = locate_target(sc.frame, "hammer", referring=phrase)
+    iou = (objseg.mask.data & sc.object_mask.data).sum() / (objseg.mask.data | sc.object_mask.data).sum()
+    assert g.method.startswith("referring:") and iou > 0.5
+    assert ["side", "right"] in ref["holds"]  # the target is also the hammer on the right, the twin on the left
+    for side, is_target in (("right", True), ("left", False)):
+        m = locate_target(sc.frame, "hammer", referring=referring_from_task(f"the hammer on the {side}", "hammer"))[0]
+        iou = (m.mask.data & sc.object_mask.data).sum() / (m.mask.data | sc.object_mask.data).sum()
+        assert (iou > 0.5) == is_target, (side, iou)
+
+
+def test_the_learned_merge_separates_touching_objects_and_keeps_a_single_one():
+    """Dev scene 14 of seed 5000 (the black mug against the wooden hammer handle, one instance by the
+    rules): the learned region merge keeps the mug apart; the single spoon stays one instance."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
+
+    from llm_handover.perception.grounding import GroundingConfig
+
+    cs = make_clutter_scene(14, seed=5000)
+    sc = cs.gs.scene
+    gt = sc.object_mask.data
+    iou = lambda m: (m & gt).sum() / (m | gt).sum()
+    rules = segment_instances(sc.frame, full_resolution=False)
+    assert max(iou(i.mask.data) for i in rules.instances) < 0.5  # merged with the hammer by the rules
+    seg = segment_instances(sc.frame, full_resolution=False, merge="learned")
+    assert max(iou(i.mask.data) for i in seg.instances) > 0.6
+    objseg, g = locate_target(sc.frame, "mug", config=GroundingConfig(instance_merge="learned"))
+    assert iou(objseg.mask.data) > 0.6 and g.method.startswith("classifier:")
+    p = merge_probabilities(np.zeros((1, len(PAIR_FEATURES))))
+    assert p.shape == (1,) and 0.0 <= p[0] <= 1.0
+    from llm_handover.datasets import make_scene
+
+    spoon = make_scene("spoon", instance=0, pose=0, seed=3).scene
+    assert len(segment_instances(spoon.frame, full_resolution=False, merge="learned")) == 1
+    with pytest.raises(Exception, match="instance merge 'magic' is unknown"):
+        segment_instances(spoon.frame, merge="magic")
