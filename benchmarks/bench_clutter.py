@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import subprocess
 import time
@@ -79,18 +80,21 @@ def main() -> None:
     ap.add_argument("--classifiers", default=GroundingConfig().classifier,
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
                          "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
-                         "ending in /learned (the learned region merge) or /rules")
+                         "ending in /learned (the learned region merge), /learned:SAMPLES.json (the learned merge "
+                         "fitted on those samples, benchmarks/fit_merge_model.py) or /rules")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
-        merge = GroundingConfig().instance_merge
-        for m in ("learned", "rules"):
-            if v.endswith("/" + m):
-                v, merge = v[: -len(m) - 1], m
+        merge, model = GroundingConfig().instance_merge, None
+        # ends in /rules, /learned or /learned:SAMPLES.json (the learned merge's samples file)
+        found = re.search(r"/(rules|learned)(?::(.+))?$", v)
+        if found:
+            v, merge, model = v[: found.start()], found.group(1), found.group(2)
         name, _, priors = v.partition("@")
-        return GroundingConfig(classifier=name, priors_path=priors or None, instance_merge=merge)
+        return GroundingConfig(classifier=name, priors_path=priors or None, instance_merge=merge,
+                               merge_model=model or None)
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
@@ -114,11 +118,11 @@ def main() -> None:
                     ious.append(max([_iou(i.mask.data, g) for i in seg.instances] + [0.0]))
         half = segment_instances(sc.frame, full_resolution=False)
         kind_by_merge = {}
-        for m in {config(v).instance_merge for v in variants}:
+        for m, model in {(config(v).instance_merge, config(v).merge_model) for v in variants}:
             # as locate_target: the learned merge when the rules find more than one instance
             seg_m = half if m == "rules" or len(half) <= 1 else segment_instances(
-                sc.frame, full_resolution=False, merge="learned", clusters=half.clusters)
-            kind_by_merge[m] = _segmentation_kind(seg_m, gt)
+                sc.frame, full_resolution=False, merge="learned", clusters=half.clusters, merge_model=model)
+            kind_by_merge[(m, model)] = _segmentation_kind(seg_m, gt)
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
         ref = meta.get("referring") or {}
         # the request a person makes (as eval handover --every-scene): the referring phrase when the scene has one
@@ -127,8 +131,8 @@ def main() -> None:
         group = "distinct" if not twin else ("twin, phrase" if referring else "twin, no phrase")
         visible = meta["instances"][0]["visible_fraction"] >= 0.5
         if visible:
-            for m, k in kind_by_merge.items():
-                seg_kinds[f"{m}: {k or 'target found'}"] += 1
+            for (m, model), k in kind_by_merge.items():
+                seg_kinds[f"{m}{':' + model if model else ''}: {k or 'target found'}"] += 1
         for inst in half.instances:
             ids, cnt = np.unique(gt[inst.mask.data], return_counts=True)
             cnt, ids = cnt[ids > 0], ids[ids > 0]
@@ -150,7 +154,7 @@ def main() -> None:
             outcome[v][(group, res, "visible" if visible else "hidden")] += 1
             # the right answer: the target, or with two of the class and no phrase the ambiguity error
             ok = res == "right" or (group == "twin, no phrase" and res == "AmbiguousTargetError")
-            kind = kind_by_merge[config(v).instance_merge]
+            kind = kind_by_merge[(config(v).instance_merge, config(v).merge_model)]
             if visible and not ok:
                 b = ("segmentation:" + kind if kind else
                      {"distinct": "classification", "twin, phrase": "referring"}.get(group, "ambiguity"))

@@ -31,11 +31,13 @@ import numpy as np
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
 from llm_handover.perception.instances import (
+    MERGE_LEARNERS,
     PAIR_FEATURES,
     InstanceConfig,
     _segment_clouds,
     _segment_pairs,
     _segments,
+    make_merge_learner,
     pair_features,
 )
 from llm_handover.perception.object_segmentation import DepthSegmenter
@@ -58,43 +60,84 @@ def scene_samples(d: Path, cfg: InstanceConfig) -> tuple[list, list]:
         major[k] = int(ids[np.argmax(cnt)])
     direct, pairs = _segment_pairs(sc.frame, cl, seg, cfg)
     feats = pair_features(sc.frame, cl, seg, n, pairs, direct, _segment_clouds(sc.frame, cl, seg))
-    X = [feats[p].round(5).tolist() for p in sorted(feats)]
+    X = [feats[p].tolist() for p in sorted(feats)]
     y = [int(major[a] == major[b]) for a, b in sorted(feats)]
     return X, y
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("data", nargs="+", type=Path)
-    ap.add_argument("--single-limit", type=int, default=60, help="at most this many scenes of a single-object set")
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/merge_pairs.json")
-    a = ap.parse_args()
-    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
-    t0 = time.perf_counter()
+BASE_FEATURES = PAIR_FEATURES[:12]  # the features before the border geometry
+
+
+def extract(roots: list[Path], single_limit: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """Every pair's full :data:`PAIR_FEATURES` row, label and scene index (for grouped CV)."""
     cfg = InstanceConfig(merge="learned")
-    X, y, sources = [], [], []
-    for root in a.data:
+    X, y, groups, sources = [], [], [], []
+    for root in roots:
         dirs = dataset_scene_dirs(root)
         if not (dirs and (dirs[0] / "instances.png").exists()):
-            dirs = dirs[: a.single_limit]
+            dirs = dirs[:single_limit]
         for d in dirs:
             xs, ys = scene_samples(d, cfg)
+            groups += [len(sources) * 100000 + dirs.index(d)] * len(ys)
             X += xs
             y += ys
         idx = json.loads((root / "index.json").read_text()) if (root / "index.json").exists() else {}
         sources.append({"set": root.name, "seed": idx.get("seed"), "scenes": len(dirs)})
         print(f"{root}: {len(dirs)} scenes, {len(X)} pairs so far", flush=True)
-    from sklearn.ensemble import ExtraTreesClassifier
-    from sklearn.model_selection import cross_val_score
+    return np.asarray(X, float), np.asarray(y, int), np.asarray(groups, np.int64), sources
 
-    Xa, ya = np.asarray(X), np.asarray(y)
-    cv = cross_val_score(ExtraTreesClassifier(n_estimators=200, min_samples_leaf=2, random_state=0, n_jobs=1),
-                         Xa, ya, cv=5)
-    a.out.write_text(json.dumps({"features": list(PAIR_FEATURES), "X": X, "y": y, "sources": sources,
-                                 "colour_edge": cfg.learned_colour_edge,
-                                 "cv_accuracy": round(float(cv.mean()), 4)}, separators=(",", ":")))
-    print(f"{len(y)} pairs ({sum(y)} same object), 5-fold CV accuracy {cv.mean():.3f}; majority-class "
-          f"{max(np.mean(ya), 1 - np.mean(ya)):.3f}; {time.perf_counter() - t0:.0f} s; wrote {a.out}")
+
+def grouped_cv(X: np.ndarray, y: np.ndarray, groups: np.ndarray, learner: str) -> dict:
+    """5-fold cross-validation grouped by scene (no scene's pairs on both sides): accuracy, log loss
+    and Brier score of the out-of-fold probabilities."""
+    from sklearn.metrics import brier_score_loss, log_loss
+    from sklearn.model_selection import StratifiedGroupKFold
+
+    oof = np.zeros(len(y))
+    for tr, te in StratifiedGroupKFold(n_splits=5, shuffle=True, random_state=0).split(X, y, groups):
+        clf = make_merge_learner(learner).fit(X[tr], y[tr])
+        oof[te] = clf.predict_proba(X[te])[:, list(clf.classes_).index(1)]
+    return {"accuracy": round(float(((oof >= 0.5) == y).mean()), 4),
+            "log_loss": round(float(log_loss(y, np.clip(oof, 1e-6, 1 - 1e-6))), 4),
+            "brier": round(float(brier_score_loss(y, oof)), 4)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("data", nargs="*", type=Path)
+    ap.add_argument("--single-limit", type=int, default=60, help="at most this many scenes of a single-object set")
+    ap.add_argument("--cache", type=Path, help="write every pair's full feature rows of DATA here (.npz)")
+    ap.add_argument("--from-cache", type=Path, nargs="*", default=[], help="add the pairs of these --cache files")
+    ap.add_argument("--features", default="all", help="'all', 'base' (the first 12) or a comma-separated list")
+    ap.add_argument("--learner", default="extra-trees", choices=MERGE_LEARNERS)
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/merge_pairs.json")
+    a = ap.parse_args()
+    print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
+    t0 = time.perf_counter()
+    X, y, groups, sources = np.zeros((0, len(PAIR_FEATURES))), np.zeros(0, int), np.zeros(0, np.int64), []
+    if a.data:
+        X, y, groups, sources = extract(a.data, a.single_limit)
+        if a.cache:
+            np.savez_compressed(a.cache, X=X, y=y, groups=groups, sources=json.dumps(sources))
+    for i, f in enumerate(a.from_cache, start=1):
+        z = np.load(f)
+        X, y = np.vstack([X, z["X"]]), np.concatenate([y, z["y"]])
+        groups = np.concatenate([groups, z["groups"] + 10**7 * i])
+        sources += json.loads(str(z["sources"]))
+    t_extract = time.perf_counter() - t0
+    names = {"all": list(PAIR_FEATURES), "base": list(BASE_FEATURES)}.get(a.features) or a.features.split(",")
+    Xs = X[:, [PAIR_FEATURES.index(f) for f in names]]
+    if a.out.name == "-":  # cross-validation only
+        print(f"{len(y)} pairs, {a.features}, {a.learner}: {grouped_cv(Xs, y, groups, a.learner)}")
+        return
+    cv = grouped_cv(Xs, y, groups, a.learner)
+    a.out.write_text(json.dumps({"features": names, "learner": a.learner, "X": Xs.round(4).tolist(),
+                                 "y": y.tolist(), "sources": sources, "colour_edge": InstanceConfig().learned_colour_edge,
+                                 "cv_grouped_by_scene": cv}, separators=(",", ":")))
+    print(f"{len(y)} pairs ({int(y.sum())} same object) of {len(set(groups.tolist()))} scenes; features {a.features} "
+          f"({len(names)}), {a.learner}; 5-fold CV grouped by scene {cv}; majority-class "
+          f"{max(np.mean(y), 1 - np.mean(y)):.3f}; extraction {t_extract:.0f} s, total "
+          f"{time.perf_counter() - t0:.0f} s; wrote {a.out} ({a.out.stat().st_size / 1e6:.2f} MB)")
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
 
 

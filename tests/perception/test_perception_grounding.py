@@ -212,3 +212,26 @@ def test_the_learned_merge_separates_touching_objects_and_keeps_a_single_one():
     assert len(segment_instances(spoon.frame, full_resolution=False, merge="learned")) == 1
     with pytest.raises(Exception, match="instance merge 'magic' is unknown"):
         segment_instances(spoon.frame, merge="magic")
+
+
+def test_border_geometry_tells_a_concave_valley_from_a_ridge():
+    """Two halves of a synthetic depth map meeting at a ridge (nearer to the camera at the join: one
+    object's fold) or in a valley (two objects leaning apart): the convexity's sign and the normal angle."""
+    from llm_handover.perception.instances import _border_geometry
+
+    H, W = 40, 60
+    cols = np.arange(W) - W / 2 + 0.5
+    x = np.tile(cols * 0.003, (H, 1))
+    y = np.tile((np.arange(H)[:, None] - H / 2) * 0.003, (1, W))
+    seg = np.where(np.arange(W)[None, :] < W // 2, 1, 2).repeat(H, axis=0).astype(np.int32)
+    out = {}
+    for name, k in (("ridge", 0.8), ("valley", -0.8), ("flat", 0.0)):
+        z = 0.6 + k * np.abs(x)  # ridge (k > 0): the join is the nearest to the camera looking down on it
+        P = np.dstack([x, y, z])
+        height = 0.7 - z  # the table 0.7 m along the view: height above it
+        geo = _border_geometry(seg, P, height, {(1, 2)}, {1: float(height.max()), 2: float(height.max())})
+        out[name] = geo[(1, 2)]
+    assert out["ridge"][1] > 0.5 and out["valley"][1] < -0.5  # convex > 0, concave < 0 (LCCP)
+    assert out["valley"][2] < out["ridge"][2]  # the valley's sides are lower at the join than at their tops
+    assert abs(out["flat"][1]) < 0.05 and out["flat"][0] < 0.05
+    assert out["ridge"][0] > 1.0 and out["valley"][0] > 1.0  # ~2 * atan(0.8)

@@ -75,6 +75,7 @@ class GroundingConfig:
     # On the dev sets "learned" was right or correctly ambiguous in 55 / 49 of 60 scenes, "rules" 55 / 47
     # (seeds 8181 / 5100, docs/clutter.md), with fewer silent wrong choices
     instance_merge: str = "learned"
+    merge_model: str | None = None  # the learned merge's samples (perception.instances.InstanceConfig.merge_model)
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
@@ -479,7 +480,7 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False)
     if config.instance_merge == "learned" and len(seg) > 1:  # several objects: the learned merge decides
         seg = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,
-                                merge="learned")
+                                merge="learned", merge_model=config.merge_model)
     single = len(seg) <= 1 and target_pixel is None
     if single:
         objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene, **seg_cfg)

@@ -67,6 +67,7 @@ class InstanceConfig:
     # correctly ambiguous in 58 / 50 of 60 dev scenes (seeds 8181 / 5100; 0.5: 55 / 49) but splits the real
     # spat_1 whisk (an object outside the 12 classes, whose grounding takes single instances), so 0.5
     merge_threshold: float = 0.5
+    merge_model: str | None = None  # the learned merge's samples file; None: the packaged merge_pairs.json
 
     def __post_init__(self) -> None:
         if self.merge not in ("rules", "learned"):
@@ -239,10 +240,81 @@ def _segment_clouds(frame: RGBDFrame, cl: Any, seg: np.ndarray):
     return cloud
 
 
-#: the learned merge's features of a pair of adjacent segments (the smaller one first; -1: no direct border)
+#: the learned merge's features of a pair of adjacent segments (the smaller one first; -1 / -3 for
+#: convexity: no direct border). A samples file (merge_pairs.json) names the ones its model uses.
 PAIR_FEATURES = ("log_area_small", "log_area_ratio", "gap_3d_m", "chroma_distance", "brightness_difference",
                  "border_length_rel", "border_depth_continuous", "border_step_rel", "border_colour_difference",
-                 "top_height_ratio", "border_height_rel", "log_area_big")
+                 "top_height_ratio", "border_height_rel", "log_area_big",
+                 # geometry across the border (bands of BAND_PX on each side of it)
+                 "normal_angle_rad", "convexity", "band_height_rel_small", "band_height_rel_big", "border_dip_m")
+
+BAND_PX = 4  # half-resolution pixels on each side of a shared border whose normals / heights are compared
+
+
+def _normal_map(P: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """(Hs, Ws, 3) unit normals (towards the camera) from central differences of the point map ``P``
+    (NaN where depth is missing) taken within one segment only, NaN elsewhere."""
+    n = np.full(P.shape, np.nan)
+    dx = P[1:-1, 2:] - P[1:-1, :-2]
+    dy = P[2:, 1:-1] - P[:-2, 1:-1]
+    same = ((seg[1:-1, 2:] == seg[1:-1, :-2]) & (seg[2:, 1:-1] == seg[:-2, 1:-1]) & (seg[1:-1, 1:-1] > 0))
+    c = np.cross(dx, dy)
+    norm = np.linalg.norm(c, axis=2, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = c / norm
+    c = np.where((np.sum(c * P[1:-1, 1:-1], axis=2, keepdims=True) > 0), -c, c)
+    c[~same | ~np.isfinite(norm[..., 0])] = np.nan
+    n[1:-1, 1:-1] = c
+    return n
+
+
+def _border_geometry(seg: np.ndarray, P: np.ndarray, height: np.ndarray, direct: set,
+                     tops: dict[int, float]) -> dict[tuple[int, int], tuple[float, ...]]:
+    """Per directly touching pair (a, b): the angle between the two sides' mean normals in the bands
+    along their shared border, the convexity of the join (LCCP's criterion, (n_a - n_b) . (x_a - x_b) /
+    |x_a - x_b| with the bands' mean points: > 0 a ridge or a smooth surface, < 0 a concave valley as
+    where two objects touch) and each band's median height relative to its segment's top."""
+    normals = _normal_map(P, seg)
+    Hs, Ws = seg.shape
+    band: dict[tuple[int, int], np.ndarray] = {}  # (a, b): a's pixels within BAND_PX of b
+    nbrs: dict[int, set] = {}
+    for a, b in direct:
+        nbrs.setdefault(a, set()).add(b)
+        nbrs.setdefault(b, set()).add(a)
+    objs = ndimage.find_objects(seg)
+    st = np.ones((3, 3), bool)
+    for b, others in nbrs.items():
+        sl = objs[b - 1]
+        if sl is None:
+            continue
+        r0, r1 = max(sl[0].start - BAND_PX, 0), min(sl[0].stop + BAND_PX, Hs)
+        c0, c1 = max(sl[1].start - BAND_PX, 0), min(sl[1].stop + BAND_PX, Ws)
+        crop = seg[r0:r1, c0:c1]
+        grown = ndimage.binary_dilation(crop == b, structure=st, iterations=BAND_PX)
+        for a in others:
+            rr, cc = np.nonzero(grown & (crop == a))
+            band[(a, b)] = np.column_stack([rr + r0, cc + c0])
+    out = {}
+    for a, b in direct:
+        ia, ib = band.get((a, b)), band.get((b, a))
+        if ia is None or ib is None or not len(ia) or not len(ib):
+            continue
+        na, nb = normals[ia[:, 0], ia[:, 1]], normals[ib[:, 0], ib[:, 1]]
+        xa, xb = P[ia[:, 0], ia[:, 1]], P[ib[:, 0], ib[:, 1]]
+        ha, hb = height[ia[:, 0], ia[:, 1]], height[ib[:, 0], ib[:, 1]]
+        if not (np.isfinite(na[:, 0]).any() and np.isfinite(nb[:, 0]).any()):
+            continue
+        ma, mb = np.nanmean(na, axis=0), np.nanmean(nb, axis=0)
+        ma, mb = ma / max(np.linalg.norm(ma), 1e-9), mb / max(np.linalg.norm(mb), 1e-9)
+        ca, cb = np.nanmean(xa, axis=0), np.nanmean(xb, axis=0)
+        d = ca - cb
+        conv = float(np.dot(ma - mb, d) / max(np.linalg.norm(d), 1e-6))
+        angle = float(np.arccos(np.clip(np.dot(ma, mb), -1.0, 1.0)))
+        rel = [float(np.nanmedian(h)) / max(tops[k], 0.002) if np.isfinite(h).any() else -1.0
+               for h, k in ((ha, a), (hb, b))]
+        out[(a, b)] = (angle, conv, rel[0], rel[1], float(np.nanmedian(ha)) if np.isfinite(ha).any() else np.nan,
+                       float(np.nanmedian(hb)) if np.isfinite(hb).any() else np.nan)
+    return out
 
 
 def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set,
@@ -266,6 +338,8 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
     P = np.column_stack([(c * st - intr.cx) * z[r, c] / intr.fx, (r * st - intr.cy) * z[r, c] / intr.fy, z[r, c]])
     height = np.full((Hs, Ws), np.nan)
     height[r, c] = cl.table.signed_distance(P)
+    Pmap = np.full((Hs, Ws, 3), np.nan)
+    Pmap[r, c] = P
     border: dict[tuple[int, int], list] = {}
     for A, B, sl_a, sl_b in ((seg[:, :-1], seg[:, 1:], np.s_[:, :-1], np.s_[:, 1:]),
                              (seg[:-1, :], seg[1:, :], np.s_[:-1, :], np.s_[1:, :])):
@@ -288,6 +362,7 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
         ck = col[mk]
         stats[k] = (np.median(ck[:, :2], axis=0), float(np.median(ck[:, 2])),
                     float(np.percentile(hk, 98)) if len(hk) else 0.0, float(np.median(hk)) if len(hk) else 0.0)
+    geo = _border_geometry(seg, Pmap, height, {p for p in direct if p in pairs}, {k: stats[k][2] for k in stats})
     out = {}
     for a, b in sorted(pairs):
         sm, bg = (a, b) if areas[a] <= areas[b] else (b, a)
@@ -295,7 +370,8 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
         gap = float(cKDTree(pa).query(pb, k=1)[0].min()) if len(pa) and len(pb) else 1.0
         f = [np.log(areas[sm]), np.log(areas[sm] / areas[bg]), gap,
              float(np.linalg.norm(stats[a][0] - stats[b][0])), abs(stats[a][1] - stats[b][1]),
-             -1.0, -1.0, -1.0, -1.0, stats[sm][2] / max(stats[bg][2], 0.002), -1.0, np.log(areas[bg])]
+             -1.0, -1.0, -1.0, -1.0, stats[sm][2] / max(stats[bg][2], 0.002), -1.0, np.log(areas[bg]),
+             -1.0, -3.0, -1.0, -1.0, -1.0]
         rows = np.array(border.get((a, b), []), float)
         if (a, b) in direct and len(rows):
             steps = rows[:, 0][np.isfinite(rows[:, 0])]
@@ -305,34 +381,73 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
             f[7] = float(min(np.median(steps), 20.0)) if len(steps) else 20.0
             f[8] = float(np.median(rows[:, 1]))
             f[10] = float(np.median(hb)) / max(min(stats[a][3], stats[b][3]), 0.002) if len(hb) else -1.0
+            if (a, b) in geo:
+                angle, conv, rel_a, rel_b, h_a, h_b = geo[(a, b)]
+                f[12], f[13] = angle, conv
+                f[14], f[15] = (rel_a, rel_b) if sm == a else (rel_b, rel_a)
+                if len(hb) and np.isfinite(h_a) and np.isfinite(h_b):
+                    f[16] = float(np.median(hb)) - min(h_a, h_b)  # < 0: the join lies below both sides
         out[(a, b)] = np.array(f, float)
     return out
 
 
-@lru_cache(maxsize=2)
-def _merge_forest(path: str | None = None) -> Any:
-    """The region-merge classifier: extra trees fitted once per process on ``merge_pairs.json``'s samples
-    (``benchmarks/fit_merge_model.py``)."""
+#: the learners a samples file may name (``"learner"``); extra trees unless it says otherwise
+MERGE_LEARNERS = ("extra-trees", "hist-gb")
+
+
+class _MergeModel:
+    """A fitted region-merge classifier and the columns of :data:`PAIR_FEATURES` it was fitted on."""
+
+    def __init__(self, clf: Any, columns: list[int]):
+        self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        return self.clf.predict_proba(np.atleast_2d(X)[:, self.columns])
+
+
+def make_merge_learner(name: str) -> Any:
+    """An unfitted classifier of :data:`MERGE_LEARNERS` (the one fit_merge_model.py cross-validates)."""
+    if name == "extra-trees":
+        from sklearn.ensemble import ExtraTreesClassifier
+
+        return ExtraTreesClassifier(n_estimators=200, min_samples_leaf=2, random_state=0, n_jobs=1)
+    if name == "hist-gb":
+        from sklearn.ensemble import HistGradientBoostingClassifier
+
+        return HistGradientBoostingClassifier(max_iter=300, learning_rate=0.06, max_leaf_nodes=31,
+                                              l2_regularization=1.0, random_state=0)
+    raise InputError(f"merge learner {name!r} is unknown; use one of {list(MERGE_LEARNERS)}")
+
+
+@lru_cache(maxsize=4)
+def _merge_forest(path: str | None = None) -> _MergeModel:
+    """The region-merge classifier, fitted once per process on ``merge_pairs.json``'s samples (or those of
+    ``path``; ``benchmarks/fit_merge_model.py``) on the features the file names."""
     import json
     from importlib import resources
-
-    from sklearn.ensemble import ExtraTreesClassifier
 
     text = (Path(path).read_text() if path else
             resources.files("llm_handover.perception").joinpath("merge_pairs.json").read_text())
     d = json.loads(text)
-    if list(d["features"]) != list(PAIR_FEATURES):
-        raise InputError(f"merge samples {path or 'merge_pairs.json'} have features {d['features']}, "
-                         f"not {list(PAIR_FEATURES)}; rebuild them with benchmarks/fit_merge_model.py")
-    from llm_handover.perception.grounding import FlatForest
-
-    clf = ExtraTreesClassifier(n_estimators=200, min_samples_leaf=2, random_state=0, n_jobs=1)
+    unknown = [f for f in d["features"] if f not in PAIR_FEATURES]
+    if unknown:
+        raise InputError(f"merge samples {path or 'merge_pairs.json'} have features {unknown} that "
+                         f"pair_features does not compute ({list(PAIR_FEATURES)}); rebuild them with "
+                         "benchmarks/fit_merge_model.py")
+    columns = [PAIR_FEATURES.index(f) for f in d["features"]]
+    learner = d.get("learner", "extra-trees")
+    clf = make_merge_learner(learner)
     clf.fit(np.asarray(d["X"], float), np.asarray(d["y"], int))
-    return FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
+    if learner == "extra-trees":
+        from llm_handover.perception.grounding import FlatForest
+
+        clf = FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
+    return _MergeModel(clf, columns)
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
-    """P(the two segments are one object) for rows of :data:`PAIR_FEATURES`."""
+    """P(the two segments are one object) for rows of :data:`PAIR_FEATURES` (all of them; the model
+    uses the columns its samples file names)."""
     clf = _merge_forest(path)
     return clf.predict_proba(np.atleast_2d(X))[:, list(clf.classes_).index(1)]
 
@@ -386,7 +501,7 @@ def _learned_merge(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: se
     chain of likely joins cannot pull in a neighbour that is unlike the group."""
     feats = pair_features(frame, cl, seg, n, pairs, direct, cloud)
     keys = [k for k in sorted(feats) if feats[k][2] <= cfg.merge_distance_m]
-    prob = dict(zip(keys, merge_probabilities(np.array([feats[k] for k in keys])))) if keys else {}
+    prob = dict(zip(keys, merge_probabilities(np.array([feats[k] for k in keys]), cfg.merge_model))) if keys else {}
     group = {k: {k} for k in range(1, n + 1)}  # root -> its segments
     root = list(range(n + 1))
     while True:
