@@ -142,6 +142,9 @@ def test_probes_info_and_openapi(server):
     assert httpx.get(server["url"] + "/readyz").json()["status"] == "ready"
     info = server["client"].info()
     assert info.backends["reasoner"] == "offline" and info.prompt_hashes and info.model_hashes
+    # the packaged networks and fitted samples are named, and the cluttered-table classifiers are warm
+    assert {"data/part_net.npz", "perception/merge_pairs.json", "perception/class_priors.json"} <= set(info.model_hashes)
+    assert "warmup_grounding" in info.warmup_ms
     assert info.limits["max_body_bytes"] == MAX_BODY and info.limits["auth"] is True
     spec = httpx.get(server["url"] + "/openapi.json").json()
     assert {"/v1/handover", "/v1/reason", "/v1/perceive", "/healthz", "/readyz", "/v1/info"} <= set(spec["paths"])

@@ -231,6 +231,20 @@ def _flat_trees(path: str | None = None) -> FlatForest:
     return FlatForest(_trees(path))
 
 
+def preload(config: GroundingConfig | None = None) -> None:
+    """Fit, once per process, the classifiers that grounding with ``config`` uses on a cluttered table:
+    the baseline's trees and, with ``instance_merge = "learned"``, the region-merge classifier. Both are
+    fitted at their first use (a few seconds with scikit-learn's import); a service calls this in its
+    warm-up so that its first cluttered request does not pay it."""
+    config = config or GroundingConfig()
+    if config.classifier in (BASELINE, PRODUCT):
+        _flat_trees(config.priors_path)
+    if config.instance_merge == "learned":
+        from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
+
+        merge_probabilities(np.zeros((1, len(PAIR_FEATURES))))
+
+
 def _trees_posterior(f: np.ndarray, priors_path: str | None) -> dict[str, float]:
     clf = _flat_trees(priors_path)
     p = clf.predict_proba(f[None, : len(CLASSIFY_FEATURES)])[0]

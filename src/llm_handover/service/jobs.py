@@ -70,6 +70,7 @@ class Worker:
         """Whole runs on embedded generated scenes: imports, first-call costs, the Panda IK model
         (reachability), the hold model and, with ``simulate``, the simulator's robot and world."""
         from llm_handover.datasets import make_scene
+        from llm_handover.perception.grounding import preload as preload_grounding
         from llm_handover.pipeline import run_pipeline, simulate_result
 
         for cls, task in WARMUP:
@@ -85,6 +86,11 @@ class Worker:
             if simulate and cls == WARMUP[0][0]:
                 simulate_result(result, frame, None, max_reselections=0)
                 self.timings_ms["warmup_simulation"] = (time.perf_counter() - t2) * 1e3
+        # the embedded scenes hold one object each: the classifiers of a cluttered table's grounding
+        # (fitted at first use) are loaded here, not by the first cluttered request
+        t3 = time.perf_counter()
+        preload_grounding(self.base_config.segmentation.grounding)
+        self.timings_ms["warmup_grounding"] = (time.perf_counter() - t3) * 1e3
 
     # the warm-up scenes are generated once per service: a replacement worker reads them from the
     # pool's cache folder (LLM_HANDOVER_WARMUP_CACHE, removed when the service stops)
@@ -134,7 +140,7 @@ class Worker:
                 log.debug("no packaged prompt for %s", kind)
         pkg = Path(llm_handover.__file__).parent
         models = {str(p.relative_to(pkg)): hashlib.sha256(p.read_bytes()).hexdigest()[:16]
-                  for p in sorted(pkg.glob("*/*.json"))}
+                  for p in sorted([*pkg.glob("*/*.json"), *pkg.glob("*/*.npz")])}
         versions = {"llm-handover": llm_handover.__version__, "python": platform.python_version()}
         for name in ("numpy", "open3d-cpu", "open3d", "pybullet", "pydantic"):
             try:
