@@ -99,6 +99,7 @@ def main() -> None:
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
     t_ground: dict[str, list[float]] = defaultdict(list)
+    t_merge: dict[str, list[float]] = defaultdict(list)
     outcome: dict[str, Counter] = defaultdict(Counter)
     bins: dict[str, Counter] = defaultdict(Counter)
     inst_acc: dict[str, list[int]] = defaultdict(list)
@@ -120,8 +121,11 @@ def main() -> None:
         kind_by_merge = {}
         for m, model in {(config(v).instance_merge, config(v).merge_model) for v in variants}:
             # as locate_target: the learned merge when the rules find more than one instance
+            t0 = time.perf_counter()
             seg_m = half if m == "rules" or len(half) <= 1 else segment_instances(
                 sc.frame, full_resolution=False, merge="learned", clusters=half.clusters, merge_model=model)
+            if seg_m is not half:  # the learned merge's time on a scene the rules find several objects in
+                t_merge[f"{m}{':' + model if model else ''}"].append(time.perf_counter() - t0)
             kind_by_merge[(m, model)] = _segmentation_kind(seg_m, gt)
         twin = sum(r["class"] == meta["object"] for r in meta["instances"]) > 1
         ref = meta.get("referring") or {}
@@ -169,6 +173,7 @@ def main() -> None:
         report.update({"gt_instances": len(ious), "instance_iou_ge_0.5": int((ious >= 0.5).sum()),
                        "instance_iou_median": round(float(np.median(ious)), 3),
                        "segment_instances_s_median": round(statistics.median(t_seg), 3)})
+    report["learned_merge_s_median"] = {k: round(statistics.median(ts), 3) for k, ts in t_merge.items()}
     for v in variants:
         vis = {k: n for k, n in outcome[v].items() if k[2] == "visible"}
         right = sum(n for k, n in vis.items() if k[1] == "right")

@@ -3,19 +3,29 @@
 For every scene of the given sets (cluttered sets with ``instances.png``; single-object sets, whose
 object mask is the one instance): the over-segmentation the learned merge starts from (depth steps and
 colour edges at ``learned_colour_edge``, half resolution), every pair of segments that meet
-(``perception.instances._segment_pairs``), their :data:`~llm_handover.perception.instances.PAIR_FEATURES`,
-and the label: 1 when both segments' majority ground-truth instance is the same, else 0. Use sets of
-seeds that no evaluation uses (generated for training: clutter seeds 2000 / 3000, single seed 1000).
+(``perception.instances._segment_pairs``), all their :data:`~llm_handover.perception.instances.PAIR_FEATURES`,
+and the label: 1 when both segments' majority ground-truth instance is the same, else 0. The output keeps
+the columns of ``--features`` and names the ``--learner``; the merge fits that learner on them once per
+process. Use sets of seeds that no evaluation uses (generated for training only).
 
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py DIR [DIR ...] [--single-limit N] [--out FILE]
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py DIR [DIR ...] [--single-limit N] [--cache F.npz]
+        [--from-cache F.npz ...] [--features all|base|a,b,...] [--learner extra-trees|hist-gb] [--out FILE|-]
 
-The packaged samples (8748 pairs; 167 s at load ~9 on 2 cores):
+The packaged samples (12683 pairs from 645 of the 668 scenes read, the 12 base features, hist-gb):
 
-    llm-handover dataset generate --clutter --scenes 80 --seed 2000 --out data/c2000    # and 120 of 3000, 6000
+    llm-handover dataset generate --clutter --scenes 80 --seed 2000 --out data/c2000    # 120 of 3000, 6000; 150 of 6100
     llm-handover dataset generate --instances 5 --poses 3 --seed 1000 --out data/s1000
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c2000 data/c3000 data/c6000 data/s1000 --single-limit 90
+    llm-handover dataset generate --instances 3 --poses 3 --seed 6300 --out data/s6300
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c2000 data/c3000 data/c6000 data/s1000 \
+        --single-limit 90 --cache data/old.npz --out -
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c6100 --cache data/c6100.npz --out -
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/s6300 --single-limit 108 --cache data/s6300.npz --out -
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py --from-cache data/old.npz data/c6100.npz data/s6300.npz \
+        --features base --learner hist-gb
 
-Prints the sample counts, 5-fold cross-validated accuracy and the run time.
+(extraction 229 s for the first four sets, under 2 min each for the other two, the fit and its
+cross-validation 36 s, at load 5-8 on 2 cores shared with other jobs.) Prints the sample counts, 5-fold cross-validation grouped by scene (accuracy, log loss and
+Brier score of the out-of-fold probabilities) and the run time; ``--out -`` only cross-validates.
 """
 
 from __future__ import annotations
@@ -127,6 +137,9 @@ def main() -> None:
     t_extract = time.perf_counter() - t0
     names = {"all": list(PAIR_FEATURES), "base": list(BASE_FEATURES)}.get(a.features) or a.features.split(",")
     Xs = X[:, [PAIR_FEATURES.index(f) for f in names]]
+    if a.out.name == "-" and len(set(y.tolist())) < 2:  # one-object scenes alone: nothing to cross-validate
+        print(f"{len(y)} pairs, all of one label; cached only")
+        return
     if a.out.name == "-":  # cross-validation only
         print(f"{len(y)} pairs, {a.features}, {a.learner}: {grouped_cv(Xs, y, groups, a.learner)}")
         return

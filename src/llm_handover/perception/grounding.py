@@ -72,7 +72,7 @@ class GroundingConfig:
     referring_ratio: float = 0.5
     # the instance segmentation's step 2 (perception.instances.InstanceConfig.merge): "rules" or "learned"
     # (applied when the rules find more than one instance: a single object keeps its result and its time).
-    # On the dev sets "learned" was right or correctly ambiguous in 55 / 49 of 60 scenes, "rules" 55 / 47
+    # On the dev sets "learned" was right or correctly ambiguous in 57 / 50 of 60 scenes, "rules" 55 / 47
     # (seeds 8181 / 5100, docs/clutter.md), with fewer silent wrong choices
     instance_merge: str = "learned"
     merge_model: str | None = None  # the learned merge's samples (perception.instances.InstanceConfig.merge_model)

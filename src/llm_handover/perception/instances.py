@@ -64,8 +64,9 @@ class InstanceConfig:
     merge: str = "rules"
     learned_colour_edge: float = 0.03
     # the learned merge joins two groups whose mean pair merge probability reaches this. 0.7 was right or
-    # correctly ambiguous in 58 / 50 of 60 dev scenes (seeds 8181 / 5100; 0.5: 55 / 49) but splits the real
-    # spat_1 whisk (an object outside the 12 classes, whose grounding takes single instances), so 0.5
+    # correctly ambiguous in 58 / 50 of 60 dev scenes (seeds 8181 / 5100; 0.5: 55 / 49, with the earlier
+    # extra-trees model) but splits the real spat_1 whisk (an object outside the 12 classes, whose grounding
+    # takes single instances), so 0.5
     merge_threshold: float = 0.5
     merge_model: str | None = None  # the learned merge's samples file; None: the packaged merge_pairs.json
 
@@ -248,6 +249,8 @@ PAIR_FEATURES = ("log_area_small", "log_area_ratio", "gap_3d_m", "chroma_distanc
                  # geometry across the border (bands of BAND_PX on each side of it)
                  "normal_angle_rad", "convexity", "band_height_rel_small", "band_height_rel_big", "border_dip_m")
 
+#: the border-geometry features (computed only for a model that uses them: the packaged one does not)
+GEOMETRY_FEATURES = PAIR_FEATURES[12:]
 BAND_PX = 4  # half-resolution pixels on each side of a shared border whose normals / heights are compared
 
 
@@ -318,11 +321,13 @@ def _border_geometry(seg: np.ndarray, P: np.ndarray, height: np.ndarray, direct:
 
 
 def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set,
-                  cloud: Any) -> dict[tuple[int, int], np.ndarray]:
+                  cloud: Any, geometry: bool = True) -> dict[tuple[int, int], np.ndarray]:
     """:data:`PAIR_FEATURES` of every pair of segments of ``seg`` (half resolution) in ``pairs``:
     sizes, 3D gap, colour and brightness difference, and along their shared border (``direct`` pairs)
     how much of it is depth-continuous, the depth step, the colour step and the height of the join
-    relative to the two sides (a valley between two objects, a ridge or a plane within one).
+    relative to the two sides (a valley between two objects, a ridge or a plane within one); with
+    ``geometry``, :data:`GEOMETRY_FEATURES` across the border (:func:`_border_geometry`), else their
+    no-border values.
 
     (The grounding classifier's posteriors of the union and of the parts as four more features gave the
     same right-object counts on the dev sets at twice the time, so they are not used.)"""
@@ -362,7 +367,8 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
         ck = col[mk]
         stats[k] = (np.median(ck[:, :2], axis=0), float(np.median(ck[:, 2])),
                     float(np.percentile(hk, 98)) if len(hk) else 0.0, float(np.median(hk)) if len(hk) else 0.0)
-    geo = _border_geometry(seg, Pmap, height, {p for p in direct if p in pairs}, {k: stats[k][2] for k in stats})
+    geo = (_border_geometry(seg, Pmap, height, {p for p in direct if p in pairs}, {k: stats[k][2] for k in stats})
+           if geometry else {})
     out = {}
     for a, b in sorted(pairs):
         sm, bg = (a, b) if areas[a] <= areas[b] else (b, a)
@@ -400,6 +406,7 @@ class _MergeModel:
 
     def __init__(self, clf: Any, columns: list[int]):
         self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
+        self.uses_geometry = any(PAIR_FEATURES[c] in GEOMETRY_FEATURES for c in columns)
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         return self.clf.predict_proba(np.atleast_2d(X)[:, self.columns])
@@ -499,7 +506,8 @@ def _learned_merge(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: se
     segments whose pairs (those that meet, within ``merge_distance_m``) have the highest mean merge
     probability join, while that mean reaches ``merge_threshold`` -- two pieces of one tool join, and a
     chain of likely joins cannot pull in a neighbour that is unlike the group."""
-    feats = pair_features(frame, cl, seg, n, pairs, direct, cloud)
+    feats = pair_features(frame, cl, seg, n, pairs, direct, cloud,
+                          geometry=_merge_forest(cfg.merge_model).uses_geometry)
     keys = [k for k in sorted(feats) if feats[k][2] <= cfg.merge_distance_m]
     prob = dict(zip(keys, merge_probabilities(np.array([feats[k] for k in keys]), cfg.merge_model))) if keys else {}
     group = {k: {k} for k in range(1, n + 1)}  # root -> its segments
