@@ -235,3 +235,30 @@ def test_border_geometry_tells_a_concave_valley_from_a_ridge():
     assert out["valley"][2] < out["ridge"][2]  # the valley's sides are lower at the join than at their tops
     assert abs(out["flat"][1]) < 0.05 and out["flat"][0] < 0.05
     assert out["ridge"][0] > 1.0 and out["valley"][0] > 1.0  # ~2 * atan(0.8)
+
+
+def test_a_merge_samples_file_names_its_features_and_learner(tmp_path):
+    """The learned merge fits the learner a samples file names on the columns it names; an unknown
+    feature or learner is a typed error that names it."""
+    import json
+
+    from llm_handover.errors import InputError
+    from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
+
+    rng = np.random.default_rng(0)
+    X = rng.random((200, 2))
+    y = (X[:, 0] > 0.5).astype(int)  # only the first named column matters
+    f = tmp_path / "m.json"
+    f.write_text(json.dumps({"features": ["convexity", "gap_3d_m"], "learner": "hist-gb",
+                             "X": X.tolist(), "y": y.tolist()}))
+    rows = np.zeros((2, len(PAIR_FEATURES)))
+    rows[:, PAIR_FEATURES.index("convexity")] = [0.9, 0.1]
+    p = merge_probabilities(rows, str(f))
+    assert p[0] > 0.8 > 0.2 > p[1]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"features": ["magic"], "X": [[0.0]], "y": [1]}))
+    with pytest.raises(InputError, match="magic"):
+        merge_probabilities(rows, str(bad))
+    bad.write_text(json.dumps({"features": ["gap_3d_m"], "learner": "svm", "X": [[0.0]], "y": [1]}))
+    with pytest.raises(InputError, match="'svm' is unknown"):
+        merge_probabilities(rows, str(bad))  # (a failed fit is not cached)
