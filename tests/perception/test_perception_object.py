@@ -243,3 +243,15 @@ def test_empty_table_with_depth_holes_still_finds_nothing():
     fr = RGBDFrame(color=sc.frame.color, depth_m=depth, intrinsics=sc.frame.intrinsics)
     with pytest.raises(ObjectNotFoundError, match="nothing stands above the table"):
         segment_object(fr)
+
+
+def test_label_medians_equal_ndimage_median():
+    from scipy import ndimage
+
+    from llm_handover.perception.object_segmentation import _label_medians
+
+    rng = np.random.default_rng(3)
+    labels, n = ndimage.label(rng.random((60, 80)) < 0.4)
+    values = rng.normal(size=labels.shape)
+    want = np.asarray(ndimage.median(values, labels, np.arange(1, n + 1)))
+    assert n > 20 and np.array_equal(_label_medians(values, labels, n), want)
