@@ -404,12 +404,21 @@ MERGE_LEARNERS = ("extra-trees", "hist-gb")
 class _MergeModel:
     """A fitted region-merge classifier and the columns of :data:`PAIR_FEATURES` it was fitted on."""
 
-    def __init__(self, clf: Any, columns: list[int]):
+    def __init__(self, clf: Any, columns: list[int], one_thread: bool = False):
         self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
         self.uses_geometry = any(PAIR_FEATURES[c] in GEOMETRY_FEATURES for c in columns)
+        self.one_thread = one_thread
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        return self.clf.predict_proba(np.atleast_2d(X)[:, self.columns])
+        X = np.atleast_2d(X)[:, self.columns]
+        if not self.one_thread:
+            return self.clf.predict_proba(X)
+        # hist-gb predicts with OpenMP threads; on a busy machine they wait for each other (a scene's
+        # merge 0.32-0.39 s median with them, 0.14-0.21 s with one thread, three such jobs on 2 cores)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="openmp"):
+            return self.clf.predict_proba(X)
 
 
 def make_merge_learner(name: str) -> Any:
@@ -449,7 +458,7 @@ def _merge_forest(path: str | None = None) -> _MergeModel:
         from llm_handover.perception.grounding import FlatForest
 
         clf = FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
-    return _MergeModel(clf, columns)
+    return _MergeModel(clf, columns, one_thread=learner == "hist-gb")
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
