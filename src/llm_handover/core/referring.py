@@ -67,11 +67,18 @@ class ReferringPhrase:
         return {"kind": self.kind, "value": self.value, "text": self.text}
 
 
-def _chroma(rgb: np.ndarray) -> np.ndarray:
-    """(N, 3) sRGB -> (N, 3): chromaticity r, g (damped for dark colours) and brightness (max channel)."""
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """(N, 3) or (3,) sRGB (0-1) -> (N, 3): chromaticity r, g (the sum offset by 0.12 damps the chroma
+    noise of dark colours) and brightness (the max channel) -- the colour features of grounding's
+    classifier and of the colour words here."""
     C = np.atleast_2d(np.asarray(rgb, float))
     s = C.sum(axis=1) + 0.12
-    return np.column_stack([C[:, 0] / s, C[:, 1] / s, 0.5 * C.max(axis=1)])
+    return np.column_stack([C[:, 0] / s, C[:, 1] / s, C.max(axis=1)])
+
+
+def _chroma(rgb: np.ndarray) -> np.ndarray:
+    """:func:`chromaticity` with brightness weighed half, for naming colours."""
+    return chromaticity(rgb) * np.array([1.0, 1.0, 0.5])
 
 
 def colour_distance(rgb: np.ndarray, name: str) -> np.ndarray:
@@ -87,4 +94,4 @@ def colour_name(rgb: np.ndarray) -> str:
     return min(COLOUR_NAMES, key=lambda n: float(colour_distance(rgb, n)[0]))
 
 
-__all__ = ["COLOUR_NAMES", "COLOUR_PROTOTYPES", "KINDS", "ReferringPhrase", "colour_distance", "colour_name"]
+__all__ = ["COLOUR_NAMES", "COLOUR_PROTOTYPES", "KINDS", "ReferringPhrase", "chromaticity", "colour_distance", "colour_name"]

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from llm_handover.core.catalog import CLASSES
+from llm_handover.core.referring import chromaticity, colour_distance
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
 
@@ -138,9 +139,7 @@ def cloud_features(points_cam: np.ndarray, table: TablePlane, colors: np.ndarray
     fill = float(np.clip(len(occ) * cell * cell / (length * width), 0, 1.5))
     col = [np.nan, np.nan, np.nan]
     if colors is not None and len(colors) == len(P):
-        C = np.asarray(colors, float)
-        ssum = C.sum(axis=1) + 0.12  # damps the chroma noise of dark pixels
-        col = [float(np.median(C[:, 0] / ssum)), float(np.median(C[:, 1] / ssum)), float(np.median(C.max(axis=1)))]
+        col = [float(v) for v in np.median(chromaticity(colors), axis=0)]
     return np.array([np.log(length), np.log(width), np.log(top), profile, fill, *col])
 
 
@@ -355,7 +354,6 @@ def _instance_candidates(seg: Any, known: bool, config: GroundingConfig) -> list
 def _measure(cand: _Cand, kind: str, value: str, colour_image: np.ndarray) -> float:
     """The candidate's quantity a referring phrase compares, signed so that the largest is the one meant:
     image column (right), camera distance (farther), bounding-box volume (bigger), closeness to a colour."""
-    from llm_handover.core.referring import colour_distance
 
     if kind == "side":
         q = float(cand.pixels[:, 1].mean())

@@ -123,14 +123,15 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         sc, task, obj, config, reasoner, timer)
     check_deadline("part reasoning")
     side = _human_side(frame, obj, reasoning, objseg, parts, geometries, report, config)
-    completion, gen = _generator(frame, objseg, config, timer, several=_several(grounding))
+    several = _several(grounding)
+    completion, gen = _generator(frame, objseg, config, timer, several=several)
     with timer("grasp_generation"):
         gset = gen.generate(config.seed)
     check_deadline("grasp generation")
     with timer("grasp_selection"):
         lift_filter = _lift_filter(obj, objseg, grounding, config, gen.obstacles_cam)
         candidates, refined, holds, sel, regenerations = _select(task, obj, reasoning, objseg, side, gset, gen,
-                                                                 config, reasoner, lift_filter, _several(grounding))
+                                                                 config, reasoner, lift_filter, several)
     check_deadline("grasp selection")
 
     plan, container, up_world = None, None, None
