@@ -77,11 +77,20 @@ def neighbour_occupancy(scene_points_cam: np.ndarray, table: TablePlane | None,
                               voxel_m=config.voxel_m)
 
 
+def _points_by_side(part_points_cam: Mapping[str, np.ndarray], human_part: str | None
+                    ) -> tuple[np.ndarray | None, np.ndarray]:
+    """(the person's part's points or None, every other part's points or (0, 3)); ``a+b`` names both
+    parts, and without a human part there is no other side either."""
+    human = set(human_part.split("+")) if human_part else set()
+    pts = {n: np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if len(p)}
+    mine = [p for n, p in pts.items() if n in human]
+    other = [p for n, p in pts.items() if n not in human]
+    return (np.vstack(mine) if mine else None), (np.vstack(other) if other and human else np.zeros((0, 3)))
+
+
 def off_part_points(part_points_cam: Mapping[str, np.ndarray], human_part: str | None) -> np.ndarray:
     """The points of every part other than the person's (``a+b``: neither); (0, 3) when none."""
-    human = set(human_part.split("+")) if human_part else set()
-    pts = [np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if n not in human and len(p)]
-    return np.vstack(pts) if pts and human else np.zeros((0, 3))
+    return _points_by_side(part_points_cam, human_part)[1]
 
 
 def needs_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
@@ -111,11 +120,9 @@ def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[
     caller's sampler (same checks as the pool's) seeded on :func:`off_part_points`. Returns the pool and how
     many grasps joined it (a sampler finding none adds none)."""
     out = list(pool)
-    human = set(human_part.split("+")) if human_part else set()
-    hp = [np.asarray(p, float).reshape(-1, 3) for n, p in part_points_cam.items() if n in human and len(p)]
-    if not needs_robot_part_grasps(out, preferred, config, np.vstack(hp) if hp else None):
+    human_points, seeds = _points_by_side(part_points_cam, human_part)
+    if not needs_robot_part_grasps(out, preferred, config, human_points):
         return out, 0
-    seeds = off_part_points(part_points_cam, human_part)
     if not len(seeds):
         return out, 0
     try:
