@@ -29,9 +29,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.geometry import backproject, geometry_from_points
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.transforms import invert_transform, transform_points
 from llm_handover.core.types import TablePlane
 from llm_handover.errors import HandoverError, InputError, NoFeasibleGraspError, SceneIOError
@@ -328,7 +328,11 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     :class:`~llm_handover.grasping.clutter.ClutterGraspConfig` of a cluttered case (None: the default)."""
     from llm_handover import grasping, selection
     from llm_handover.grasping import GraspingConfig
-    from llm_handover.grasping.clutter import neighbour_occupancy, with_robot_part_grasps
+    from llm_handover.grasping.clutter import (
+        RESAMPLE_SEED_OFFSET,
+        neighbour_occupancy,
+        with_robot_part_grasps,
+    )
 
     sc = case.scene
     frame = sc.frame
@@ -366,7 +370,7 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         pool = keep(gset.grasps)
         if case.cluttered:
             pool, _ = with_robot_part_grasps(pool, preferred, part_points, human_part, lambda seeds: keep(
-                grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed + 500,
+                grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed + RESAMPLE_SEED_OFFSET,
                                          seed_points=seeds, **c_cfg.generator_options(), **more).grasps), c_cfg)
         div = selection.diverse_subset(
             pool, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),

@@ -29,6 +29,9 @@ from llm_handover.errors import ConfigError, NoFeasibleGraspError
 
 log = logging.getLogger(__name__)
 
+#: the re-sampling run's seed is the run's seed plus this (the diversity step's regenerations add 1000 k)
+RESAMPLE_SEED_OFFSET = 500
+
 
 @dataclass(frozen=True)
 class ClutterGraspConfig:
@@ -134,5 +137,5 @@ def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[
     return out + new, len(new)
 
 
-__all__ = ["ClutterGraspConfig", "needs_robot_part_grasps", "neighbour_occupancy", "off_part_points",
+__all__ = ["RESAMPLE_SEED_OFFSET", "ClutterGraspConfig", "needs_robot_part_grasps", "neighbour_occupancy", "off_part_points",
            "with_robot_part_grasps"]

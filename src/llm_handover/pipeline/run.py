@@ -382,11 +382,11 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     preferred = off_part_mask(part_points_cam, human_part) if s_cfg.prefer_off_human_part else None
     pool = keep(gset.grasps)
     if several and g_cfg.backend == "antipodal":
-        from llm_handover.grasping.clutter import with_robot_part_grasps
+        from llm_handover.grasping.clutter import RESAMPLE_SEED_OFFSET, with_robot_part_grasps
 
         c_cfg = g_cfg.clutter
         pool, _ = with_robot_part_grasps(pool, preferred, part_points_cam, human_part, lambda seeds: keep(gen.generate(
-            config.seed + 500, seed_points=seeds, **c_cfg.generator_options()).grasps), c_cfg)
+            config.seed + RESAMPLE_SEED_OFFSET, seed_points=seeds, **c_cfg.generator_options()).grasps), c_cfg)
     diverse = diverse_subset(
         pool, k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
         regenerate=lambda attempt: keep(gen.generate(config.seed + 1000 * attempt).grasps),
