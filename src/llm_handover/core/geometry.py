@@ -29,10 +29,14 @@ def backproject(
             raise InputError(f"mask is {m.shape} but depth is {depth.shape}")
         valid &= m
     rows, cols = np.nonzero(valid)
-    z = depth[rows, cols].astype(np.float64)
-    x = (cols - intrinsics.cx) * z / intrinsics.fx
-    y = (rows - intrinsics.cy) * z / intrinsics.fy
-    return np.column_stack([x, y, z]), np.column_stack([rows, cols]).astype(np.int32)
+    return points_at_pixels(rows, cols, depth[rows, cols], intrinsics), np.column_stack([rows, cols]).astype(np.int32)
+
+
+def points_at_pixels(rows: np.ndarray, cols: np.ndarray, z_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(N, 3) camera-frame points of the full-resolution pixels (``rows``, ``cols``) at depths ``z_m``
+    (a strided image's pixel k is full-resolution pixel k * stride)."""
+    z = np.asarray(z_m).astype(np.float64)
+    return np.column_stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z])
 
 
 def pixels_of(points_cam: np.ndarray, intrinsics: CameraIntrinsics, shape: tuple[int, ...],

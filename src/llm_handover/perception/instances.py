@@ -34,7 +34,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from llm_handover.core.config import check_known_options
-from llm_handover.core.geometry import backproject
+from llm_handover.core.geometry import backproject, points_at_pixels
 from llm_handover.core.types import Mask, RGBDFrame, TablePlane
 from llm_handover.errors import InputError
 from llm_handover.perception.cloud import voxel_downsample
@@ -232,8 +232,7 @@ def _segment_clouds(frame: RGBDFrame, cl: Any, seg: np.ndarray):
     def cloud(k: int) -> np.ndarray:
         if k not in clouds:
             r, c = np.nonzero((seg == k) & (depth > 0))
-            zz = depth[r, c].astype(np.float64)
-            p = np.column_stack([(c * st - intr.cx) * zz / intr.fx, (r * st - intr.cy) * zz / intr.fy, zz])
+            p = points_at_pixels(r * st, c * st, depth[r, c], intr)
             rep, _ = voxel_downsample(p, 0.004) if len(p) else (np.zeros(0, int), None)
             clouds[k] = p[rep]
         return clouds[k]
@@ -340,7 +339,7 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
     col = np.concatenate([rgb[..., :2] / ssum, rgb.max(axis=2, keepdims=True) * 0.5], axis=2)
     r, c = np.nonzero(z > 0)
     intr = frame.intrinsics
-    P = np.column_stack([(c * st - intr.cx) * z[r, c] / intr.fx, (r * st - intr.cy) * z[r, c] / intr.fy, z[r, c]])
+    P = points_at_pixels(r * st, c * st, z[r, c], intr)
     height = np.full((Hs, Ws), np.nan)
     height[r, c] = cl.table.signed_distance(P)
     Pmap = np.full((Hs, Ws, 3), np.nan)

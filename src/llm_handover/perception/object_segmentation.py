@@ -21,7 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from llm_handover.core.config import check_known_options
-from llm_handover.core.geometry import backproject
+from llm_handover.core.geometry import backproject, points_at_pixels
 from llm_handover.core.registry import Registry
 from llm_handover.core.types import Mask, RGBDFrame, TablePlane
 from llm_handover.errors import EmptyMaskError, InputError, NoTableError, ObjectNotFoundError
@@ -529,8 +529,7 @@ class DepthSegmenter:
         depth, intr = frame.depth_m[::st, ::st], frame.intrinsics
 
         def pts_of(r, c):
-            z = depth[r, c].astype(np.float64)
-            return np.column_stack([(c * st - intr.cx) * z / intr.fx, (r * st - intr.cy) * z / intr.fy, z])
+            return points_at_pixels(r * st, c * st, depth[r, c], intr)
 
         cand = {i + 1 for i in range(fn) if sl[i] is not None and np.asarray(med)[i] > 2 * thr}
         out = obj2.copy()
@@ -576,8 +575,7 @@ class DepthSegmenter:
 
         def pts_of(m):
             r, c = np.nonzero(m)
-            z = depth[r, c].astype(np.float64)
-            return np.column_stack([(c * st - intr.cx) * z / intr.fx, (r * st - intr.cy) * z / intr.fy, z])
+            return points_at_pixels(r * st, c * st, depth[r, c], intr)
 
         tp = pts_of(obj)
         rep, _ = voxel_downsample(tp, 0.004)
