@@ -40,8 +40,10 @@ import numpy as np
 
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
+from llm_handover.perception.boundary_net import boundary_map, load_boundary_net
 from llm_handover.perception.instances import (
     MERGE_LEARNERS,
+    NET_FEATURES,
     PAIR_FEATURES,
     InstanceConfig,
     _segment_clouds,
@@ -59,7 +61,9 @@ def scene_samples(d: Path, cfg: InstanceConfig) -> tuple[list, list]:
     if gt is None:
         gt = sc.object_mask.data.astype(np.int32)
     cl = DepthSegmenter().clusters(sc.frame)
-    seg, n = _segments(sc.frame, cl, InstanceConfig(colour_edge=cfg.learned_colour_edge))
+    boundary = boundary_map(sc.frame, cl, load_boundary_net(cfg.boundary_net))
+    seg, n = _segments(sc.frame, cl, InstanceConfig(colour_edge=cfg.learned_colour_edge, boundary_cut=cfg.boundary_cut),
+                       boundary)
     if n < 2:
         return [], []
     st = cl.stride
@@ -69,7 +73,7 @@ def scene_samples(d: Path, cfg: InstanceConfig) -> tuple[list, list]:
         ids, cnt = np.unique(g[seg == k], return_counts=True)
         major[k] = int(ids[np.argmax(cnt)])
     direct, pairs = _segment_pairs(sc.frame, cl, seg, cfg)
-    feats = pair_features(sc.frame, cl, seg, n, pairs, direct, _segment_clouds(sc.frame, cl, seg))
+    feats = pair_features(sc.frame, cl, seg, n, pairs, direct, _segment_clouds(sc.frame, cl, seg), boundary=boundary)
     X = [feats[p].tolist() for p in sorted(feats)]
     y = [int(major[a] == major[b]) for a, b in sorted(feats)]
     return X, y
@@ -78,9 +82,11 @@ def scene_samples(d: Path, cfg: InstanceConfig) -> tuple[list, list]:
 BASE_FEATURES = PAIR_FEATURES[:12]  # the features before the border geometry
 
 
-def extract(roots: list[Path], single_limit: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
-    """Every pair's full :data:`PAIR_FEATURES` row, label and scene index (for grouped CV)."""
-    cfg = InstanceConfig(merge="learned")
+def extract(roots: list[Path], single_limit: int, boundary_cut: float = 0.0,
+            boundary_net: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """Every pair's full :data:`PAIR_FEATURES` row, label and scene index (for grouped CV), of the
+    over-segmentation with the boundary net's cut at ``boundary_cut`` (0: none)."""
+    cfg = InstanceConfig(merge="learned", boundary_cut=boundary_cut, boundary_net=boundary_net)
     X, y, groups, sources = [], [], [], []
     for root in roots:
         dirs = dataset_scene_dirs(root)
@@ -118,7 +124,12 @@ def main() -> None:
     ap.add_argument("--single-limit", type=int, default=60, help="at most this many scenes of a single-object set")
     ap.add_argument("--cache", type=Path, help="write every pair's full feature rows of DATA here (.npz)")
     ap.add_argument("--from-cache", type=Path, nargs="*", default=[], help="add the pairs of these --cache files")
-    ap.add_argument("--features", default="all", help="'all', 'base' (the first 12) or a comma-separated list")
+    ap.add_argument("--features", default="all",
+                    help="'all', 'base' (the first 12), 'base+net' (and the boundary net's two) or a comma-separated list")
+    ap.add_argument("--boundary-cut", type=float, default=0.0,
+                    help="the over-segmentation also cuts where the boundary net's probability exceeds this "
+                         "(0: no cut); written to the samples file, which the merge then uses")
+    ap.add_argument("--boundary-net", default=None, help="the boundary net's weights (default: the packaged ones)")
     ap.add_argument("--learner", default="extra-trees", choices=MERGE_LEARNERS)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/merge_pairs.json")
     a = ap.parse_args()
@@ -126,16 +137,20 @@ def main() -> None:
     t0 = time.perf_counter()
     X, y, groups, sources = np.zeros((0, len(PAIR_FEATURES))), np.zeros(0, int), np.zeros(0, np.int64), []
     if a.data:
-        X, y, groups, sources = extract(a.data, a.single_limit)
+        X, y, groups, sources = extract(a.data, a.single_limit, a.boundary_cut, a.boundary_net)
         if a.cache:
-            np.savez_compressed(a.cache, X=X, y=y, groups=groups, sources=json.dumps(sources))
+            np.savez_compressed(a.cache, X=X, y=y, groups=groups, sources=json.dumps(sources),
+                                boundary_cut=a.boundary_cut)
     for i, f in enumerate(a.from_cache, start=1):
         z = np.load(f)
+        if (float(z["boundary_cut"]) if "boundary_cut" in z else 0.0) != a.boundary_cut:
+            raise SystemExit(f"{f} was extracted with another --boundary-cut than {a.boundary_cut}")
         X, y = np.vstack([X, z["X"]]), np.concatenate([y, z["y"]])
         groups = np.concatenate([groups, z["groups"] + 10**7 * i])
         sources += json.loads(str(z["sources"]))
     t_extract = time.perf_counter() - t0
-    names = {"all": list(PAIR_FEATURES), "base": list(BASE_FEATURES)}.get(a.features) or a.features.split(",")
+    names = ({"all": list(PAIR_FEATURES), "base": list(BASE_FEATURES), "base+net": list(BASE_FEATURES) + list(NET_FEATURES)}
+             .get(a.features) or a.features.split(","))
     Xs = X[:, [PAIR_FEATURES.index(f) for f in names]]
     if a.out.name == "-" and len(set(y.tolist())) < 2:  # one-object scenes alone: nothing to cross-validate
         print(f"{len(y)} pairs, all of one label; cached only")
@@ -146,6 +161,7 @@ def main() -> None:
     cv = grouped_cv(Xs, y, groups, a.learner)
     a.out.write_text(json.dumps({"features": names, "learner": a.learner, "X": Xs.round(4).tolist(),
                                  "y": y.tolist(), "sources": sources, "colour_edge": InstanceConfig().learned_colour_edge,
+                                 "boundary_cut": a.boundary_cut,
                                  "cv_grouped_by_scene": cv}, separators=(",", ":")))
     print(f"{len(y)} pairs ({int(y.sum())} same object) of {len(set(groups.tolist()))} scenes; features {a.features} "
           f"({len(names)}), {a.learner}; 5-fold CV grouped by scene {cv}; majority-class "

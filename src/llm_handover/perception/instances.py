@@ -69,6 +69,11 @@ class InstanceConfig:
     # takes single instances), so 0.5
     merge_threshold: float = 0.5
     merge_model: str | None = None  # the learned merge's samples file; None: the packaged merge_pairs.json
+    # the learned merge's step 1 also cuts the links the boundary net (perception/boundary_net.py) gives a
+    # probability above this of joining two objects; 0: no cut; None: the merge samples file's
+    # ``boundary_cut`` (its pairs were extracted from that over-segmentation), 0 when it names none
+    boundary_cut: float | None = None
+    boundary_net: str | None = None  # the boundary net's weights; None: the packaged boundary_net.npz
 
     def __post_init__(self) -> None:
         if self.merge not in ("rules", "learned"):
@@ -137,8 +142,10 @@ class InstanceSegmentation:
         return best
 
 
-def _segments(frame: RGBDFrame, cl: Any, cfg: InstanceConfig) -> tuple[np.ndarray, int]:
-    """Step 1: components of the above-table pixels linked across depth steps smaller than the threshold."""
+def _segments(frame: RGBDFrame, cl: Any, cfg: InstanceConfig, boundary: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Step 1: components of the above-table pixels linked across depth steps smaller than the threshold
+    (and, with ``boundary`` -- :func:`~llm_handover.perception.boundary_net.boundary_map` -- and
+    ``cfg.boundary_cut`` > 0, not across an edge the boundary net puts between two objects)."""
     st = cl.stride
     above = cl.above
     Hs, Ws = above.shape
@@ -151,14 +158,17 @@ def _segments(frame: RGBDFrame, cl: Any, cfg: InstanceConfig) -> tuple[np.ndarra
         rgb = ndimage.uniform_filter(np.asarray(frame.color, np.float32), size=(5, 5, 1))[::st, ::st][:Hs, :Ws] / 255.0
         ssum = rgb.sum(axis=2, keepdims=True) + 0.12
         feat = np.concatenate([rgb[..., :2] / ssum, rgb.max(axis=2, keepdims=True) * 0.5], axis=2).reshape(-1, 3)
+    cuts = _boundary_cuts(boundary, cfg.boundary_cut) if boundary is not None and cfg.boundary_cut else None
     rows, cols = [], []
-    for a, b, za, zb, ta in (
+    for i, (a, b, za, zb, ta) in enumerate((
         (idx[:, :-1], idx[:, 1:], z[:, :-1], z[:, 1:], thr[:, :-1]),
         (idx[:-1, :], idx[1:, :], z[:-1, :], z[1:, :], thr[:-1, :]),
         (idx[:-1, :-1], idx[1:, 1:], z[:-1, :-1], z[1:, 1:], thr[:-1, :-1] * 1.42),
         (idx[:-1, 1:], idx[1:, :-1], z[:-1, 1:], z[1:, :-1], thr[:-1, 1:] * 1.42),
-    ):
+    )):
         ok = above.ravel()[a.ravel()] & above.ravel()[b.ravel()] & (np.abs(za - zb).ravel() <= ta.ravel())
+        if cuts is not None:
+            ok &= ~cuts[i].ravel()
         if feat is not None:
             fa, fb = feat[a.ravel()], feat[b.ravel()]
             ok &= np.sqrt(((fa - fb) ** 2).sum(axis=1)) <= cfg.colour_edge
@@ -185,6 +195,13 @@ def _segments(frame: RGBDFrame, cl: Any, cfg: InstanceConfig) -> tuple[np.ndarra
         same = cl.labels[ir, ic] == cl.labels
         seg = np.where(small & same, near, seg)
     return seg, int(seg.max())
+
+
+def _boundary_cuts(boundary: np.ndarray, cut: float) -> list[np.ndarray]:
+    """Which links of step 1 (right, down, diagonal, anti-diagonal) the boundary net cuts: those whose
+    two pixels both lie in its boundary band (probability above ``cut``)."""
+    b = boundary > cut
+    return [b[:, :-1] & b[:, 1:], b[:-1, :] & b[1:, :], b[:-1, :-1] & b[1:, 1:], b[:-1, 1:] & b[1:, :-1]]
 
 
 def _chroma_mean(frame: RGBDFrame, m: np.ndarray, st: int) -> np.ndarray:
@@ -246,10 +263,15 @@ PAIR_FEATURES = ("log_area_small", "log_area_ratio", "gap_3d_m", "chroma_distanc
                  "border_length_rel", "border_depth_continuous", "border_step_rel", "border_colour_difference",
                  "top_height_ratio", "border_height_rel", "log_area_big",
                  # geometry across the border (bands of BAND_PX on each side of it)
-                 "normal_angle_rad", "convexity", "band_height_rel_small", "band_height_rel_big", "border_dip_m")
+                 "normal_angle_rad", "convexity", "band_height_rel_small", "band_height_rel_big", "border_dip_m",
+                 # the boundary net along the shared border (perception/boundary_net.py): its mean probability
+                 # of an object-object boundary, and the share of border edges above 0.5
+                 "net_boundary_mean", "net_boundary_frac")
 
 #: the border-geometry features (computed only for a model that uses them: the packaged one does not)
-GEOMETRY_FEATURES = PAIR_FEATURES[12:]
+GEOMETRY_FEATURES = PAIR_FEATURES[12:17]
+#: the boundary net's features (computed only for a model that uses them)
+NET_FEATURES = PAIR_FEATURES[17:]
 BAND_PX = 4  # half-resolution pixels on each side of a shared border whose normals / heights are compared
 
 
@@ -320,13 +342,14 @@ def _border_geometry(seg: np.ndarray, P: np.ndarray, height: np.ndarray, direct:
 
 
 def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set,
-                  cloud: Any, geometry: bool = True) -> dict[tuple[int, int], np.ndarray]:
+                  cloud: Any, geometry: bool = True, boundary: np.ndarray | None = None) -> dict[tuple[int, int], np.ndarray]:
     """:data:`PAIR_FEATURES` of every pair of segments of ``seg`` (half resolution) in ``pairs``:
     sizes, 3D gap, colour and brightness difference, and along their shared border (``direct`` pairs)
     how much of it is depth-continuous, the depth step, the colour step and the height of the join
     relative to the two sides (a valley between two objects, a ridge or a plane within one); with
     ``geometry``, :data:`GEOMETRY_FEATURES` across the border (:func:`_border_geometry`), else their
-    no-border values.
+    no-border values; with ``boundary`` (:func:`~llm_handover.perception.boundary_net.boundary_map`),
+    :data:`NET_FEATURES` along the border, else -1.
 
     (The grounding classifier's posteriors of the union and of the parts as four more features gave the
     same right-object counts on the dev sets at twice the time, so they are not used.)"""
@@ -345,6 +368,7 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
     Pmap = np.full((Hs, Ws, 3), np.nan)
     Pmap[r, c] = P
     border: dict[tuple[int, int], list] = {}
+    net = boundary if boundary is not None else np.full((Hs, Ws), np.nan)
     for A, B, sl_a, sl_b in ((seg[:, :-1], seg[:, 1:], np.s_[:, :-1], np.s_[:, 1:]),
                              (seg[:-1, :], seg[1:, :], np.s_[:-1, :], np.s_[1:, :])):
         m = (A > 0) & (B > 0) & (A != B)
@@ -355,8 +379,9 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
         step = np.where((za > 0) & (zb > 0), np.abs(za - zb) / thr[sl_a][m], np.nan)
         cdiff = np.linalg.norm(col[sl_a][m] - col[sl_b][m], axis=1)
         hh = np.nanmean(np.column_stack([height[sl_a][m], height[sl_b][m]]), axis=1)
+        pb = np.maximum(net[sl_a][m], net[sl_b][m])  # the boundary net on either side of the edge
         for k in range(len(a)):
-            border.setdefault((int(min(a[k], b[k])), int(max(a[k], b[k]))), []).append((step[k], cdiff[k], hh[k]))
+            border.setdefault((int(min(a[k], b[k])), int(max(a[k], b[k]))), []).append((step[k], cdiff[k], hh[k], pb[k]))
     areas = np.bincount(seg.ravel(), minlength=n + 1).astype(float)
     stats = {}
     for k in range(1, n + 1):
@@ -376,7 +401,7 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
         f = [np.log(areas[sm]), np.log(areas[sm] / areas[bg]), gap,
              float(np.linalg.norm(stats[a][0] - stats[b][0])), abs(stats[a][1] - stats[b][1]),
              -1.0, -1.0, -1.0, -1.0, stats[sm][2] / max(stats[bg][2], 0.002), -1.0, np.log(areas[bg]),
-             -1.0, -3.0, -1.0, -1.0, -1.0]
+             -1.0, -3.0, -1.0, -1.0, -1.0, -1.0, -1.0]
         rows = np.array(border.get((a, b), []), float)
         if (a, b) in direct and len(rows):
             steps = rows[:, 0][np.isfinite(rows[:, 0])]
@@ -386,6 +411,8 @@ def pair_features(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set
             f[7] = float(min(np.median(steps), 20.0)) if len(steps) else 20.0
             f[8] = float(np.median(rows[:, 1]))
             f[10] = float(np.median(hb)) / max(min(stats[a][3], stats[b][3]), 0.002) if len(hb) else -1.0
+            if boundary is not None:
+                f[17], f[18] = float(rows[:, 3].mean()), float((rows[:, 3] > 0.5).mean())
             if (a, b) in geo:
                 angle, conv, rel_a, rel_b, h_a, h_b = geo[(a, b)]
                 f[12], f[13] = angle, conv
@@ -403,9 +430,11 @@ MERGE_LEARNERS = ("extra-trees", "hist-gb")
 class _MergeModel:
     """A fitted region-merge classifier and the columns of :data:`PAIR_FEATURES` it was fitted on."""
 
-    def __init__(self, clf: Any, columns: list[int], one_thread: bool = False):
+    def __init__(self, clf: Any, columns: list[int], one_thread: bool = False, boundary_cut: float = 0.0):
         self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
+        self.boundary_cut = float(boundary_cut)
         self.uses_geometry = any(PAIR_FEATURES[c] in GEOMETRY_FEATURES for c in columns)
+        self.uses_net = any(PAIR_FEATURES[c] in NET_FEATURES for c in columns)
         self.one_thread = one_thread
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
@@ -457,7 +486,7 @@ def _merge_forest(path: str | None = None) -> _MergeModel:
         from llm_handover.perception.grounding import FlatForest
 
         clf = FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
-    return _MergeModel(clf, columns, one_thread=learner == "hist-gb")
+    return _MergeModel(clf, columns, one_thread=learner == "hist-gb", boundary_cut=d.get("boundary_cut", 0.0))
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
@@ -467,9 +496,11 @@ def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
     return clf.predict_proba(np.atleast_2d(X))[:, list(clf.classes_).index(1)]
 
 
-def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
+def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: InstanceConfig,
+                    boundary: np.ndarray | None = None) -> tuple[np.ndarray, list[int]]:
     """Step 2: fragments and same-coloured linked segments join (union-find over segment pairs); with
-    ``cfg.merge == "learned"`` the region-merge classifier decides instead."""
+    ``cfg.merge == "learned"`` the region-merge classifier decides instead (``boundary``: the boundary
+    net's map, for a model that uses its features)."""
     st = cl.stride
     if n <= 1:
         return seg, [1] * n
@@ -487,7 +518,7 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
         return k
 
     if cfg.merge == "learned":
-        return _learned_merge(frame, cl, seg, n, pairs, direct, cloud, cfg)
+        return _learned_merge(frame, cl, seg, n, pairs, direct, cloud, cfg, boundary)
     chroma = {k: _chroma_mean(frame, seg == k, st) for k in range(1, n + 1)}
     # fragments first (smallest pair member first), then same-coloured pairs
     for a, b in sorted(pairs, key=lambda p: min(areas[p[0]], areas[p[1]])):
@@ -509,13 +540,14 @@ def _merge_segments(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, cfg: Ins
 
 
 def _learned_merge(frame: RGBDFrame, cl: Any, seg: np.ndarray, n: int, pairs: set, direct: set, cloud: Any,
-                   cfg: InstanceConfig) -> tuple[np.ndarray, list[int]]:
+                   cfg: InstanceConfig, boundary: np.ndarray | None = None) -> tuple[np.ndarray, list[int]]:
     """Average-linkage agglomeration on the region-merge classifier's probabilities: the two groups of
     segments whose pairs (those that meet, within ``merge_distance_m``) have the highest mean merge
     probability join, while that mean reaches ``merge_threshold`` -- two pieces of one tool join, and a
     chain of likely joins cannot pull in a neighbour that is unlike the group."""
-    feats = pair_features(frame, cl, seg, n, pairs, direct, cloud,
-                          geometry=_merge_forest(cfg.merge_model).uses_geometry)
+    model = _merge_forest(cfg.merge_model)
+    feats = pair_features(frame, cl, seg, n, pairs, direct, cloud, geometry=model.uses_geometry,
+                          boundary=boundary if model.uses_net else None)
     keys = [k for k in sorted(feats) if feats[k][2] <= cfg.merge_distance_m]
     prob = dict(zip(keys, merge_probabilities(np.array([feats[k] for k in keys]), cfg.merge_model))) if keys else {}
     group = {k: {k} for k in range(1, n + 1)}  # root -> its segments
@@ -564,11 +596,19 @@ def segment_instances(frame: RGBDFrame, segmenter: Any = None, full_resolution: 
     c = InstanceConfig.from_kwargs(**cfg)
     seg_impl = segmenter if segmenter is not None else DepthSegmenter()
     cl = clusters if clusters is not None else seg_impl.clusters(frame)
+    boundary = None
+    if c.merge == "learned":
+        model = _merge_forest(c.merge_model)
+        c = replace(c, boundary_cut=model.boundary_cut if c.boundary_cut is None else c.boundary_cut)
+    if c.merge == "learned" and (c.boundary_cut or model.uses_net):
+        from llm_handover.perception.boundary_net import boundary_map, load_boundary_net
+
+        boundary = boundary_map(frame, cl, load_boundary_net(c.boundary_net))
     if c.merge == "learned" and c.colour_edge == 0:  # over-segment, the classifier joins
-        seg, n = _segments(frame, cl, replace(c, colour_edge=c.learned_colour_edge))
+        seg, n = _segments(frame, cl, replace(c, colour_edge=c.learned_colour_edge), boundary)
     else:
-        seg, n = _segments(frame, cl, c)
-    seg, merged_from = _merge_segments(frame, cl, seg, n, c)
+        seg, n = _segments(frame, cl, c, boundary)
+    seg, merged_from = _merge_segments(frame, cl, seg, n, c, boundary)
     n = int(seg.max())
     H, W = frame.shape
     st = cl.stride
