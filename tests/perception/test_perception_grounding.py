@@ -174,7 +174,7 @@ def test_a_referring_phrase_in_a_generated_twin_scene():
     cs = make_clutter_scene(23, seed=8181)
     sc = cs.gs.scene
     ref = sc.meta["referring"]
-    assert sc.meta["object"] == "hammer" and ref["kind"] == "colour" and ref["noun_phrase"] == "red hammer"
+    assert sc.meta["object"] == "hammer" and ref["kind"] == "colour" and ref["noun_phrase"] == "orange hammer"
     phrase = referring_from_task(f"Hand me the {ref['noun_phrase']}, I need to hammer a nail.", "hammer")
     objseg, g = locate_target(sc.frame, "hammer", referring=phrase)
     iou = (objseg.mask.data & sc.object_mask.data).sum() / (objseg.mask.data | sc.object_mask.data).sum()

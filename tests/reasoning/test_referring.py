@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from llm_handover.core.referring import COLOUR_PROTOTYPES, ReferringPhrase, colour_name
+from llm_handover.core.referring import COLOUR_PROTOTYPES, ReferringPhrase, colour_name, colour_share
 from llm_handover.errors import InputError
 from llm_handover.reasoning import object_from_task, referring_from_task, task_from_utterance
 
@@ -49,3 +49,13 @@ def test_bad_phrases_and_colour_names():
     assert colour_name(np.array([0.7, 0.1, 0.1])) == "red" and colour_name(np.array([0.1, 0.1, 0.1])) == "black"
     assert ReferringPhrase("side", "left").noun_phrase("mug") == "mug on the left"
     assert ReferringPhrase("size", "bigger").noun_phrase("mug") == "bigger mug"
+
+
+def test_a_two_coloured_object_is_named_by_its_larger_piece():
+    """60 % red pixels and 40 % blue: the mean colour is neither, the share says red."""
+    rng = np.random.default_rng(0)
+    red, blue = np.array(COLOUR_PROTOTYPES["red"]), np.array(COLOUR_PROTOTYPES["blue"])
+    rgb = np.vstack([red + rng.normal(0, 0.03, (60, 3)), blue + rng.normal(0, 0.03, (40, 3))]).clip(0, 1)
+    assert colour_name(rgb.mean(axis=0)) not in ("red", "blue")
+    assert colour_share(rgb, "red") == pytest.approx(0.6) and colour_share(rgb, "blue") == pytest.approx(0.4)
+    assert colour_share(rgb[:0], "red") == 0.0

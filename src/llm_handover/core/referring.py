@@ -94,4 +94,14 @@ def colour_name(rgb: np.ndarray) -> str:
     return min(COLOUR_NAMES, key=lambda n: float(colour_distance(rgb, n)[0]))
 
 
-__all__ = ["COLOUR_NAMES", "COLOUR_PROTOTYPES", "KINDS", "ReferringPhrase", "chromaticity", "colour_distance", "colour_name"]
+def colour_share(rgb: np.ndarray, name: str) -> float:
+    """The share of the colours ``rgb`` ((N, 3), sRGB 0-1; e.g. an object's pixels) whose nearest name
+    is ``name``: how much of an object is "the red one". A two-coloured object is named by its larger
+    piece, which its mean colour, a blend of both, may not be."""
+    d = np.stack([colour_distance(rgb, n) for n in COLOUR_NAMES], axis=1)
+    if not len(d):
+        return 0.0
+    return float((d.argmin(axis=1) == COLOUR_NAMES.index(name)).mean())
+
+
+__all__ = ["COLOUR_NAMES", "COLOUR_PROTOTYPES", "KINDS", "ReferringPhrase", "chromaticity", "colour_distance", "colour_name", "colour_share"]

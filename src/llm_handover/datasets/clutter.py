@@ -16,8 +16,9 @@ The scene folder keeps the single-object layout for the target (``object_mask.pn
   ``center_of_mass_object``, ``mesh_dir`` (``meshes`` for the target, ``instances/<k>/meshes`` else);
 * ``meta.json["referring"]`` -- with a visible same-class distractor (else null): the ``twins``' ids,
   the qualifiers that truly tell the target apart by ground truth (``holds``: image side as the camera
-  sees it, >= 40 px; camera distance, >= 4 cm; size, bounding-box volume >= 1.6x; colour name of its
-  most visible piece), the one drawn for the request (``kind``, ``value``; null in ``1 - referring_p``
+  sees it, >= 40 px; camera distance, >= 4 cm; size, bounding-box volume >= 1.6x; the colour name most
+  of its visible pixels are nearest to, when no twin is mostly that colour and each twin's share of it is
+  >= 15 points smaller), the one drawn for the request (``kind``, ``value``; null in ``1 - referring_p``
   of those scenes, which stay ambiguous) and ``noun_phrase`` ("mug on the left", or just "mug");
 * ``meta.json["clutter"]`` -- the placement: ``n_objects``, per distractor the gap (m) to its nearest
   neighbour and whether it touches (gap <= 2 mm).
@@ -135,6 +136,9 @@ def _instance_records(models: list, o2w: list[np.ndarray], instance_ids: list[in
 #: a referring phrase must hold clearly: image columns this many pixels apart, camera depths this far
 #: apart (m), bounding-box volumes this many times apart
 SIDE_MIN_PX, DEPTH_MIN_M, SIZE_MIN_RATIO = 40.0, 0.04, 1.6
+#: a colour tells the target apart when it is the name most of the target's visible pixels are nearest
+#: to, no twin is mostly that colour, and every twin's share of it is this much smaller
+COLOUR_MIN_SHARE_GAP = 0.15
 
 
 def _box_volume(model: ObjectModel) -> float:
@@ -145,23 +149,22 @@ def _box_volume(model: ObjectModel) -> float:
     return float(np.prod(np.maximum(hi - lo, 0.004)))
 
 
-def _seen_colour(k: int, rc: Any, geom_obj: list[int], geom_piece: list) -> np.ndarray:
-    """The albedo (sRGB 0-1) of object ``k``'s piece that covers most of its visible pixels."""
-    labels, counts = np.unique(rc.label[rc.label > 0], return_counts=True)
-    best = max(((c, int(l) - 1) for l, c in zip(labels, counts) if geom_obj[int(l) - 1] == k), default=None)
-    piece = geom_piece[best[1]]
-    if piece.vertex_colors is not None:
-        return np.asarray(piece.vertex_colors, float)[:, :3].mean(axis=0)
-    return np.asarray(piece.material.rgb, float)
+def _colour_shares(color: np.ndarray, inst_img: np.ndarray, k: int) -> dict[str, float]:
+    """The share of object ``k``'s visible pixels (of the rendered image, as the camera sees them) that
+    each colour name is nearest to (:func:`~llm_handover.core.referring.colour_share`)."""
+    from llm_handover.core.referring import COLOUR_NAMES, colour_share
+
+    rgb = np.asarray(color, float)[inst_img == k + 1] / 255.0
+    return {n: colour_share(rgb, n) for n in COLOUR_NAMES}
 
 
-def _referring_phrase(models: list, inst_img: np.ndarray, rc: Any, geom_obj: list[int], geom_piece: list,
+def _referring_phrase(models: list, inst_img: np.ndarray, rc: Any, color: np.ndarray,
                       config: ClutterConfig, rng: np.random.Generator) -> dict[str, Any] | None:
     """For a target with a visible (>= 200 px) same-class distractor: a qualifier that truly tells it
     apart from every such twin by ground truth (image side, camera distance, size, colour name), one of
     those that hold drawn at random -- or none in ``1 - referring_p`` of the scenes (``kind`` null). None
     without a visible twin."""
-    from llm_handover.core.referring import ReferringPhrase, colour_name
+    from llm_handover.core.referring import ReferringPhrase
 
     twins = [k for k in range(1, len(models)) if models[k].object_class == models[0].object_class
              and (inst_img == k + 1).sum() >= 200]
@@ -184,8 +187,10 @@ def _referring_phrase(models: list, inst_img: np.ndarray, rc: Any, geom_obj: lis
     vs = [_box_volume(models[k]) for k in twins]
     if all(v0 >= SIZE_MIN_RATIO * v for v in vs) or all(v >= SIZE_MIN_RATIO * v0 for v in vs):
         holds.append(("size", "bigger" if v0 > vs[0] else "smaller"))
-    name0 = colour_name(_seen_colour(0, rc, geom_obj, geom_piece))
-    if all(colour_name(_seen_colour(k, rc, geom_obj, geom_piece)) != name0 for k in twins):
+    shares = {k: _colour_shares(color, inst_img, k) for k in [0] + twins}
+    name0 = max(shares[0], key=shares[0].get)
+    if all(max(shares[k], key=shares[k].get) != name0 and shares[k][name0] <= shares[0][name0] - COLOUR_MIN_SHARE_GAP
+           for k in twins):
         holds.append(("colour", name0))
     out: dict[str, Any] = {"twins": [k + 1 for k in twins], "holds": [list(h) for h in holds],
                            "kind": None, "value": None, "noun_phrase": models[0].object_class}
@@ -241,7 +246,7 @@ def make_clutter_scene(index: int, seed: int = 0, classes: Sequence[str] | None 
 
 def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, config: ClutterConfig,
                         intrinsics: CameraIntrinsics, alone: bool = False) -> ClutterScene:
-    from llm_handover.datasets.generator import GeneratedScene, _model_part_meshes, instance_model
+    from llm_handover.datasets.generator import GeneratedScene, instance_model
 
     cls = list(classes) if classes else list(CLASSES)
     rng = np.random.default_rng([int(seed), int(index), 31])
@@ -288,7 +293,7 @@ def _make_clutter_scene(index: int, seed: int, classes: Sequence[str] | None, co
     H, W = rc.depth.shape
 
     records = _instance_records(models, o2w, instance_ids, inst_img, intrinsics, cam2world)
-    referring = _referring_phrase(models, inst_img, rc, geom_obj, geom_piece, config,
+    referring = _referring_phrase(models, inst_img, rc, color, config,
                                   np.random.default_rng([int(seed), int(index), 97]))
 
     # 3D ground truth of the target: the single-object generator's sampling (the same draws from ``rng``)

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from llm_handover.core.catalog import CLASSES
-from llm_handover.core.referring import chromaticity, colour_distance
+from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
 
@@ -353,7 +353,7 @@ def _instance_candidates(seg: Any, known: bool, config: GroundingConfig) -> list
 
 def _measure(cand: _Cand, kind: str, value: str, colour_image: np.ndarray) -> float:
     """The candidate's quantity a referring phrase compares, signed so that the largest is the one meant:
-    image column (right), camera distance (farther), bounding-box volume (bigger), closeness to a colour."""
+    image column (right), camera distance (farther), bounding-box volume (bigger), share of pixels of a colour."""
 
     if kind == "side":
         q = float(cand.pixels[:, 1].mean())
@@ -364,9 +364,9 @@ def _measure(cand: _Cand, kind: str, value: str, colour_image: np.ndarray) -> fl
         _, _, vt = np.linalg.svd(P[:: max(len(P) // 3000, 1)], full_matrices=False)
         lo, hi = np.percentile(P @ vt.T, [2, 98], axis=0)
         q = float(np.prod(np.maximum(hi - lo, 0.004)))
-    else:
-        rgb = np.median(colour_image[cand.pixels[:, 0], cand.pixels[:, 1]], axis=0) / 255.0
-        return -float(colour_distance(rgb, value)[0])
+    else:  # the share of its pixels of that colour; the median colour's closeness breaks ties
+        rgb = colour_image[cand.pixels[:, 0], cand.pixels[:, 1]] / 255.0
+        return colour_share(rgb, value) - 1e-3 * float(colour_distance(np.median(rgb, axis=0), value)[0])
     return -q if value in ("left", "nearer", "smaller") else q
 
 
