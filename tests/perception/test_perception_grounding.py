@@ -121,22 +121,6 @@ def test_classifier_variants_and_a_bad_name(spoon_objseg):
         GroundingConfig(classifier="shape-oracle")
 
 
-def test_the_flat_forest_answers_bit_for_bit_as_the_fitted_forest():
-    """FlatForest (all trees walked at once) returns exactly the scikit-learn forest's probabilities, on
-    the packaged samples and on perturbed ones that land in other leaves."""
-    from llm_handover.perception.grounding import FlatForest, _trees, load_priors
-
-    clf = _trees(None)
-    flat = FlatForest(clf)
-    S = np.vstack([v[:, :5] for v in load_priors(None)["samples"].values() if len(v)])
-    rng = np.random.default_rng(0)
-    R = S[rng.integers(0, len(S), 500)] + rng.normal(0, 0.3, (500, 5)) * S.std(0)
-    for X in (S, R):
-        assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
-    assert np.array_equal(clf.predict_proba(R[:1]), flat.predict_proba(R[:1]))
-    assert list(flat.classes_) == list(clf.classes_)
-
-
 def _moved(objseg, k, shift_cam, shift_px):
     """The spoon as instance ``k``, moved by ``shift_cam`` (m, camera frame) and ``shift_px`` image columns."""
     H, W = objseg.mask.data.shape
@@ -190,9 +174,8 @@ def test_the_learned_merge_separates_touching_objects_and_keeps_a_single_one():
     """Dev scene 14 of seed 5000 (the black mug against the wooden hammer handle, one instance by the
     rules): the learned region merge keeps the mug apart; the single spoon stays one instance."""
     from llm_handover.datasets.clutter import make_clutter_scene
-    from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
-
     from llm_handover.perception.grounding import GroundingConfig
+    from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
 
     cs = make_clutter_scene(14, seed=5000)
     sc = cs.gs.scene

@@ -45,6 +45,7 @@ from llm_handover.core.catalog import CLASSES
 from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
+from llm_handover.perception.flat_models import FlatForest, load_matching
 
 log = logging.getLogger(__name__)
 
@@ -163,6 +164,10 @@ def load_priors(path: str | None = None) -> dict[str, Any]:
 CLASSIFY_FEATURES = FEATURE_NAMES[:5]
 
 
+#: the baseline's fitted trees, flattened (scripts/flatten_models.py), beside class_priors.json
+PRIORS_FOREST_FILE = "class_priors_forest.npz"
+
+
 @lru_cache(maxsize=4)
 def _trees(path: str | None = None) -> Any:
     """The baseline's extra-trees classifier, fitted once per process on the packaged samples (~0.5 s)."""
@@ -180,55 +185,16 @@ def _trees(path: str | None = None) -> Any:
     return clf
 
 
-class FlatForest:
-    """A fitted scikit-learn forest classifier's trees as flat arrays, walked for all trees at once.
-
-    ``predict_proba`` returns exactly what the forest's own ``predict_proba`` returns (tested bit for bit):
-    the same float32 cast of the features, the same ``<=`` test against each node's threshold, each leaf's
-    class fractions normalised as the tree does, summed in tree order and divided by the number of trees.
-    It exists because the forest's own call dispatches every tree through joblib (~0.5 ms per tree here,
-    150 ms for 300 trees), which is most of the grounding's time on a cluttered table."""
-
-    def __init__(self, clf: Any):
-        trees = [e.tree_ for e in clf.estimators_]
-        offsets = np.cumsum([0] + [t.node_count for t in trees])[:-1]
-        self.classes_ = clf.classes_
-        self.roots = offsets.astype(np.intp)
-        self.feature = np.concatenate([t.feature for t in trees]).astype(np.intp)
-        self.threshold = np.concatenate([t.threshold for t in trees])
-        self.left = np.concatenate([np.where(t.children_left >= 0, t.children_left + o, -1)
-                                    for t, o in zip(trees, offsets)]).astype(np.intp)
-        self.right = np.concatenate([np.where(t.children_right >= 0, t.children_right + o, -1)
-                                     for t, o in zip(trees, offsets)]).astype(np.intp)
-        n_classes = len(clf.classes_)
-        rows = []
-        for t in trees:  # DecisionTreeClassifier.predict_proba: the leaf's values over their sum
-            v = np.array(t.value[:, 0, :n_classes], dtype=np.float64)
-            norm = v.sum(axis=1)[:, np.newaxis]
-            norm[norm == 0.0] = 1.0
-            rows.append(v / norm)
-        self.proba = np.concatenate(rows)
-
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        X = np.asarray(X, dtype=np.float32).astype(np.float64)  # the trees compare float32 features
-        n = len(self.roots)
-        nodes = np.repeat(self.roots[:, None], len(X), axis=1)  # (trees, samples)
-        cols = np.broadcast_to(np.arange(len(X)), nodes.shape)
-        while True:
-            inner = self.left[nodes] >= 0
-            if not inner.any():
-                break
-            at = nodes[inner]
-            go_left = X[cols[inner], self.feature[at]] <= self.threshold[at]
-            nodes[inner] = np.where(go_left, self.left[at], self.right[at])
-        leaf_p = self.proba[nodes]  # (trees, samples, classes)
-        total = np.cumsum(leaf_p, axis=0)[-1]  # sequential, in tree order, as the forest adds them
-        return total / n
-
-
 @lru_cache(maxsize=4)
 def _flat_trees(path: str | None = None) -> FlatForest:
-    return FlatForest(_trees(path))
+    """The baseline's trees as arrays: the packaged ``class_priors_forest.npz`` when it was fitted on the
+    packaged samples, else fitted now (``_trees``)."""
+    if path is None:
+        text = resources.files("llm_handover.perception").joinpath("class_priors.json").read_text()
+        hit = load_matching(PRIORS_FOREST_FILE, text)
+        if hit is not None:
+            return hit[0]
+    return FlatForest.from_sklearn(_trees(path))
 
 
 def preload(config: GroundingConfig | None = None) -> None:

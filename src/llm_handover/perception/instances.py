@@ -401,23 +401,15 @@ MERGE_LEARNERS = ("extra-trees", "hist-gb")
 
 
 class _MergeModel:
-    """A fitted region-merge classifier and the columns of :data:`PAIR_FEATURES` it was fitted on."""
+    """A fitted region-merge classifier (flat arrays, :mod:`llm_handover.perception.flat_models`) and the
+    columns of :data:`PAIR_FEATURES` it was fitted on."""
 
-    def __init__(self, clf: Any, columns: list[int], one_thread: bool = False):
+    def __init__(self, clf: Any, columns: list[int]):
         self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
         self.uses_geometry = any(PAIR_FEATURES[c] in GEOMETRY_FEATURES for c in columns)
-        self.one_thread = one_thread
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        X = np.atleast_2d(X)[:, self.columns]
-        if not self.one_thread:
-            return self.clf.predict_proba(X)
-        # hist-gb predicts with OpenMP threads; on a busy machine they wait for each other (a scene's
-        # merge 0.32-0.39 s median with them, 0.14-0.21 s with one thread, three such jobs on 2 cores)
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(limits=1, user_api="openmp"):
-            return self.clf.predict_proba(X)
+        return self.clf.predict_proba(np.atleast_2d(X)[:, self.columns])
 
 
 def make_merge_learner(name: str) -> Any:
@@ -434,30 +426,48 @@ def make_merge_learner(name: str) -> Any:
     raise InputError(f"merge learner {name!r} is unknown; use one of {list(MERGE_LEARNERS)}")
 
 
-@lru_cache(maxsize=4)
-def _merge_forest(path: str | None = None) -> _MergeModel:
-    """The region-merge classifier, fitted once per process on ``merge_pairs.json``'s samples (or those of
-    ``path``; ``benchmarks/fit_merge_model.py``) on the features the file names."""
-    import json
+#: the packaged merge model, flattened (scripts/flatten_models.py), beside merge_pairs.json
+MERGE_MODEL_FILE = "merge_model.npz"
+
+
+def _merge_samples_text(path: str | None) -> str:
     from importlib import resources
 
-    text = (Path(path).read_text() if path else
+    return (Path(path).read_text() if path else
             resources.files("llm_handover.perception").joinpath("merge_pairs.json").read_text())
+
+
+def fit_merge_classifier(text: str) -> tuple[Any, list[int], str]:
+    """Fit the region-merge classifier on a samples file's text (``merge_pairs.json``'s format): the
+    fitted scikit-learn estimator, the :data:`PAIR_FEATURES` columns it uses and its learner's name."""
+    import json
+
     d = json.loads(text)
     unknown = [f for f in d["features"] if f not in PAIR_FEATURES]
     if unknown:
-        raise InputError(f"merge samples {path or 'merge_pairs.json'} have features {unknown} that "
-                         f"pair_features does not compute ({list(PAIR_FEATURES)}); rebuild them with "
-                         "benchmarks/fit_merge_model.py")
+        raise InputError(f"merge samples have features {unknown} that pair_features does not compute "
+                         f"({list(PAIR_FEATURES)}); rebuild them with benchmarks/fit_merge_model.py")
     columns = [PAIR_FEATURES.index(f) for f in d["features"]]
     learner = d.get("learner", "extra-trees")
     clf = make_merge_learner(learner)
     clf.fit(np.asarray(d["X"], float), np.asarray(d["y"], int))
-    if learner == "extra-trees":
-        from llm_handover.perception.grounding import FlatForest
+    return clf, columns, learner
 
-        clf = FlatForest(clf)  # the same answers as the forest, without its per-tree dispatch
-    return _MergeModel(clf, columns, one_thread=learner == "hist-gb")
+
+@lru_cache(maxsize=4)
+def _merge_forest(path: str | None = None) -> _MergeModel:
+    """The region-merge classifier of ``merge_pairs.json``'s samples (or those of ``path``;
+    ``benchmarks/fit_merge_model.py``) on the features the file names, as flat arrays: for the packaged
+    samples the packaged ``merge_model.npz`` fitted on exactly them, else fitted once per process."""
+    from llm_handover.perception.flat_models import flatten, load_matching
+
+    text = _merge_samples_text(path)
+    hit = None if path else load_matching(MERGE_MODEL_FILE, text)
+    if hit is not None:
+        model, info = hit
+        return _MergeModel(model, [PAIR_FEATURES.index(f) for f in info["features"]])
+    clf, columns, _ = fit_merge_classifier(text)
+    return _MergeModel(flatten(clf), columns)  # the same answers, without per-tree dispatch or threads
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
