@@ -272,10 +272,13 @@ class Worker:
                       "serialize": (time.perf_counter() - t2) * 1e3}
 
     def _reason(self, job: Mapping[str, Any]) -> tuple[str, dict[str, float]]:
+        from llm_handover.core.text import (  # the CLI's checks
+            check_object_name,
+            check_part_names,
+            check_task_text,
+        )
         from llm_handover.io.jsonio import dumps
         from llm_handover.reasoning.task import reason_about_task, task_from_utterance
-
-        from llm_handover.core.text import check_object_name, check_part_names, check_task_text  # the CLI's checks
 
         t0 = time.perf_counter()
         obj, task = check_object_name(job["object"]), check_task_text(job["task"])
