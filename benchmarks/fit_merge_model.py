@@ -11,20 +11,22 @@ process. Use sets of seeds that no evaluation uses (generated for training only)
     PYTHONPATH=src python3 benchmarks/fit_merge_model.py DIR [DIR ...] [--single-limit N] [--cache F.npz]
         [--from-cache F.npz ...] [--features all|base|a,b,...] [--learner extra-trees|hist-gb] [--out FILE|-]
 
-The packaged samples (12683 pairs from 645 of the 668 scenes read, the 12 base features, hist-gb):
+The packaged samples (12666 pairs from 645 of the 668 scenes read, the 12 base features and the
+boundary net's two, the net's cut at 0.8, hist-gb):
 
     llm-handover dataset generate --clutter --scenes 80 --seed 2000 --out data/c2000    # 120 of 3000, 6000; 150 of 6100
     llm-handover dataset generate --instances 5 --poses 3 --seed 1000 --out data/s1000
     llm-handover dataset generate --instances 3 --poses 3 --seed 6300 --out data/s6300
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c2000 data/c3000 data/c6000 data/s1000 \
-        --single-limit 90 --cache data/old.npz --out -
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c6100 --cache data/c6100.npz --out -
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/s6300 --single-limit 108 --cache data/s6300.npz --out -
-    PYTHONPATH=src python3 benchmarks/fit_merge_model.py --from-cache data/old.npz data/c6100.npz data/s6300.npz \
-        --features base --learner hist-gb
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/c2000 data/c3000 data/c6000 data/c6100 data/s1000 \
+        --single-limit 90 --boundary-cut 0.8 --cache data/cut08_a.npz --out -
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py data/s6300 --single-limit 108 --boundary-cut 0.8 \
+        --cache data/cut08_b.npz --out -
+    PYTHONPATH=src python3 benchmarks/fit_merge_model.py --from-cache data/cut08_a.npz data/cut08_b.npz \
+        --features base+net --learner hist-gb --boundary-cut 0.8
+    python3 scripts/flatten_models.py
 
-(extraction 229 s for the first four sets, under 2 min each for the other two, the fit and its
-cross-validation 36 s, at load 5-8 on 2 cores shared with other jobs.) Prints the sample counts, 5-fold cross-validation grouped by scene (accuracy, log loss and
+(extraction about 9 min for the first call, 1 min for the second, the fit and its cross-validation
+13-16 s, at load 8-13 on 2 cores shared with other jobs.) Prints the sample counts, 5-fold cross-validation grouped by scene (accuracy, log loss and
 Brier score of the out-of-fold probabilities) and the run time; ``--out -`` only cross-validates.
 """
 
