@@ -30,6 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--split", default="train", choices=["train", "heldout", "all"])
     ap.add_argument("--classes", default="", help="comma-separated classes (default: all 12)")
+    ap.add_argument("--families", default="", help="comma-separated family names: only these (default: all of the split)")
     ap.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
     ap.add_argument("--real-scans", default="", help="the shared ext folder: render the labelled real scans "
                     "(real_scans.json + training_scans.json), --instances size-jittered copies x --views each, one shard per scan")
@@ -52,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         dirs = generate_family_scenes(args.out, args.split, args.instances, 3, args.seed, classes)
         print(json.dumps({"scenes": len(dirs), "out": args.out, "split": args.split, "seed": args.seed}))
         return 0
-    summary = build_training_set(args.out, args.instances, args.views, args.seed, args.split, classes, args.workers)
+    families = [f for f in args.families.split(",") if f] or None
+    summary = build_training_set(args.out, args.instances, args.views, args.seed, args.split, classes, args.workers,
+                                 families=families)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=1)
     print(json.dumps(summary))

@@ -68,3 +68,45 @@ def test_shards_round_trip(tmp_path):
     d = T.load_shards(sorted(tmp_path.glob("shard_*.npz")))
     assert len(d["offsets"]) == s["views"] + 1 and d["offsets"][-1] == len(d["points"]) == len(d["labels"])
     assert set(d["family"]) <= set(T.FAMILIES["knife"])
+
+
+def test_collar_neck_is_as_wide_as_the_cap():
+    base = T.build_family_model("bottle", "standard", np.random.default_rng(2))
+    m = T.apply_op(base, ("collar", 1.0, 1.0), np.random.default_rng(0))
+    r_neck = np.hypot(*T._part_vertices(m, "neck")[:, :2].T).max()
+    r_cap = np.hypot(*T._part_vertices(m, "cap")[:, :2].T).max()
+    assert abs(r_neck - r_cap) < 1e-6 and r_neck > np.hypot(*T._part_vertices(base, "neck")[:, :2].T).max()
+    assert np.allclose(T._part_vertices(m, "body"), T._part_vertices(base, "body"))
+
+
+def test_shoulder_neck_is_the_top_of_the_shoulder():
+    base = T.build_family_model("bottle", "standard", np.random.default_rng(2))
+    m = T.apply_op(base, ("shoulder-neck", 0.5, 0.5), np.random.default_rng(0))
+    assert list(m.parts) == ["cap", "neck", "body"]
+    body, neck, cap = (T._part_vertices(m, k) for k in ("body", "neck", "cap"))
+    b0 = T._part_vertices(base, "body")
+    # the neck is cut off the body's top: above the body, inside the body's outline, and the cap sits on it
+    assert neck[:, 2].min() >= body[:, 2].max() - 1e-6
+    assert abs(neck[:, 2].max() - b0[:, 2].max()) < 1e-6 and body[:, 2].max() < b0[:, 2].max() - 0.005
+    assert np.hypot(*neck[:, :2].T).max() < np.hypot(*b0[:, :2].T).max()
+    assert abs(cap[:, 2].min() - (neck[:, 2].max() - 0.0015)) < 1e-6
+    tv = T.render_training_view(m, np.random.default_rng(1))
+    assert tv is not None and np.bincount(tv.labels, minlength=3).min() > 0
+
+
+def test_boss_pivot_is_a_flattened_ball():
+    base = T.build_family_model("scissor", "office", np.random.default_rng(2))
+    m = T.apply_op(base, ("boss", "pivot", (0.007, 0.007), (0.004, 0.004)), np.random.default_rng(0))
+    v = T._part_vertices(m, "pivot")
+    c0 = T._part_vertices(base, "pivot")
+    assert np.allclose(v.mean(0), (c0.min(0) + c0.max(0)) / 2, atol=1e-6)
+    assert np.allclose(np.ptp(v, axis=0), [0.014, 0.014, 0.008], atol=1e-3)
+
+
+def test_families_filter(tmp_path):
+    s = T.build_training_set(tmp_path, instances_per_class=1, views=1, seed=4, classes=["bottle", "knife"],
+                             families=["shoulder-neck"])
+    d = T.load_shards(sorted(tmp_path.glob("shard_*.npz")))
+    assert s["instances"] == 1 and set(d["family"]) == {"shoulder-neck"}
+    with pytest.raises(InputError):
+        T.build_training_set(tmp_path, instances_per_class=1, views=1, classes=["knife"], families=["shoulder-neck"])

@@ -60,6 +60,14 @@ TRAINING_SCANS_FILE = Path(__file__).with_name("training_scans.json")
 #                                      "c" bbox centre, "min"/"max" bbox side, "0" the origin
 #   ("square", lo, hi)                 squarify the cross-section about z (superellipse warp, strength)
 #   ("global", (lo, hi) x 3)           scale the whole object per axis
+#   ("collar", lo, hi)                 a bottle neck as a band as wide as the cap: the neck's cross-section
+#                                      scaled to U(lo, hi) x the cap's radius (the PartNet bottle's collar)
+#   ("shoulder-neck", lo, hi)          a bottle without a neck cylinder: the cap sits on the shoulder, and the
+#                                      neck is the top U(lo, hi) of the shoulder's height (the band where the
+#                                      body narrows to the cap, as on a mustard bottle)
+#   ("boss", part, (r_lo, r_hi), (h_lo, h_hi))  the part (a pivot) as a flattened ball: in-plane radius
+#                                      U(r_lo, r_hi), half height U(h_lo, h_hi), at the part's centre (a
+#                                      scissor's screw head / joint boss)
 Op = tuple
 
 
@@ -103,6 +111,7 @@ FAMILIES: dict[str, dict[str, list[Op]]] = {
         "long-blade": [("stretch", 0, "blades", 1.2, 1.45)],
         "big-loops": [("scale", "handles", ((1.15, 1.4), (1.2, 1.45), (1, 1)), "max0c")],
         "short": [("global", ((0.7, 0.85), (0.9, 1.05), (1, 1))), ("stretch", 0, "blades", 0.7, 0.9)],
+        "ball-pivot": [("boss", "pivot", (0.0055, 0.0085), (0.0035, 0.0055))],
     },
     "screwdriver": {
         "flat": [("style", "tip", "flat")],
@@ -128,6 +137,7 @@ FAMILIES: dict[str, dict[str, list[Op]]] = {
         "long": [("global", ((1.15, 1.3), (0.95, 1.05), (1, 1.1)))],
         "tall-arm": [("scale", "upper arm", ((1, 1), (1, 1.1), (1.3, 1.6)), "ccmin")],
         "mini": [("global", ((0.7, 0.85), (0.8, 0.9), (0.85, 1.0)))],
+        "compact": [("global", ((0.4, 0.55), (0.65, 0.85), (1.0, 1.25)))],
     },
     "toothbrush": {
         "manual": [],
@@ -142,6 +152,8 @@ FAMILIES: dict[str, dict[str, list[Op]]] = {
         "square": [("square", 0.35, 0.7)],
         "flask": [("global", ((1.15, 1.35), (0.6, 0.75), (0.75, 0.95))), ("stretch", 2, "neck", 1.0, 1.6)],
         "capped-can": [("global", ((1.1, 1.3), (1.1, 1.3), (0.5, 0.7))), ("stretch", 2, "neck", 0.3, 0.5)],
+        "collar-neck": [("collar", 0.92, 1.05), ("stretch", 2, "neck", 0.6, 1.2)],
+        "shoulder-neck": [("shoulder-neck", 0.3, 0.6), ("global", ((1.0, 1.3), (0.65, 1.0), (0.85, 1.05)))],
     },
 }
 
@@ -277,7 +289,76 @@ def apply_op(model: ObjectModel, op: Op, rng: np.random.Generator) -> ObjectMode
         model = _map_vertices(model, lambda _n, v: v * s)
         model.params["global_scale"] = ",".join(f"{x:.3f}" for x in s)
         return model
+    if kind in _SHAPE_OPS:
+        return _SHAPE_OPS[kind](model, op, rng)
     raise ValueError(f"unknown op {kind!r}")
+
+
+def _radius_xy(v: np.ndarray) -> np.ndarray:
+    return np.hypot(v[:, 0], v[:, 1])
+
+
+def _collar(model: ObjectModel, op: Op, rng: np.random.Generator) -> ObjectModel:
+    """The neck's cross-section scaled about the bottle's axis to U(lo, hi) x the cap's radius."""
+    _, lo, hi = op
+    target = float(rng.uniform(lo, hi)) * float(_radius_xy(_part_vertices(model, "cap")).max())
+    f = target / max(float(_radius_xy(_part_vertices(model, "neck")).max()), 1e-6)
+
+    def fn(n, v):
+        if n == "neck":
+            v[:, :2] *= f
+        return v
+
+    model = _map_vertices(model, fn)
+    model.params["collar_scale"] = round(f, 3)
+    return model
+
+
+def _shoulder_neck(model: ObjectModel, op: Op, rng: np.random.Generator) -> ObjectModel:
+    """No neck cylinder: the cap drops onto the body's top and the top U(lo, hi) of the shoulder (from where
+    the body's radius first falls under 95 % of its largest, up to the top) is cut off the body as the neck."""
+    from trimesh.intersections import slice_mesh_plane
+
+    _, lo, hi = op
+    body = model.parts["body"][0]
+    v = np.asarray(body.mesh.vertices)
+    r, z = _radius_xy(v), v[:, 2]
+    z_top = float(z.max())
+    wide = z[r >= 0.95 * r.max()]
+    z_sh = float(wide.max()) if len(wide) else float(z.min())
+    z_cut = z_top - float(rng.uniform(lo, hi)) * (z_top - z_sh)
+    lower = slice_mesh_plane(body.mesh, (0, 0, -1), (0, 0, z_cut))
+    upper = slice_mesh_plane(body.mesh, (0, 0, 1), (0, 0, z_cut))
+    drop = float(_part_vertices(model, "cap")[:, 2].min()) - (z_top - 0.0015)
+    cap = []
+    for p in model.parts["cap"]:
+        m = p.mesh.copy()
+        m.apply_translation((0, 0, -drop))
+        cap.append(Piece(m, p.material, p.vertex_colors))
+    parts = {"cap": cap, "neck": [Piece(upper, body.material)],
+             "body": [Piece(lower, body.material)] + list(model.parts["body"][1:])}
+    params = dict(model.params, shoulder_neck_m=round(z_top - z_cut, 4))
+    return ObjectModel(model.object_class, {k: parts[k] for k in model.parts}, params, model.source)
+
+
+def _boss(model: ObjectModel, op: Op, rng: np.random.Generator) -> ObjectModel:
+    """The part replaced by a flattened ball at its bounding-box centre."""
+    _, part, (r_lo, r_hi), (h_lo, h_hi) = op
+    pv = _part_vertices(model, part)
+    c = (pv.min(0) + pv.max(0)) / 2
+    rad, half_h = float(rng.uniform(r_lo, r_hi)), float(rng.uniform(h_lo, h_hi))
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    ball.apply_scale((rad, rad, half_h))
+    ball.apply_translation(c)
+    first = model.parts[part][0]
+    parts = dict(model.parts)
+    parts[part] = [Piece(ball, first.material)]
+    return ObjectModel(model.object_class, parts, dict(model.params, boss_radius_m=round(rad, 4)), model.source)
+
+
+_SHAPE_OPS: dict[str, Callable[[ObjectModel, Op, np.random.Generator], ObjectModel]] = {
+    "collar": _collar, "shoulder-neck": _shoulder_neck, "boss": _boss,
+}
 
 
 def build_family_model(object_class: str, family: str, rng: np.random.Generator) -> ObjectModel:
@@ -478,17 +559,20 @@ def _write_shard(path: Path, views: list[dict[str, Any]]) -> None:
 
 def build_training_set(out_dir: str | Path, instances_per_class: int = 200, views: int = 3, seed: int = 1,
                        split: str = "train", classes: list[str] | None = None, workers: int = 1,
-                       max_points: int = 2048, shard_size: int = 400) -> dict[str, Any]:
-    """Render ``instances_per_class`` instances per class (families of ``split`` in turn) x ``views`` and
-    write ``shard_<k>.npz`` files to ``out_dir``; returns a summary (counts, seconds)."""
+                       max_points: int = 2048, shard_size: int = 400, families: list[str] | None = None) -> dict[str, Any]:
+    """Render ``instances_per_class`` instances per class (families of ``split`` in turn, only those named in
+    ``families`` when given; classes with none of them are skipped) x ``views`` and write ``shard_<k>.npz``
+    files to ``out_dir``; returns a summary (counts, seconds)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     classes = list(classes or CLASSES)
     jobs = []
     for cls in classes:
-        fams = families_for(cls, split)
-        for i in range(instances_per_class):
+        fams = [f for f in families_for(cls, split) if families is None or f in families]
+        for i in range(instances_per_class if fams else 0):
             jobs.append((cls, fams[i % len(fams)], i, views, seed, max_points))
+    if not jobs:
+        raise InputError(f"no family of {classes} in split {split!r} is among {families}")
     # interleave classes so every shard holds all of them
     order = np.random.default_rng(seed).permutation(len(jobs))
     jobs = [jobs[i] for i in order]
