@@ -278,6 +278,41 @@ def test_learned_backend_falls_back_to_geometric(gen_scene):
         make_part_segmenter("learned", bogus=1)
 
 
+def test_island_cleanup_relabels_stray_blobs_only():
+    from llm_handover.perception.learned_parts import clean_label_islands
+
+    # a rod on a 2 mm grid: part 0 for x < 0.06, part 1 beyond; a stray blob of 1 inside part 0 and a
+    # separate small cluster of 1 far away (not linked to anything: kept)
+    g = np.arange(0, 0.1, 0.002)
+    xx, yy = np.meshgrid(g, np.arange(0, 0.01, 0.002))
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, 0.5)])
+    far = np.column_stack([np.full(4, 0.3), np.arange(4) * 0.002, np.full(4, 0.5)])
+    pts = np.vstack([pts, far])
+    lab = np.r_[(xx.ravel() >= 0.06).astype(int), np.ones(4, int)]
+    blob = (np.abs(pts[:, 0] - 0.02) < 0.003) & (pts[:, 1] < 0.004)
+    lab[blob] = 1
+    out, n = clean_label_islands(pts, lab, 0.05, voxel_m=0.002, link_m=0.0029)
+    assert n == blob.sum() and (out[blob] == 0).all()
+    assert (out[~blob] == lab[~blob]).all()  # the far cluster and both real parts stay as they were
+    # the largest piece of a label is never an island, however small
+    lab2 = np.zeros(len(pts), int)
+    lab2[blob] = 1
+    assert clean_label_islands(pts, lab2, 0.2, voxel_m=0.002, link_m=0.0029)[1] == 0
+
+
+def test_learned_backend_island_option(gen_scene):
+    from llm_handover.perception.parts import make_part_segmenter
+
+    objseg = _objseg(gen_scene)
+    seg = make_part_segmenter("learned", min_island_share=0.02)
+    parts = seg.segment(gen_scene.scene.frame, objseg, "hammer", ["handle", "head"])
+    assert parts and seg.last_info["island_points_relabelled"] >= 0
+    union = sum(p.mask.data.astype(int) for p in parts)
+    assert union.max() == 1 and np.array_equal(union.astype(bool), objseg.mask.data)
+    with pytest.raises(ConfigError):
+        make_part_segmenter("learned", min_island_share=0.7)
+
+
 def test_scan_training_views(shared_ext):
     """Training views of a labelled real scan: size-jittered copies, labels of the scan's parts."""
     from llm_handover.datasets.training import _scan_views

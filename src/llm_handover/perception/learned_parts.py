@@ -42,12 +42,15 @@ class LearnedPartsConfig:
     class_veto: float = 1.0
     fallback: str = "geometric"
     dense: int = 1024
+    min_island_share: float = 0.02  # 0 = off; see clean_label_islands
 
 
 class LearnedPartSegmenter:
     """Options: ``weights`` (path of an exported ``.npz``; default the shipped one), ``min_confidence``
     (0.55), ``class_veto`` (1.0 = off), ``fallback`` ("geometric" or "none"), ``dense`` (1024: the part head
-    labels up to this many 3 mm voxel points; 0 = only the network's sample)."""
+    labels up to this many 3 mm voxel points; 0 = only the network's sample), ``min_island_share`` (0.02; 0 = off:
+    a part label's connected pieces on the point graph other than its largest one, each under this share of
+    the object's points, take their neighbours' label; :func:`clean_label_islands`)."""
 
     name = "learned"
     OPTIONS = tuple(f.name for f in fields(LearnedPartsConfig))
@@ -61,6 +64,9 @@ class LearnedPartSegmenter:
         self.class_veto = float(cfg.get("class_veto", 1.0))
         self.fallback = str(cfg.get("fallback", "geometric"))
         self.dense = int(cfg.get("dense", 1024))
+        self.min_island_share = float(cfg.get("min_island_share", 0.02))
+        if not 0.0 <= self.min_island_share < 0.5:
+            raise ConfigError(f"learned min_island_share must be in [0, 0.5), got {self.min_island_share}")
         if self.fallback not in ("geometric", "none"):
             raise ConfigError(f"learned fallback must be 'geometric' or 'none', got {self.fallback!r}")
         if not 0.0 <= self.min_confidence <= 1.0:
@@ -108,7 +114,11 @@ class LearnedPartSegmenter:
         if CLASSES[k] != cls and pred.class_probs[k] >= self.class_veto:
             return self._fallback(frame, objseg, object_name, part_names, scene, seed,
                                   f"the shape head says {CLASSES[k]!r} ({pred.class_probs[k]:.2f}), not {cls!r}")
-        lab_img = _label_image(frame.shape, objseg.pixels, pred.labels, objseg.mask.data)
+        labels = pred.labels
+        if self.min_island_share > 0:
+            labels, n_moved = clean_label_islands(objseg.points_cam, labels, self.min_island_share)
+            self.last_info["island_points_relabelled"] = n_moved
+        lab_img = _label_image(frame.shape, objseg.pixels, labels, objseg.mask.data)
         out: list[PartMask] = []
         for slot, nm in enumerate(names):
             if nm not in part_names:
@@ -116,9 +126,58 @@ class LearnedPartSegmenter:
             m = lab_img == slot
             if not m.any():
                 continue
-            score = float(pred.confidence[pred.labels == slot].mean()) if (pred.labels == slot).any() else 0.0
+            score = float(pred.confidence[labels == slot].mean()) if (labels == slot).any() else 0.0
             out.append(PartMask(name=nm, mask=Mask(m, name=nm), score=round(score, 4), source=SOURCE))
         return out
+
+
+def clean_label_islands(points_cam: np.ndarray, labels: np.ndarray, min_share: float, voxel_m: float = 0.003,
+                        link_m: float = 0.0045) -> tuple[np.ndarray, int]:
+    """Connected-component cleanup of per-point part labels: ``(labels, n_points_relabelled)``.
+
+    On the object's ``voxel_m`` voxel subsample, voxels within ``link_m`` are linked (the 26-neighbourhood
+    of the grid); each label's connected pieces are found on the links between voxels of that label. A
+    piece that is not its label's largest one and holds under ``min_share`` of the voxels is an island (a
+    stray blob of one part inside another): its points take the label that most of its links to other
+    labels lead to. Islands without such links (a separate cluster) keep their label; the largest piece of
+    every label is kept, so a small part is never erased by its size alone."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from llm_handover.perception.cloud import voxel_downsample
+
+    labels = np.asarray(labels).copy()
+    rep, inverse = voxel_downsample(np.asarray(points_cam, np.float64), voxel_m)
+    lv = labels[rep]
+    n = len(rep)
+    if n < 3:
+        return labels, 0
+    pairs = cKDTree(np.asarray(points_cam, np.float64)[rep]).query_pairs(link_m, output_type="ndarray")
+    if not len(pairs):
+        return labels, 0
+    same = lv[pairs[:, 0]] == lv[pairs[:, 1]]
+    sp = pairs[same]
+    g = coo_matrix((np.ones(len(sp)), (sp[:, 0], sp[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    new_lv = lv.copy()
+    cross = pairs[~same]
+    for lab in np.unique(lv):
+        comps, sizes = np.unique(comp[lv == lab], return_counts=True)
+        for c, sz in zip(comps, sizes):
+            if sz == sizes.max() and c == comps[np.argmax(sizes)] or sz >= min_share * n:
+                continue
+            inside = comp == c
+            a, b = inside[cross[:, 0]], inside[cross[:, 1]]
+            other = np.concatenate([lv[cross[a & ~b, 1]], lv[cross[b & ~a, 0]]])
+            if len(other):
+                new_lv[inside] = np.bincount(other).argmax()
+    moved_vox = new_lv != lv
+    if not moved_vox.any():
+        return labels, 0
+    pt_moved = moved_vox[inverse] & (labels == lv[inverse])
+    labels[pt_moved] = new_lv[inverse][pt_moved]
+    return labels, int(pt_moved.sum())
 
 
 def _one_blas_thread():
@@ -129,4 +188,4 @@ def _one_blas_thread():
     return threadpool_limits(1, user_api="blas")
 
 
-__all__ = ["LearnedPartSegmenter", "LearnedPartsConfig"]
+__all__ = ["LearnedPartSegmenter", "LearnedPartsConfig", "clean_label_islands"]
