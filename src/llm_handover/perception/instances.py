@@ -15,8 +15,11 @@ above it at half resolution), then
 3. **full resolution**: each instance's pixels at full resolution and its depth-less pixels filled by
    colour (the depth segmenter's step 2), other instances' pixels excluded.
 
-Objects whose surfaces touch at the same depth and colour are not separated (a known limit, measured in
-docs/perception.md). With one instance the pipeline keeps the single-object segmenter's result.
+With ``merge="learned"`` step 1 also cuts colour edges and, when the merge's samples file says so, the
+links the learned boundary net (:mod:`~llm_handover.perception.boundary_net`) puts in an object-object
+boundary band, and step 2 is a region-merge classifier whose features include the net along each shared
+border (docs/clutter.md). Without the net, objects whose surfaces touch at the same depth and colour are
+not separated. With one instance the pipeline keeps the single-object segmenter's result.
 """
 
 from __future__ import annotations
