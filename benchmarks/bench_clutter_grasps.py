@@ -56,20 +56,10 @@ def _cases(data: Path, limit: int | None):
 def _run(G, case, pair, hp, reasoner, clutter):
     """One GT case with selector llm; returns (outcome, selected grasp, ms)."""
     got = {}
-    orig = G._success
-
-    def capture(case_, grasp, gt_points, human_part):
-        got["grasp"] = grasp
-        return orig(case_, grasp, gt_points, human_part)
-
-    G._success = capture
-    try:
-        t0 = time.perf_counter()
-        out = G.run_gt_case(case, pair, hp, ("llm",), reasoner, clutter=clutter)[0]
-        ms = (time.perf_counter() - t0) * 1e3
-    finally:
-        G._success = orig
-    return out, got.get("grasp"), ms
+    t0 = time.perf_counter()
+    out = G.run_gt_case(case, pair, hp, ("llm",), reasoner, clutter=clutter,
+                        on_selected=lambda method, grasp: got.setdefault("grasp", grasp))[0]
+    return out, got.get("grasp"), (time.perf_counter() - t0) * 1e3
 
 
 def _diagnose(G, case, pair, hp, alone_grasp) -> dict:

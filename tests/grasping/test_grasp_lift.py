@@ -82,3 +82,47 @@ def test_table_points_are_not_obstacles_and_bad_inputs_are_refused():
         check_lift([g], _blob((0, 0, 0.05)), table_pts, None)
     with pytest.raises(InputError, match="height_m"):
         LiftCheckConfig(height_m=0.0)
+
+
+def _wall(x0: float, h: float = 0.06, step: float = 0.004) -> np.ndarray:
+    """A neighbour's face standing at x = x0 (y in [-3, 3] cm, up to ``h``): a wall beside the box."""
+    return np.array([[x0, y, z] for y in np.arange(-0.03, 0.031, step) for z in np.arange(0.01, h, step)])
+
+
+def test_the_held_object_beside_a_touching_neighbour_slides_away_before_it_rises():
+    from llm_handover.grasping.lift import candidate_paths, hand_path_hits, object_path_contacts
+
+    box = _lying_box()  # x in [-5, 5] cm, 2 cm high
+    wall = _wall(0.053)  # a taller neighbour 3 mm from the box's end
+    up = np.array([0.0, 0.0, 1.0])
+    cfg = LiftCheckConfig()
+    straight, *slides = candidate_paths(up, 0.15, cfg, away=np.array([-1.0, 0.0, 0.0]))
+    assert np.allclose(straight[-1], [0, 0, 0.15])
+    # lifted straight up the box slides along the wall (drags it); the first slide goes away from it
+    assert object_path_contacts(box, wall, straight, up, cfg) > cfg.max_object_points
+    assert slides[0][1, 0] < -0.019 and object_path_contacts(box, wall, slides[0], up, cfg) == 0
+    toward = next(p for p in slides if p[1, 0] > 0.019)
+    assert object_path_contacts(box, wall, toward, up, cfg) > cfg.max_object_points
+    # the lift check gives a grasp that path; without the wall the lift stays straight (None)
+    g = _side_grasp((0.0, 0.0, 0.01))
+    chk = check_lift([g], box, wall, TABLE)
+    path = chk.path_of(0)
+    assert chk.kept == (0,) and not chk.blocked and path is not None and path[1, 0] < -0.015
+    assert chk.object_contacts[0] > cfg.max_object_points and chk.object_contacts[-1] == 0
+    assert check_lift([g], box, _blob((0.3, 0.3, 0.05)), TABLE).path_of(0) is None
+    # the hand along a path: a slide into a point hits it, the straight lift does not
+    pt = _blob((0.0, -0.05, 0.12), n=5, r=0.001)
+    T = g.pose[None]
+    assert hand_path_hits(T, [WIDTH], pt, straight)[0] == hand_lift_hits(T, [WIDTH], pt, up, 0.15)[0] == 0
+    assert hand_path_hits(T, [WIDTH], pt, np.array([[0, 0, 0], [0, 0, 0.12], [0, -0.06, 0.12]]))[0] == len(pt)
+
+
+def test_an_object_walled_in_on_every_side_is_blocked_and_keeps_its_grasps():
+    box = _lying_box()
+    ring = np.vstack([_wall(0.053), _wall(-0.053), _wall(0.053)[:, [1, 0, 2]] * [1.0, 0.8, 1.0],
+                      _wall(-0.053)[:, [1, 0, 2]] * [1.0, 0.8, 1.0]])
+    ring = np.vstack([ring, np.array([[x, y, z] for x in np.arange(-0.06, 0.061, 0.004) for y in (-0.025, 0.025)
+                                      for z in np.arange(0.01, 0.06, 0.004)])])
+    chk = check_lift([_side_grasp((0.0, 0.0, 0.01))], box, ring, TABLE, LiftCheckConfig(slide_m=(0.02,), n_directions=4))
+    assert chk.blocked and chk.kept == (0,) and len(chk.paths) == 5
+    assert chk.path_index[0] == int(np.argmin(chk.object_contacts))

@@ -102,3 +102,36 @@ def test_the_scissors_stay_in_the_grip(scissors):
                             sharp_parts=("blades",))
     assert res.failure_cause != "grasp_slip_drop", res.message
     assert res.held_s == pytest.approx(cfg.hold_s) and res.slip_m < cfg.slip_max_m
+
+
+def test_a_planned_lift_is_followed_slide_then_up(scissors):
+    """The pipeline's lift plan among neighbours (grasping.lift): the hand follows the planned offsets --
+    a 3 cm slide rising 12 mm, then up -- not a lift of the simulation's own; a higher carry raises its top."""
+    from llm_handover.simulation import SimulationConfig, world as W
+    from llm_handover.simulation.execute import _path_interp, grasptarget_from_grasp, plan_motion, planned_lift_offsets
+    from llm_handover.simulation.panda import Panda
+
+    cfg = SimulationConfig()
+    path = np.array([[0.0, 0.0, 0.0], [0.0, 0.03, 0.012], [0.0, 0.03, 0.15]])
+    offs = planned_lift_offsets(path, 0.025)
+    assert np.allclose(offs[-1], path[-1]) and np.max(np.linalg.norm(np.diff(np.vstack([path[:1], offs]), axis=0), axis=1)) <= 0.025
+    assert planned_lift_offsets(path, 0.025, height_m=0.25)[-1, 2] == pytest.approx(0.25)
+    world = W.build_world(cfg)
+    try:
+        body = W.build_object_body(world.client, scissors.part_meshes, scissors.object2world, cfg, "scissor")
+        panda = Panda(world)
+        motion = plan_motion(panda, np.asarray(GRASP), np.asarray(HANDOVER), 0.010552,
+                             {"table": world.table_id, "object": body.body_id}, lift_path_world=path)
+        start = grasptarget_from_grasp(np.asarray(GRASP))[:3, 3]
+        ee = []
+        for q in _path_interp(motion["lift"], 60):
+            panda.set_arm(q)
+            ee.append(panda.ee_pose()[:3, 3] - start)
+        ee = np.asarray(ee)
+        assert np.linalg.norm(ee[-1] - path[-1]) < 0.01  # ends at the planned top
+        # early in the lift the hand has slid sideways while still low (the slide comes first)
+        low = ee[ee[:, 2] < 0.03]
+        assert low[:, 1].max() > 0.02, low
+        assert motion["lift_path_world"] is not None
+    finally:
+        world.close()

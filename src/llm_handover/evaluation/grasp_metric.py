@@ -17,7 +17,8 @@ surfaces), a fifth:
 5. **clear of the neighbours** -- no neighbour point inside the hand on its way in (the hand at the
    pre-grasp opening, width + 2 x ``pregrasp_margin_m``, swept back along the approach by
    ``approach_distance_m``), nor inside the closed hand as it lifts ``lift_height_m`` along ``up``
-   (grasping.lift.hand_lift_hits).
+   (grasping.lift.hand_lift_hits) -- or along the planned ``lift_path`` when the pipeline planned one
+   (grasping.lift.hand_path_hits).
 
 Where the human needs only a region of a part, that region is the human part (:data:`HUMAN_REGIONS`,
 :func:`split_human_region`): a stapler's upper arm spans the whole base, so the person's region is its
@@ -80,9 +81,12 @@ def grasp_success(
     approach_distance_m: float = 0.10,
     pregrasp_margin_m: float = 0.01,
     lift_height_m: float = 0.15,
+    lift_path: np.ndarray | None = None,
 ) -> tuple[bool, str]:
     """``(success, reason)`` for one grasp; ``reason`` is "ok" or names the first rule that failed with
-    its numbers. ``object_points`` defaults to the union of ``gt_part_points``."""
+    its numbers. ``object_points`` defaults to the union of ``gt_part_points``. ``lift_path``: the
+    planned lift ((P, 3) offsets of the grasp centre, the grasp's frame) rule 5 sweeps the hand along
+    instead of ``lift_height_m`` straight up ``up``."""
     if not isinstance(grasp, Grasp):
         raise InputError(f"grasp must be a Grasp, got {type(grasp).__name__}")
     parts = {n: check_points(p, f"gt_part_points[{n!r}]") for n, p in gt_part_points.items() if len(p)}
@@ -119,20 +123,25 @@ def grasp_success(
         return False, f"fingers_on_human_part: {n_in} {human_part} points inside the closed finger boxes"
     if obstacle_points is not None and len(obstacle_points):
         return _clear_of_neighbours(grasp, check_points(obstacle_points, "obstacle_points"), up, hand,
-                                    approach_distance_m, pregrasp_margin_m, lift_height_m)
+                                    approach_distance_m, pregrasp_margin_m, lift_height_m, lift_path)
     return True, "ok"
 
 
 def _clear_of_neighbours(grasp: Grasp, Q: np.ndarray, up, hand: PandaHand, approach_distance_m: float,
-                         pregrasp_margin_m: float, lift_height_m: float) -> tuple[bool, str]:
-    from llm_handover.grasping.lift import hand_lift_hits
+                         pregrasp_margin_m: float, lift_height_m: float,
+                         lift_path: np.ndarray | None = None) -> tuple[bool, str]:
+    from llm_handover.grasping.lift import hand_lift_hits, hand_path_hits
 
     T = np.asarray(grasp.pose)
     pre_w = min(grasp.width + 2 * pregrasp_margin_m, hand.max_width)
     n_app = count_in_boxes(to_grasp_frame(T, Q), hand.swept_boxes(pre_w, approach_distance_m))
     if n_app:
         return False, f"hits_neighbour: {n_app} points of another object inside the hand on its approach"
-    if up is not None:
+    if lift_path is not None:
+        n_lift = int(hand_path_hits(T[None], [grasp.width], Q, np.asarray(lift_path, float), 0.0, hand)[0])
+        if n_lift:
+            return False, f"hits_neighbour: {n_lift} points of another object in the closed hand's planned lift"
+    elif up is not None:
         n_lift = int(hand_lift_hits(T[None], [grasp.width], Q, np.asarray(up, float), lift_height_m, 0.0, hand)[0])
         if n_lift:
             return False, f"hits_neighbour: {n_lift} points of another object in the closed hand's lift"

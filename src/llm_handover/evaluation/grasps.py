@@ -25,7 +25,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.geometry import backproject, geometry_from_points
 from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.transforms import invert_transform, transform_points
-from llm_handover.core.types import TablePlane
+from llm_handover.core.types import Grasp, TablePlane
 from llm_handover.errors import HandoverError, InputError, NoFeasibleGraspError, SceneIOError
 from llm_handover.evaluation.grasp_metric import grasp_success, split_human_region
 
@@ -299,40 +299,27 @@ class Outcome:
     target_iou: float | None = None
 
 
-def _lift_keep(points_cam: np.ndarray, scene_pts: np.ndarray | None, table: TablePlane,
-               hand_pts: np.ndarray | None = None):
-    """The pipeline's lift check (grasping.lift) for the GT half of a cluttered case (identity otherwise);
-    the hand against ``hand_pts`` (the neighbours' occupancy; None: ``scene_pts``)."""
-    if scene_pts is None or not len(scene_pts):
-        return lambda grasps: grasps
-    from llm_handover.grasping.lift import check_lift
-
-    def keep(grasps):
-        chk = check_lift(list(grasps), points_cam, scene_pts, table, hand_obstacles=hand_pts)
-        return tuple(grasps[i] for i in chk.kept)
-
-    return keep
-
-
-def _success(case: CaseData, grasp: Any, gt_points: Mapping[str, np.ndarray], human_part: str) -> tuple[bool, str]:
-    """The grasp metric, with the fifth rule (clear of the neighbours) on a cluttered case."""
+def _success(case: CaseData, grasp: Any, gt_points: Mapping[str, np.ndarray], human_part: str,
+             lift_path: np.ndarray | None = None) -> tuple[bool, str]:
+    """The grasp metric, with the fifth rule (clear of the neighbours, the hand swept along the planned
+    ``lift_path`` when there is one) on a cluttered case."""
     if not case.cluttered:
         return grasp_success(grasp, gt_points, human_part)
     up = table_from_cam2world(np.asarray(case.scene.frame.cam2world)).normal
-    return grasp_success(grasp, gt_points, human_part, obstacle_points=case.neighbours_cam, up=up)
+    return grasp_success(grasp, gt_points, human_part, obstacle_points=case.neighbours_cam, up=up, lift_path=lift_path)
 
 
 def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequence[str], reasoner: Any,
-                seed: int = 0, k: int = 10, clutter: Any = None) -> list[Outcome]:
+                seed: int = 0, k: int = 10, clutter: Any = None,
+                on_selected: Callable[[str, Grasp], None] | None = None) -> list[Outcome]:
     """The lower table for one case: ground-truth object/part points and human part. ``clutter``: the
-    :class:`~llm_handover.grasping.clutter.ClutterGraspConfig` of a cluttered case (None: the default)."""
+    :class:`~llm_handover.grasping.clutter.ClutterGraspConfig` of a cluttered case (None: the default).
+    ``on_selected(method, grasp)``: called with each method's selected grasp (a benchmark's diagnosis)."""
+    from dataclasses import replace
+
     from llm_handover import grasping, selection
     from llm_handover.grasping import GraspingConfig
-    from llm_handover.grasping.clutter import (
-        RESAMPLE_SEED_OFFSET,
-        neighbour_occupancy,
-        with_robot_part_grasps,
-    )
+    from llm_handover.grasping.clutter import ClutterGrasps
 
     sc = case.scene
     frame = sc.frame
@@ -355,29 +342,21 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
     obj_geom = geometry_from_points(points_cam, "object")
     gt_points = split_human_region(pair.object, human_part, case.gt_points_cam, case.cam2object())
     t_in = (time.perf_counter() - t0) * 1e3
-    visible = case.neighbours_visible_cam
-    c_cfg = clutter if clutter is not None else GraspingConfig().clutter
-    # as the pipeline: the neighbours with their unseen volume for the hand, their visible points for the cover test
-    scene_pts = neighbour_occupancy(visible, table, c_cfg) if visible is not None and len(visible) else visible
-    keep = _lift_keep(points_cam, visible, table, scene_pts)
+    g_cfg = GraspingConfig() if clutter is None else replace(GraspingConfig(), clutter=clutter)
+    # the pipeline's candidate path (grasping.clutter.ClutterGrasps) on the ground-truth points: with
+    # neighbours their visible points (the occupancy built from them), the lift check, the re-sampling
+    stage = ClutterGrasps(lambda sd, scene_pts, **more: grasping.generate_grasps(
+        points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=sd, **more),
+        table, points_cam, case.neighbours_visible_cam, g_cfg, several=case.cluttered, seed=seed)
     try:
         t1 = time.perf_counter()
-        more = {"max_checked": GraspingConfig().clutter_max_checked} if case.cluttered else {}  # as the pipeline
-        gset = grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed, **more)
+        gset = stage.generate(seed)
         t_gen = (time.perf_counter() - t1) * 1e3
         t2 = time.perf_counter()
         preferred = selection.off_part_mask(part_points, human_part)  # as the pipeline does
-        pool = keep(gset.grasps)
-        if case.cluttered:
-            pool, _ = with_robot_part_grasps(pool, preferred, part_points, human_part, lambda seeds: keep(
-                grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts, seed=seed + RESAMPLE_SEED_OFFSET,
-                                         seed_points=seeds, **c_cfg.generator_options(), **more).grasps), c_cfg)
-        div = selection.diverse_subset(
-            pool, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
-            regenerate=lambda a: keep(grasping.generate_grasps(points_cam, normals_cam, table, scene_points_cam=scene_pts,
-                                                               seed=seed + 1000 * a, **more).grasps),
-            preferred=preferred,
-        )
+        pool = stage.pool(gset, preferred, part_points, human_part)
+        div = selection.diverse_subset(pool, k=k, dominant_side_m=float(np.max(obj_geom.obb_extent)),
+                                       regenerate=stage.regenerate, preferred=preferred)
         t_div = (time.perf_counter() - t2) * 1e3
     except NoFeasibleGraspError as e:
         div, no_grasp = None, e
@@ -400,7 +379,10 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
         sel = selection.select_grasp(list(div.grasps), parts, part_points, obj_geom, human_part, selector=m,
                                      reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
         t_sel = (time.perf_counter() - t3) * 1e3
-        ok, why = _success(case, sel.grasp, gt_points, human_part)
+        if on_selected is not None:
+            on_selected(m, sel.grasp)
+        chk = stage.check([sel.grasp])  # its lift path, as the pipeline plans it for its candidates
+        ok, why = _success(case, sel.grasp, gt_points, human_part, None if chk is None else chk.path_of(0))
         out.append(Outcome(**base, method=m, success=ok, reason=why, grasp_part=sel.part,
                            regenerations=div.regenerations, spread_ok=div.satisfied,
                            timings_ms={"inputs": round(t_in, 2), "generation": round(t_gen, 2),
@@ -473,7 +455,8 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
         else:
             sel = selection.select_grasp(list(res.candidates), parts, pp, obj_geom, pred_h, selector=m,
                                          reasoner=reasoner, seed=seed, object_name=pair.object, task=pair.task)
-        ok, why = _success(case, sel.grasp, gt_points, human_part)
+        paths = res.lift_paths_cam
+        ok, why = _success(case, sel.grasp, gt_points, human_part, None if paths is None else paths[int(sel.index)])
         out.append(Outcome(**base, method=m, success=ok, reason=why, predicted_human_part=pred_h,
                            grasp_part=sel.part, regenerations=res.regenerations,
                            timings_ms={"pipeline_total": round(t_total, 1),

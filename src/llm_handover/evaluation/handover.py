@@ -526,8 +526,8 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         centers[human] = np.asarray(obj_g.center) if obj_g is not None else \
             r.grasp.transformed(cam2world, "world").center
 
-    def attempt(grasp_cam: Grasp) -> tuple[Any, str | None, str]:
-        """(simulation result or None, upstream cause, detail) of executing one chosen grasp."""
+    def attempt(grasp_cam: Grasp, lift_path_world: np.ndarray | None = None) -> tuple[Any, str | None, str]:
+        """(simulation result or None, upstream cause, detail) of one chosen grasp (and its planned lift)."""
         grasp_world = grasp_cam.transformed(cam2world, "world")
         _, idx = tree.query(grasp_world.center)
         on_human = names[L[idx]] in gt_human.split("+")
@@ -549,14 +549,14 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
         res = simulate_handover(
             sim_obj, grasp_world, ch.plan, judged, config=cfg, robot_part=gt_robot,
             record=None if record_dir is None else record_dir / f"{case.scene_id}_{pair.task.replace(' ', '_')}",
-            **_sim_checks(pair.object, gt_human), **extra,
+            **_sim_checks(pair.object, gt_human), **extra, lift_path_world=lift_path_world,
         )
         return res, None, ""
 
     # the pre-execution motion check failed (the approach collides with geometry the camera did not see,
     # or no IK): like a real system with a motion planner, try the selector's next-best candidate
     executed, (res, upstream, detail), rejected = execute_with_reselection(
-        r, lambda rr: attempt(rr.grasp),
+        r, lambda rr: attempt(rr.grasp, rr.lift_path_world()),
         lambda o: None if o[0] is None else reselection_reason(o[0].failure_cause, o[0].retryable, o[0].message),
         max_reselections=MAX_FALLBACKS if max_fallbacks is None else max_fallbacks, replan=False,
     )

@@ -13,19 +13,29 @@ Applied only when grounding saw more than one object on the table (one object: n
   candidates; when fewer than ``robot_part_min`` of the remaining ones lie off the person's part, the
   sampler runs once more with its seeds on the points of the other parts (a planner re-samples where it
   needs grasps), and those join the pool.
+* **The lift** (grasping.lift): candidates whose lift (the held object and the closed hand swept along the
+  first path that clears the neighbours) hits a neighbour are removed; each kept one has its lift path.
+
+:class:`ClutterGrasps` is that path as one object -- the occupancy, the sampler's larger candidate budget
+(``grasping.clutter_max_checked``), the lift filter, the re-sampling and the diversity step's
+regenerations -- used by the pipeline and by ``eval grasps``' ground-truth half alike.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from llm_handover.core.geometry import extrude_along_view
 from llm_handover.core.types import Grasp, TablePlane
-from llm_handover.errors import ConfigError, NoFeasibleGraspError
+from llm_handover.errors import ConfigError, NoFeasibleGraspError, TargetCoveredError
+
+if TYPE_CHECKING:  # grasping.config imports this module
+    from llm_handover.grasping.config import GraspingConfig
+    from llm_handover.grasping.lift import LiftCheck
 
 log = logging.getLogger(__name__)
 
@@ -137,5 +147,91 @@ def with_robot_part_grasps(pool: Sequence[Grasp], preferred: Callable[[Sequence[
     return out + new, len(new)
 
 
-__all__ = ["RESAMPLE_SEED_OFFSET", "ClutterGraspConfig", "needs_robot_part_grasps", "neighbour_occupancy", "off_part_points",
+class ClutterGrasps:
+    """The grasp stage's candidate pool, with several objects on the table or one (then it is the plain
+    sampler: no occupancy, no lift check, no re-sampling -- single-object results are unchanged).
+
+    ``sample(seed, scene_points_cam, **options) -> GraspSet`` is the caller's sampler on its cloud (the
+    pipeline's: its backend on the perceived or completed cloud; ``eval grasps``: the ground-truth points).
+    ``scene_points_cam``: the other objects' visible points (camera frame, camera at the origin);
+    ``object_points_cam``: the target's, for the lift check. ``several``: grounding saw more than one
+    object; ``antipodal``: the sampler is the antipodal one (it takes ``max_checked`` and ``seed_points``).
+    ``object_name`` given: a target with another object lying on it raises :class:`TargetCoveredError`
+    at the first lift check when ``config.on_object_covered`` is ``"fail"`` (else logs)."""
+
+    def __init__(self, sample: Callable[..., Any], table: TablePlane | None, object_points_cam: np.ndarray,
+                 scene_points_cam: np.ndarray | None, config: GraspingConfig, several: bool, seed: int = 0,
+                 antipodal: bool = True, object_name: str | None = None):
+        self.sample, self.table, self.config, self.seed = sample, table, config, int(seed)
+        self.object_points_cam = np.asarray(object_points_cam, float).reshape(-1, 3)
+        self.visible_cam = None if scene_points_cam is None else np.asarray(scene_points_cam, float).reshape(-1, 3)
+        self.several, self.antipodal, self.object_name = bool(several), bool(antipodal), object_name
+        self.options: dict[str, Any] = {}
+        if self.several and self.antipodal:  # the neighbours reject many: check more candidates
+            self.options["max_checked"] = max(int(config.antipodal.max_checked), int(config.clutter_max_checked))
+        self.obstacles_cam = self.visible_cam  # the points the hand must clear
+        if self.several and self.visible_cam is not None and len(self.visible_cam):
+            self.obstacles_cam = neighbour_occupancy(self.visible_cam, table, config.clutter)
+        self.lift_check: LiftCheck | None = None  # the first lift check (the generated candidates')
+        self._contacts: dict[int, int] = {}  # the held object's contacts per lift path (grasp-independent)
+        self.n_resampled = 0
+
+    @property
+    def lifts(self) -> bool:
+        """The lift check applies: several objects, a table, neighbour points, ``config.lift.enabled``."""
+        return (self.several and self.config.lift.enabled and self.table is not None
+                and self.visible_cam is not None and len(self.visible_cam) > 0)
+
+    def generate(self, seed: int, **more: Any) -> Any:
+        """The caller's sampler against the occupancy, with the clutter budget."""
+        return self.sample(seed, self.obstacles_cam, **{**self.options, **more})
+
+    def check(self, grasps: Sequence[Grasp]) -> LiftCheck | None:
+        """The lift check (grasping.lift) of ``grasps`` -- each one's lift path -- or None when it does not
+        apply; the hand and the held object against the occupancy, the cover test against the visible points."""
+        if not self.lifts:
+            return None
+        from llm_handover.grasping.lift import check_lift
+
+        return check_lift(list(grasps), self.object_points_cam, self.visible_cam, self.table, self.config.lift,
+                          hand_obstacles=self.obstacles_cam, contacts_cache=self._contacts)
+
+    def keep(self, grasps: Sequence[Grasp]) -> tuple[Grasp, ...]:
+        """``grasps`` without those whose lift hits a neighbour (all of them when the lift check does not
+        apply); the first call raises :class:`TargetCoveredError` for a covered target (see the class)."""
+        chk = self.check(grasps)
+        if chk is None:
+            return tuple(grasps)
+        first, self.lift_check = self.lift_check is None, chk if self.lift_check is None else self.lift_check
+        if first and chk.covered and self.object_name is not None:
+            obj = self.object_name
+            msg = (f"another object lies on the {obj}: {chk.object_hits} of its points are on top of it, and "
+                   f"lifting the {obj} would carry that object along; clear it first, or point at the object "
+                   "on top (--target-pixel)")
+            if self.config.on_object_covered == "fail":
+                raise TargetCoveredError(msg, chk.object_hits)
+            log.warning("%s", msg)
+        log.info("lift check: %d of %d grasps clear the neighbours%s", 0 if chk.all_hit else len(chk.kept),
+                 len(grasps), " (none does: all kept)" if chk.all_hit else "")
+        return tuple(grasps[i] for i in chk.kept)
+
+    def pool(self, gset: Any, preferred: Callable[[Sequence[Grasp]], np.ndarray] | None,
+             part_points_cam: Mapping[str, np.ndarray], human_part: str | None) -> list[Grasp]:
+        """The generated set's grasps that pass :meth:`keep`, plus (several objects, antipodal sampler)
+        those of the re-sampling on the robot's part (:func:`with_robot_part_grasps`)."""
+        pool = list(self.keep(gset.grasps))
+        if self.several and self.antipodal:
+            c_cfg = self.config.clutter
+            pool, self.n_resampled = with_robot_part_grasps(
+                pool, preferred, part_points_cam, human_part,
+                lambda seeds: self.keep(self.generate(self.seed + RESAMPLE_SEED_OFFSET, seed_points=seeds,
+                                                      **c_cfg.generator_options()).grasps), c_cfg)
+        return pool
+
+    def regenerate(self, attempt: int) -> tuple[Grasp, ...]:
+        """The diversity step's ``attempt``-th regeneration (seed + 1000 attempt), lift-checked."""
+        return self.keep(self.generate(self.seed + 1000 * attempt).grasps)
+
+
+__all__ = ["RESAMPLE_SEED_OFFSET", "ClutterGraspConfig", "ClutterGrasps", "needs_robot_part_grasps", "neighbour_occupancy", "off_part_points",
            "with_robot_part_grasps"]

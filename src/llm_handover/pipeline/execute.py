@@ -159,7 +159,7 @@ def simulate_once(result: PipelineResult, scene: Any, run_dir: str | Path | None
     res = simulate_handover(
         obj, grasp_world, result.handover, result.human_part or result.reasoning.human_grasp_part, pts_world, cfg,
         record=None if run_dir is None else Path(run_dir), robot_part=str(result.reasoning.robot_grasp_part),
-        upright_axis_object=upright, sharp_parts=sharp,
+        upright_axis_object=upright, sharp_parts=sharp, lift_path_world=result.lift_path_world(),
     )
     return res, recording_artifacts(res)
 

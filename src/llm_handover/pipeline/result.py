@@ -88,6 +88,10 @@ class PipelineResult:
     arms: ArmsDecision | None = None
     grounding: Grounding | None = None  # which object on the table is the target, how chosen, how sure
     lift_check: LiftCheck | None = None  # several objects: the lift's collision check (grasping.lift)
+    #: several objects: per candidate, the lift path the check planned ((P, 3) offsets of the grasp centre
+    #: from where the fingers closed, camera frame; the first 0, the last the top), None for a candidate
+    #: that lifts straight up; None: no lift plan (one object)
+    lift_paths_cam: tuple[np.ndarray | None, ...] | None = None
     artifacts: Mapping[str, str] = field(default_factory=dict)
     simulation: SimulationReport | None = None
     # the segmented object's size against its class's range (pipeline.checks.check_object_plausible)
@@ -96,6 +100,20 @@ class PipelineResult:
     @property
     def object_mask(self) -> Mask:
         return self.object_segmentation.mask
+
+    @property
+    def lift_path_cam(self) -> np.ndarray | None:
+        """The chosen grasp's planned lift path (camera frame; see ``lift_paths_cam``), None: straight up."""
+        if self.lift_paths_cam is None:
+            return None
+        return self.lift_paths_cam[int(self.selection.index)]
+
+    def lift_path_world(self) -> np.ndarray | None:
+        """:attr:`lift_path_cam` in the world frame (rotated by ``cam2world``), None without either."""
+        path = self.lift_path_cam
+        if path is None or self.cam2world is None:
+            return None
+        return np.asarray(path, float) @ np.asarray(self.cam2world, float)[:3, :3].T
 
     @property
     def completion_cloud_cam(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -166,6 +184,10 @@ class GraspDoc(_Doc):
     completion: CompletionDoc | None  # the mirrored back the generator used, or why there was none
     hold_probabilities: list[float] | None  # the hold model's estimate per candidate, in candidate order
     lift_check: dict[str, object] | None = None  # several objects: the lift's collision check (grasping.lift)
+    # several objects: the planned lift of the chosen grasp, offsets (m) of the grasp centre from where the
+    # fingers closed, the first 0 (camera and world frame); None: straight up the table normal
+    lift_path_cam: list[list[float]] | None = None
+    lift_path_world: list[list[float]] | None = None
 
 
 class ContainerAxisDoc(_Doc):
@@ -232,6 +254,10 @@ class RunDocument(_Doc):
     simulation: SimulationDoc | None = None
 
 
+def _rounded(path: np.ndarray | None) -> list[list[float]] | None:
+    return None if path is None else np.round(np.asarray(path, float), 5).tolist()
+
+
 def result_document(r: PipelineResult) -> RunDocument:
     """The typed ``run --json`` document of a result."""
     reasoning, sel = r.reasoning, r.selection
@@ -252,7 +278,8 @@ def result_document(r: PipelineResult) -> RunDocument:
             completion=None if r.completion is None else CompletionDoc(**r.completion.to_dict()),
             hold_probabilities=(None if r.hold_probabilities is None
                                 else [round(float(v), 3) for v in r.hold_probabilities]),
-            lift_check=None if r.lift_check is None else r.lift_check.to_dict()),
+            lift_check=None if r.lift_check is None else r.lift_check.to_dict(),
+            lift_path_cam=_rounded(r.lift_path_cam), lift_path_world=_rounded(r.lift_path_world())),
         handover_pose=None if r.handover is None else np.asarray(r.handover.gripper2world).tolist(),
         handover_constraints=[] if r.handover is None else list(r.handover.constraints),
         container_axis=None if r.container_axis is None else ContainerAxisDoc(**r.container_axis.to_dict()),

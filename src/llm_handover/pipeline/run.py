@@ -13,7 +13,7 @@ import contextvars
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
@@ -124,15 +124,17 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
     check_deadline("part reasoning")
     side = _human_side(frame, obj, reasoning, objseg, parts, geometries, report, config)
     several = _several(grounding)
-    completion, gen = _generator(frame, objseg, config, timer, several=several)
+    completion, gen = _generator(frame, objseg, config, timer)
+    stage = _grasp_stage(obj, objseg, gen, config, timer, several)
     with timer("grasp_generation"):
-        gset = gen.generate(config.seed)
+        gset = stage.generate(config.seed)
     check_deadline("grasp generation")
     with timer("grasp_selection"):
-        lift_filter = _lift_filter(obj, objseg, grounding, config, gen.obstacles_cam)
         candidates, refined, holds, sel, regenerations = _select(task, obj, reasoning, objseg, side, gset, gen,
-                                                                 config, reasoner, lift_filter, several)
+                                                                 config, reasoner, stage)
     check_deadline("grasp selection")
+    with timer("lift_paths") if stage.lifts else nullcontext():
+        lift_final = stage.check(candidates)  # each final candidate's lift path (the refinement moved some)
 
     plan, container, up_world = None, None, None
     with timer("handover_pose"):
@@ -156,7 +158,8 @@ def _run_checked(scene: Scene | RGBDFrame, task: str, obj: str, config: Pipeline
         up_axis_world=None if up_world is None else tuple(float(v) for v in up_world),
         human_region=side.region, hidden_part=side.hidden,
         arms=side.arms if side.arms is not None and side.arms.applied else None,
-        object_check=object_check, lift_check=lift_filter.last if lift_filter is not None else None,
+        object_check=object_check, lift_check=stage.lift_check,
+        lift_paths_cam=None if lift_final is None else tuple(lift_final.path_of(i) for i in range(len(candidates))),
     )
     if run_path is not None and config.write_artifacts:
         from llm_handover.pipeline.run_folder import write_run_folder
@@ -275,9 +278,7 @@ class _GraspCloud:
 @dataclass(frozen=True)
 class _Generator:
     cloud: _GraspCloud
-    generate: Callable[..., Any]  # (seed, **generator options) -> GraspSet
-    #: the points the hand must clear: the scene's, with several objects their unseen volume too (grasping.clutter)
-    obstacles_cam: np.ndarray | None = None
+    generate: Callable[..., Any]  # (seed, scene_points_cam, **generator options) -> GraspSet
 
 
 def _several(grounding: Any) -> bool:
@@ -285,11 +286,9 @@ def _several(grounding: Any) -> bool:
     return grounding is not None and int(getattr(grounding, "n_instances", 1)) > 1
 
 
-def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Timer,
-               several: bool = False) -> tuple[Any, _Generator]:
-    """Stage 4 on the perceived cloud, or on the cloud with its mirrored back (``segmentation.complete_back``).
-    ``several``: other objects on the table -- the antipodal sampler checks up to
-    ``grasping.clutter_max_checked`` candidates for collisions (the neighbours reject many)."""
+def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Timer) -> tuple[Any, _Generator]:
+    """Stage 4's sampler on the perceived cloud, or on the cloud with its mirrored back
+    (``segmentation.complete_back``): ``generate(seed, scene_points_cam, **options)``."""
     from llm_handover.grasping import generate_grasps
     from llm_handover.perception import mirror_completion
 
@@ -308,69 +307,32 @@ def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Ti
     g_cfg = config.grasping
     opts = backend_options(g_cfg, "vn-edgegrasp" if g_cfg.backend == "edgegrasp" else g_cfg.backend)
     n_samples = opts.pop("n_samples", None)  # None: the backend's default
-    obstacles = getattr(objseg, "scene_points_cam", None)
-    if several and g_cfg.backend == "antipodal":
-        opts["max_checked"] = max(int(opts.get("max_checked", 0)), int(g_cfg.clutter_max_checked))
-    if several and obstacles is not None and len(obstacles):
-        from llm_handover.grasping.clutter import neighbour_occupancy
 
-        with timer("neighbour_occupancy"):
-            obstacles = neighbour_occupancy(obstacles, objseg.table, g_cfg.clutter)
-
-    def generate(seed: int, **more: Any):
-        return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table, scene_points_cam=obstacles,
+    def generate(seed: int, scene_points_cam: np.ndarray | None, **more: Any):
+        return generate_grasps(cloud.points_cam, cloud.normals_cam, objseg.table, scene_points_cam=scene_points_cam,
                                backend=g_cfg.backend, seed=seed, **{"n_samples": n_samples, **opts, **cloud.options, **more})
 
-    return completion, _Generator(cloud, generate, obstacles)
+    return completion, _Generator(cloud, generate)
 
 
-class _LiftFilter:
-    """Several objects on the table: the generated grasps without those whose lift hits a neighbour
-    (grasping.lift); the object lying under another fails (or warns) once, at the first check."""
+def _grasp_stage(obj: str, objseg: Any, gen: _Generator, config: PipelineConfig, timer: _Timer, several: bool):
+    """The candidate pool's path (grasping.clutter.ClutterGrasps): with several objects on the table the
+    neighbours' occupancy, the larger candidate budget, the lift check and the re-sampling; with one, the
+    plain sampler."""
+    from llm_handover.grasping.clutter import ClutterGrasps
 
-    def __init__(self, obj: str, objseg: Any, obstacles: np.ndarray, config: PipelineConfig,
-                 hand_obstacles: np.ndarray | None = None):
-        self.obj, self.objseg, self.obstacles, self.config = obj, objseg, obstacles, config
-        self.hand_obstacles = hand_obstacles  # the hand's lift is checked against these (None: ``obstacles``)
-        self.last: Any = None
-
-    def __call__(self, grasps: Sequence[Grasp]) -> tuple[Grasp, ...]:
-        from llm_handover.errors import TargetCoveredError
-        from llm_handover.grasping.lift import check_lift
-
-        g_cfg = self.config.grasping
-        chk = check_lift(list(grasps), self.objseg.points_cam, self.obstacles, self.objseg.table, g_cfg.lift,
-                         hand_obstacles=self.hand_obstacles)
-        first, self.last = self.last is None, chk
-        if first and chk.covered:
-            msg = (f"another object lies on the {self.obj}: {chk.object_hits} of its points are on top of it, and "
-                   f"lifting the {self.obj} would carry that object along; clear it first, or point at the object "
-                   "on top (--target-pixel)")
-            if g_cfg.on_object_covered == "fail":
-                raise TargetCoveredError(msg, chk.object_hits)
-            log.warning("%s", msg)
-        log.info("lift check: %d of %d grasps clear the neighbours%s", len(chk.kept) if not chk.all_hit else 0,
-                 len(grasps), " (none does: all kept)" if chk.all_hit else "")
-        return tuple(grasps[i] for i in chk.kept)
-
-
-def _lift_filter(obj: str, objseg: Any, grounding: Any, config: PipelineConfig,
-                 hand_obstacles: np.ndarray | None = None) -> _LiftFilter | None:
-    """The lift check for a table with several objects (None with one object, as before it existed); the
-    hand is checked against ``hand_obstacles`` (the neighbours' occupancy), the object's cover against
-    the visible points."""
-    g_cfg = config.grasping
     scene_pts = getattr(objseg, "scene_points_cam", None)
-    if not (g_cfg.lift.enabled and _several(grounding) and objseg.table is not None and scene_pts is not None and len(scene_pts)):
-        return None
-    return _LiftFilter(obj, objseg, np.asarray(scene_pts, float), config, hand_obstacles)
+    with timer("neighbour_occupancy") if several and scene_pts is not None and len(scene_pts) else nullcontext():
+        return ClutterGrasps(gen.generate, objseg.table, objseg.points_cam, scene_pts, config.grasping, several,
+                             seed=config.seed, antipodal=config.grasping.backend == "antipodal", object_name=obj)
 
 
 def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, gset: Any, gen: _Generator,
-            config: PipelineConfig, reasoner: Any, lift_filter: _LiftFilter | None = None, several: bool = False):
+            config: PipelineConfig, reasoner: Any, stage: Any):
     """Stage 5 (with the paper's bounded regeneration inside selection.diverse_subset), after the
-    clearance refinement and the hold estimates of the diverse candidates (grasping). ``several``: the
-    sampler runs again on the robot's side when the neighbours left too few grasps there (grasping.clutter)."""
+    clearance refinement and the hold estimates of the diverse candidates (grasping). ``stage``: the
+    candidate pool's path (grasping.clutter.ClutterGrasps: with several objects the lift check, and the
+    sampler runs again on the robot's side when the neighbours left too few grasps there)."""
     from llm_handover.grasping import hold_estimates, refine_for_clearance
     from llm_handover.reasoning import task_from_utterance
     from llm_handover.selection import diverse_subset, off_part_mask, select_grasp
@@ -378,19 +340,11 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     g_cfg, s_cfg = config.grasping, config.selection
     part_points_cam, human_part = side.part_points_cam, side.human_part
     object_geometry_cam = geometry_in_frame(objseg.points_cam, "object", None)
-    keep = lift_filter if lift_filter is not None else (lambda grasps: grasps)
     preferred = off_part_mask(part_points_cam, human_part) if s_cfg.prefer_off_human_part else None
-    pool = keep(gset.grasps)
-    if several and g_cfg.backend == "antipodal":
-        from llm_handover.grasping.clutter import RESAMPLE_SEED_OFFSET, with_robot_part_grasps
-
-        c_cfg = g_cfg.clutter
-        pool, _ = with_robot_part_grasps(pool, preferred, part_points_cam, human_part, lambda seeds: keep(gen.generate(
-            config.seed + RESAMPLE_SEED_OFFSET, seed_points=seeds, **c_cfg.generator_options()).grasps), c_cfg)
+    pool = stage.pool(gset, preferred, part_points_cam, human_part)
     diverse = diverse_subset(
         pool, k=s_cfg.k_diverse, dominant_side_m=float(np.max(object_geometry_cam.obb_extent)),
-        regenerate=lambda attempt: keep(gen.generate(config.seed + 1000 * attempt).grasps),
-        preferred=preferred,
+        regenerate=stage.regenerate, preferred=preferred,
     )
     human_pts = part_points_cam.get(human_part)
     if human_pts is not None and len(human_pts) and g_cfg.hidden_side and side.hidden is None:
@@ -401,7 +355,7 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
     cloud = gen.cloud
     refined = refine_for_clearance(
         list(diverse.grasps), cloud.points_cam, human_pts, g_cfg.refine, relaxed_overlap_m=g_cfg.relaxed_overlap_m,
-        success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=gen.obstacles_cam)
+        success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=stage.obstacles_cam)
     candidates = list(refined.candidates)
     holds = hold_estimates(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table,
                            g_cfg.hold_model, object_name=obj)

@@ -15,10 +15,8 @@ order) and takes the first that clears; when none does it keeps the default one 
 shows what it hits). Like the approach's collision check, this is the simulated execution's motion
 check, made on the simulated bodies (a real cell would use its perceived occupancy map).
 
-The lift itself: an object resting against a neighbour drags it up by friction when lifted straight (in
-the session-10 evaluation the other two disturbed neighbours moved during the lift, touched only by the
-object). :func:`retreat_direction` sums the contact normals between the object and the neighbours it
-touches at rest; the lift then also moves ``lift_retreat_m`` away from them over its first third.
+The lift itself follows the pipeline's plan (grasping.lift: a slide away from touching neighbours, then
+up, when the straight lift would drag them); a higher carry raises that path's top.
 """
 
 from __future__ import annotations
@@ -65,23 +63,6 @@ def carry_hits(ep: Any, motion: Mapping[str, Any], grasptarget2world: np.ndarray
         pb.resetBaseVelocity(body.body_id, [0, 0, 0], [0, 0, 0], physicsClientId=c)
 
 
-def retreat_direction(ep: Any, within_m: float = 0.003) -> np.ndarray | None:
-    """The horizontal unit direction away from the neighbours the object touches (or nearly, within
-    ``within_m``) where it rests -- the contact normals summed, each pointing from the neighbour to the
-    object -- or None when it touches none. The lift moves ``lift_retreat_m`` along it over its first
-    third, so the object leaves a touching neighbour instead of dragging it up by friction."""
-    from llm_handover.simulation import world as W
-
-    pb, c = W.pybullet(), ep.c
-    total = np.zeros(3)
-    for nb in ep.neighbours:
-        for pt in pb.getClosestPoints(ep.body.body_id, nb.body_id, distance=within_m, physicsClientId=c):
-            total += np.asarray(pt[7], float)  # contactNormalOnB: from the neighbour (B) toward the object (A)
-    total[2] = 0.0
-    n = float(np.linalg.norm(total))
-    return None if n < 1e-9 else total / n
-
-
 def carry_over_neighbours(ep: Any, motion: dict[str, Any], grasp2world: np.ndarray, handover2world: np.ndarray,
                           width: float, bodies: Mapping[str, int], obj_now: np.ndarray) -> dict[str, Any]:
     """``motion`` when its carry clears the neighbours, else the motion re-planned with the first higher
@@ -98,7 +79,7 @@ def carry_over_neighbours(ep: Any, motion: dict[str, Any], grasp2world: np.ndarr
             continue
         try:
             higher = plan_motion(ep.panda, grasp2world, handover2world, width, bodies, lift_height_m=h,
-                                 retreat_world=motion.get("retreat_world"))
+                                 lift_path_world=motion.get("lift_path_world"))
         except MotionPlanningError as e:  # the higher lift has no IK: keep the lower one
             log.info("carry: no lift to %.2f m (%s)", h, e)
             break
@@ -111,4 +92,4 @@ def carry_over_neighbours(ep: Any, motion: dict[str, Any], grasp2world: np.ndarr
     return {**motion, "carry_check": f"{hit} near a neighbour at every lift height"}
 
 
-__all__ = ["CARRY_SAMPLES", "carry_hits", "carry_over_neighbours", "retreat_direction"]
+__all__ = ["CARRY_SAMPLES", "carry_hits", "carry_over_neighbours"]

@@ -138,9 +138,6 @@ class SimulationConfig:
     # heights whose carry clears them (simulation/carry.py)
     carry_clearance_m: float = 0.02
     carry_lift_heights_m: tuple[float, ...] = (0.25, 0.35, 0.45)
-    # cluttered scenes: an object touching a neighbour where it rests moves this far away from it
-    # (horizontally, along the contact normals) over the first third of the lift; 0: straight up
-    lift_retreat_m: float = 0.03
     # --- recording
     frame_width: int = 160
     frame_height: int = 120

@@ -524,22 +524,50 @@ def _max_step(path: Sequence[np.ndarray]) -> float:
 
 
 def lift_waypoints(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
-                   height_m: float | None = None, retreat_world: np.ndarray | None = None) -> list[np.ndarray]:
+                   height_m: float | None = None, path_world: np.ndarray | None = None) -> list[np.ndarray]:
     """Joint waypoints of the lift straight up by ``height_m`` (default ``lift_height_m``) from ``q_grasp`` (``grasp2world``: the
     ``panda_grasptarget`` pose), each IK seeded by the previous one. One IK of the top pose alone can
     land on another arm branch: the joint-space "lift" then swings the hand 0.4 m up and around at
-    metres per second and throws the object (scissor_01_p1: 5.2 rad on joint 2 in 0.6 s)."""
+    metres per second and throws the object (scissor_01_p1: 5.2 rad on joint 2 in 0.6 s).
+    ``path_world``: the planned lift instead ((P, 3) offsets of the hand from ``grasp2world``, world frame,
+    the first 0: the pipeline's lift plan, grasping.lift), followed at the same waypoint spacing; with
+    ``height_m`` above its top, its last point is raised to ``height_m`` (a higher carry)."""
     cfg = panda.config
     h = cfg.lift_height_m if height_m is None else float(height_m)
     path = [np.asarray(q_grasp, float)]
     n = max(cfg.approach_checks, 2) * max(1, int(round(h / cfg.lift_height_m)))
+    if path_world is not None:
+        for off in planned_lift_offsets(path_world, cfg.lift_height_m / max(cfg.approach_checks, 2), height_m):
+            T = np.array(grasp2world, float)
+            T[:3, 3] += off
+            path.append(panda.ik(T, seed=path[-1], what="lift pose").q)
+        return path
     for i in range(1, n + 1):
         T = np.array(grasp2world, float)
         T[2, 3] += h * i / n
-        if retreat_world is not None:  # away from a touching neighbour over the first third of the lift
-            T[:3, 3] += np.asarray(retreat_world, float) * min(1.0, 3.0 * i / n)
         path.append(panda.ik(T, seed=path[-1], what="lift pose").q)
     return path
+
+
+def planned_lift_offsets(path_world: np.ndarray, step_m: float, height_m: float | None = None) -> np.ndarray:
+    """The hand's offsets along a planned lift ``path_world`` ((P, 3), the first 0), at most ``step_m``
+    apart, without the start; ``height_m`` above the path's top raises its last point to that height."""
+    P = np.asarray(path_world, float).reshape(-1, 3).copy()
+    if height_m is not None and float(height_m) > P[-1, 2]:
+        P[-1, 2] = float(height_m)
+    out = []
+    for p0, p1 in zip(P[:-1], P[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(p1 - p0) / step_m - 1e-9)))
+        out.append(p0 + (p1 - p0) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def is_straight_lift(path_world: np.ndarray | None, tol_m: float = 1e-4) -> bool:
+    """``path_world`` is None or goes straight up (every offset within ``tol_m`` of the vertical line)."""
+    if path_world is None:
+        return True
+    P = np.asarray(path_world, float).reshape(-1, 3)
+    return bool(np.all(np.linalg.norm(P[:, :2], axis=1) <= tol_m))
 
 
 #: A neighbour faster than this (m/s) when the robot starts is not at rest (it fell off the table while
@@ -585,25 +613,26 @@ def _direct_lift(panda: Any, q_grasp: np.ndarray, grasp2world: np.ndarray,
 
 def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray, width: float,
                 bodies: Mapping[str, int], lift_height_m: float | None = None,
-                retreat_world: np.ndarray | None = None) -> dict[str, Any]:
+                lift_path_world: np.ndarray | None = None) -> dict[str, Any]:
     """All joint targets of the handover (gripper-frame poses in, joint vectors out); raises
     :class:`MotionPlanningError` when no motion exists. The approach: :func:`plan_approach`; the lift
-    ``lift_height_m`` (default: the configured one) straight up, moving ``retreat_world`` sideways over its
-    first third when given (:func:`lift_waypoints`)."""
+    ``lift_height_m`` (default: the configured one) straight up, or along the planned ``lift_path_world``
+    when it is not straight (:func:`lift_waypoints`)."""
     grasp2world = grasptarget_from_grasp(grasp2world)
     handover2world = grasptarget_from_grasp(handover2world)
     approach, open_each = plan_approach(panda, grasp2world, width, bodies)
     err: MotionPlanningError | None = None
-    lift_path = None if retreat_world is not None else _direct_lift(panda, approach[-1], grasp2world, lift_height_m)
+    planned = None if is_straight_lift(lift_path_world) else np.asarray(lift_path_world, float)
+    lift_path = None if planned is not None else _direct_lift(panda, approach[-1], grasp2world, lift_height_m)
     if lift_path is None:
-        lift_path = lift_waypoints(panda, approach[-1], grasp2world, lift_height_m, retreat_world)
+        lift_path = lift_waypoints(panda, approach[-1], grasp2world, lift_height_m, planned)
     if _max_step(lift_path) > MAX_LIFT_STEP_RAD:
         # the arm configuration at the grasp cannot go straight up without a joint running into its
         # limit (the IK then jumps to another branch): an arm configuration from another seed may
         for seed in PRE_GRASP_SEEDS:
             try:
                 app2, open2 = plan_approach(panda, grasp2world, width, bodies, seeds=(seed,))
-                lift2 = lift_waypoints(panda, app2[-1], grasp2world, lift_height_m, retreat_world)
+                lift2 = lift_waypoints(panda, app2[-1], grasp2world, lift_height_m, planned)
             except MotionPlanningError:
                 continue
             if _max_step(lift2) <= MAX_LIFT_STEP_RAD:
@@ -626,7 +655,7 @@ def plan_motion(panda: Any, grasp2world: np.ndarray, handover2world: np.ndarray,
         raise err
     return {"approach": approach, "lift": lift_path, "q_lift": q_lift, "q_handover": q_hand, "open_each": open_each,
             "lift_height_m": panda.config.lift_height_m if lift_height_m is None else float(lift_height_m),
-            "retreat_world": None if retreat_world is None else np.asarray(retreat_world, float)}
+            "lift_path_world": planned}
 
 
 def simulate_handover(
@@ -641,8 +670,13 @@ def simulate_handover(
     robot_part: str | None = None,
     upright_axis_object: np.ndarray | None = None,
     sharp_parts: Sequence[str] = (),
+    lift_path_world: np.ndarray | None = None,
 ) -> SimulationResult:
     """Execute ``grasp_world`` (a world-frame grasp) and hold the object at ``plan.gripper2world``.
+
+    ``lift_path_world``: the planned lift ((P, 3) offsets of the grasp centre from where the fingers
+    closed, world frame, the first 0 -- the pipeline's lift plan among neighbours, grasping.lift); None or
+    straight: the lift goes ``lift_height_m`` straight up.
 
     ``upright_axis_object``: when given, the object's up axis (object frame) must stay within
     ``upright_max_deg`` of world +z at the handover. ``sharp_parts``: parts that must point away from the
@@ -677,7 +711,7 @@ def simulate_handover(
     world = W.build_world(cfg, with_human=recorder is not None)
     try:
         ep = _Episode.start(world, obj_in, cfg, recorder, record, colors, t_wall)
-        return _execute(ep, grasp_world, plan, human_pts_obj, sharp_pts, upright_axis_object)
+        return _execute(ep, grasp_world, plan, human_pts_obj, sharp_pts, upright_axis_object, lift_path_world)
     finally:
         world.close()
 
@@ -942,7 +976,8 @@ def _lift_carry_hold(ep: _Episode, motion: Mapping[str, Any]) -> tuple[float, di
 
 
 def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj: np.ndarray,
-             sharp_pts: Mapping[str, np.ndarray], upright_axis_object: np.ndarray | None) -> SimulationResult:
+             sharp_pts: Mapping[str, np.ndarray], upright_axis_object: np.ndarray | None,
+             lift_path_world: np.ndarray | None = None) -> SimulationResult:
     """Plan the motion, execute it, measure the handover at the end of the hold and judge it."""
     from llm_handover.simulation import world as W
 
@@ -953,22 +988,19 @@ def _execute(ep: _Episode, grasp_world: Grasp, plan: HandoverPlan, human_pts_obj
     bodies = {"table": ep.world.table_id, "object": ep.body.body_id,
               **{f"neighbour {nb.instance_id} ({nb.object_class})": b.body_id
                  for nb, b in zip(ep.obj.neighbours, ep.neighbours)}}
-    retreat = None
-    if ep.neighbours and ep.cfg.lift_retreat_m > 0:
-        from llm_handover.simulation.carry import retreat_direction
-
-        away = retreat_direction(ep)
-        retreat = None if away is None else ep.cfg.lift_retreat_m * away
+    # the planned lift, moved with the object's drift from the seen pose (a rotation of the offsets)
+    lift_path = None if lift_path_world is None else np.asarray(lift_path_world, float) @ drift[:3, :3].T
     try:
         motion = plan_motion(ep.panda, grasp2world, np.asarray(plan.gripper2world), grasp_world.width, bodies,
-                             retreat_world=retreat)
+                             lift_path_world=lift_path)
         if ep.neighbours:
             from llm_handover.simulation.carry import carry_over_neighbours
 
             motion = carry_over_neighbours(ep, motion, grasp2world, np.asarray(plan.gripper2world),
                                            grasp_world.width, bodies, obj_now)
-            ep.carry_check = motion["carry_check"] + ("" if retreat is None else
-                                                      f"; lift retreats {ep.cfg.lift_retreat_m * 1e3:.0f} mm from a touching neighbour")
+            planned = motion.get("lift_path_world")
+            ep.carry_check = motion["carry_check"] + ("" if planned is None else
+                                                      f"; planned lift slides {np.linalg.norm(planned[-1, :2]) * 1e3:.0f} mm")
     except MotionPlanningError as e:
         log.info("motion failure: %s", e)
         return ep.fail(FailureCause.MOTION_FAILURE, str(e))
