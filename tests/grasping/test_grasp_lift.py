@@ -125,4 +125,4 @@ def test_an_object_walled_in_on_every_side_is_blocked_and_keeps_its_grasps():
                                       for z in np.arange(0.01, 0.06, 0.004)])])
     chk = check_lift([_side_grasp((0.0, 0.0, 0.01))], box, ring, TABLE, LiftCheckConfig(slide_m=(0.02,), n_directions=4))
     assert chk.blocked and chk.kept == (0,) and len(chk.paths) == 5
-    assert chk.path_index[0] == int(np.argmin(chk.object_contacts))
+    assert chk.path_index[0] == 0 and chk.path_of(0) is None  # no slide frees it: straight up, not into a wall

@@ -347,8 +347,9 @@ def check_lift(grasps: Sequence[Grasp], object_points: np.ndarray, obstacles: np
     same for every grasp -- the object moves with the hand) are *free*. When the straight lift is free it
     is every grasp's lift; else each grasp takes the first free slide its closed hand also clears
     (:func:`hand_path_hits`). Grasps without one are removed. When none
-    is left, every grasp is kept, fewest hand hits first, on the path whose object contacts are fewest
-    (``blocked`` when not even that one is free, ``all_hit`` when the hands are the reason). At most
+    is left, every grasp is kept, fewest hand hits first (``all_hit``). When no path frees the object
+    (``blocked``: touching neighbours on several sides), every grasp lifts straight up -- a slide would
+    push the object into one of them. At most
     ``max_free_paths`` free paths are tried. ``contacts_cache``: path index -> object contacts of earlier
     calls with the same object and obstacles (filled in; the object's sweep does not depend on the grasps)."""
     if table is None:
@@ -387,9 +388,11 @@ def check_lift(grasps: Sequence[Grasp], object_points: np.ndarray, obstacles: np
     paths = paths[:len(contacts)]
     kept = tuple(int(i) for i in np.flatnonzero(index >= 0))
     blocked, all_hit = not free, not kept
-    best = free[0] if free else int(np.argmin(contacts))  # the path of a grasp none of whose paths clears
+    # a grasp none of whose paths clears lifts along the first free path -- or, when no path frees the
+    # object (touching neighbours on several sides), straight up: a slide would push into a neighbour
+    best = free[0] if free else 0
     if not free:
-        hits = hand_path_hits(poses, widths, H, paths[best], config.margin_m, hand)
+        hits = hand_path_hits(poses, widths, H, paths[0], config.margin_m, hand)
     index[index < 0] = best
     if all_hit:  # nothing clears: keep every grasp, fewest hits first
         kept = tuple(int(i) for i in np.argsort(hits, kind="stable"))
