@@ -160,3 +160,18 @@ def test_clearance_many_equals_the_per_box_distance():
     got = _clearance_many(P, shifts, widths, PANDA)
     want = [hand_clearance_local(P - s, w).min() for s, w in zip(shifts, widths)]
     assert np.allclose(got, want, atol=1e-6)  # float32 inside
+
+
+def test_clear_side_points_keeps_the_far_points_or_the_farthest_quarter():
+    """The re-sampling seeds lie at least the given distance from the person's part; a part shorter than
+    that (a toothbrush head) still gives its farthest quarter, nothing given nothing."""
+    from llm_handover.grasping.refine import clear_side_points
+
+    handle = np.column_stack([np.linspace(-0.10, 0.0, 50), np.zeros(50), np.zeros(50)])
+    blade = np.column_stack([np.linspace(0.005, 0.15, 100), np.zeros(100), np.zeros(100)])
+    far = clear_side_points(blade, handle, 0.03)
+    assert len(far) and far[:, 0].min() >= 0.03 - 1e-9 and np.isclose(far[:, 0].max(), 0.15)
+    head = blade[blade[:, 0] < 0.02]  # nothing 3 cm away: the farthest quarter
+    q = clear_side_points(head, handle, 0.03)
+    assert 0 < len(q) <= len(head) // 4 + 1 and q[:, 0].min() >= np.percentile(head[:, 0], 75) - 1e-9
+    assert clear_side_points(blade[:0], handle, 0.03).shape == (0, 3)

@@ -43,6 +43,13 @@ class GraspingConfig:
     hidden_side: bool = True
     max_hidden_side_m: float = 0.08  # the extrusion is the part's width, at most this
     hold_model: str = "shipped"
+    # one object on the table and no diverse candidate keeps the hand ``refine.target_clear_m`` from the
+    # (extruded) human part with an estimated chance to hold of ``clear_resample_min_hold`` (0: clearance
+    # only): the sampler runs once more seeded on the other parts' points at least
+    # ``clear_resample_distance_m`` from it (or their farthest quarter), and the selection is made on the
+    # pool with those grasps when its best candidate is better (pipeline.run; distance 0: off)
+    clear_resample_distance_m: float = 0.03
+    clear_resample_min_hold: float = 0.8
     # several objects on the table: the lift's collision check (grasping.lift) removes candidates whose
     # hand would rise through a neighbour's points; ``on_object_covered``: when another object lies on the
     # target (lifting it would carry that one along), "fail" (TargetCoveredError) or "warn" (go on)

@@ -280,7 +280,22 @@ def slide_clear(
                       int(min(n_left[j], n_right[j])))
 
 
-__all__ = ["RefineConfig", "Refinement", "hand_clearance", "hand_clearance_local", "slide_clear"]
+__all__ = ["RefineConfig", "Refinement", "clear_side_points", "hand_clearance", "hand_clearance_local", "slide_clear"]
+
+
+def clear_side_points(other_points: np.ndarray, avoid_points: np.ndarray, min_distance_m: float) -> np.ndarray:
+    """The rows of ``other_points`` (the parts the robot may hold) at least ``min_distance_m`` from
+    ``avoid_points`` (the person's part, e.g. extruded by its hidden side), or their farthest quarter when
+    fewer lie that far (a short part: a toothbrush head): where a re-sampling run seeds
+    grasps when none of the candidates keeps the hand clear of the person's part. (0, 3) when none."""
+    O = np.asarray(other_points, float).reshape(-1, 3)
+    A = np.asarray(avoid_points, float).reshape(-1, 3)
+    if not len(O) or not len(A):
+        return O[:0] if not len(A) else O
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(A).query(O)
+    return O[d >= min(min_distance_m, float(np.percentile(d, 75)))]
 
 
 # ------------------------------------------------------------------------------------------------ per run

@@ -399,9 +399,19 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
         width = float(np.sort(geometry_in_frame(human_pts, human_part, None).obb_extent)[1])
         human_pts = extrude_along_view(human_pts, min(width, g_cfg.max_hidden_side_m), table=objseg.table)
     cloud = gen.cloud
-    refined = refine_for_clearance(
-        list(diverse.grasps), cloud.points_cam, human_pts, g_cfg.refine, relaxed_overlap_m=g_cfg.relaxed_overlap_m,
-        success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=gen.obstacles_cam)
+
+    def refine(grasps: Sequence[Grasp]) -> Any:
+        return refine_for_clearance(
+            list(grasps), cloud.points_cam, human_pts, g_cfg.refine, relaxed_overlap_m=g_cfg.relaxed_overlap_m,
+            success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=gen.obstacles_cam)
+
+    refined = refine(diverse.grasps)
+    if not several and g_cfg.backend == "antipodal":
+        diverse, refined = _clear_side_resample(pool, diverse, refined, part_points_cam, human_part, human_pts,
+                                                gen, config, keep, preferred, refine, object_geometry_cam,
+                                                lambda grasps: hold_estimates(list(grasps), objseg.points_cam,
+                                                                              getattr(objseg, "normals_cam", None),
+                                                                              objseg.table, g_cfg.hold_model, object_name=obj))
     candidates = list(refined.candidates)
     holds = hold_estimates(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table,
                            g_cfg.hold_model, object_name=obj)
@@ -414,6 +424,65 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
         hold_probabilities=None if holds is None else list(holds),
     )
     return candidates, refined, holds, sel, int(getattr(diverse, "regenerations", 0))
+
+
+#: the clear-side re-sampling run's seed is the run's seed plus this (clutter's re-sampling adds 500, the
+#: diversity step's regenerations 1000 k)
+CLEAR_RESAMPLE_SEED_OFFSET = 700
+
+
+def _robust_best(clearances: Sequence[float], holds: Sequence[float] | None, target_m: float) -> float:
+    """How well the best candidate keeps the person's part clear and holds the object: the largest
+    ``min(clearance / target, 1) * hold`` (hold 1 without a hold model)."""
+    c = np.minimum(np.asarray(clearances, float) / max(target_m, 1e-9), 1.0)
+    return float(np.max(c * (np.ones(len(c)) if holds is None else np.asarray(holds, float))))
+
+
+def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part_points_cam: Mapping[str, np.ndarray],
+                         human_part: str | None, human_pts: np.ndarray | None, gen: _Generator, config: PipelineConfig,
+                         keep: Callable, preferred: Any, refine: Callable, object_geometry_cam: PartGeometry,
+                         holds_of: Callable[[Sequence[Grasp]], Sequence[float] | None] = lambda g: None):
+    """One object, and no diverse candidate both keeps the hand ``refine.target_clear_m`` from the human
+    part and holds with an estimated chance of ``clear_resample_min_hold`` (a knife whose thin blade gave
+    the sampler few grasps, a toothbrush head, a lying spray bottle): sample once more seeded on the
+    robot's side away from the human part (:func:`~llm_handover.grasping.refine.clear_side_points`), and
+    take the diverse subset of the larger pool when its best candidate (:func:`_robust_best`) is better.
+    Returns ``(diverse, refined)``."""
+    from llm_handover.errors import NoFeasibleGraspError
+    from llm_handover.grasping.clutter import off_part_points
+    from llm_handover.grasping.refine import clear_side_points
+    from llm_handover.selection import diverse_subset
+
+    g_cfg = config.grasping
+    dist, target = g_cfg.clear_resample_distance_m, g_cfg.refine.target_clear_m
+    clear = refined.clearances_m
+    if dist <= 0 or human_pts is None or not len(human_pts) or not clear:
+        return diverse, refined
+    holds = holds_of(refined.candidates) if g_cfg.clear_resample_min_hold > 0 else None
+    ok = np.asarray(clear) >= target
+    if holds is not None:
+        ok &= np.asarray(holds) >= g_cfg.clear_resample_min_hold
+    if ok.any():
+        return diverse, refined
+    seeds = clear_side_points(off_part_points(part_points_cam, human_part), human_pts, dist)
+    if not len(seeds):
+        return diverse, refined
+    try:
+        new = list(keep(gen.generate(config.seed + CLEAR_RESAMPLE_SEED_OFFSET, seed_points=seeds,
+                                     **g_cfg.clutter.generator_options()).grasps))
+    except NoFeasibleGraspError as e:
+        log.info("clear-side re-sampling found no grasp: %s", e)
+        return diverse, refined
+    if not new:
+        return diverse, refined
+    diverse2 = diverse_subset(list(pool) + new, k=config.selection.k_diverse,
+                              dominant_side_m=float(np.max(object_geometry_cam.obb_extent)), preferred=preferred)
+    refined2 = refine(diverse2.grasps)
+    before = _robust_best(clear, holds, target)
+    after = _robust_best(refined2.clearances_m, holds_of(refined2.candidates) if holds is not None else None, target)
+    log.info("clear-side re-sampling: %d grasps joined a pool of %d; best clear-and-holding candidate %.2f -> %.2f",
+             len(new), len(pool), before, after)
+    return (diverse2, refined2) if after > before + 1e-3 else (diverse, refined)
 
 
 def perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
