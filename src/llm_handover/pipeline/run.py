@@ -429,6 +429,10 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
 #: the clear-side re-sampling run's seed is the run's seed plus this (clutter's re-sampling adds 500, the
 #: diversity step's regenerations 1000 k)
 CLEAR_RESAMPLE_SEED_OFFSET = 700
+#: the re-sampled subset is taken when its best candidate (:func:`_robust_best`) is better by this much: a
+#: perceived hand clearance is off by up to ~5 mm (0.2 of the 2.5 cm target) on the dev sets, so a smaller
+#: gain (2.5 mm of clearance, 0.1 of hold chance) is no evidence the new candidate is better
+CLEAR_RESAMPLE_MIN_GAIN = 0.1
 
 
 def _robust_best(clearances: Sequence[float], holds: Sequence[float] | None, target_m: float) -> float:
@@ -446,7 +450,8 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     part and holds with an estimated chance of ``clear_resample_min_hold`` (a knife whose thin blade gave
     the sampler few grasps, a toothbrush head, a lying spray bottle): sample once more seeded on the
     robot's side away from the human part (:func:`~llm_handover.grasping.refine.clear_side_points`), and
-    take the diverse subset of the larger pool when its best candidate (:func:`_robust_best`) is better.
+    take the diverse subset of the larger pool when its best candidate (:func:`_robust_best`) is better by
+    ``CLEAR_RESAMPLE_MIN_GAIN``.
     Returns ``(diverse, refined)``."""
     from llm_handover.errors import NoFeasibleGraspError
     from llm_handover.grasping.clutter import off_part_points
@@ -482,7 +487,7 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     after = _robust_best(refined2.clearances_m, holds_of(refined2.candidates) if holds is not None else None, target)
     log.info("clear-side re-sampling: %d grasps joined a pool of %d; best clear-and-holding candidate %.2f -> %.2f",
              len(new), len(pool), before, after)
-    return (diverse2, refined2) if after > before + 1e-3 else (diverse, refined)
+    return (diverse2, refined2) if after >= before + CLEAR_RESAMPLE_MIN_GAIN else (diverse, refined)
 
 
 def perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
