@@ -1,6 +1,6 @@
 """The clear-side re-sampling of the pipeline's selection step (pipeline.run._clear_side_resample): it
 runs only when no diverse candidate keeps the person's part clear and holds, seeds the sampler away
-from that part, and keeps the larger pool's subset only when its best candidate is better."""
+from that part, and keeps the larger pool's subset only when it has such a candidate."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from llm_handover.core.geometry import geometry_in_frame
 from llm_handover.core.types import Grasp
 from llm_handover.grasping.refine import ClearanceRefinement
 from llm_handover.pipeline import PipelineConfig
-from llm_handover.pipeline.run import _clear_side_resample, _robust_best
+from llm_handover.pipeline.run import _clear_side_resample, _n_viable
 from llm_handover.selection import diverse_subset
 
 HANDLE = np.column_stack([np.linspace(-0.10, 0.0, 60), np.zeros(60), np.zeros(60)])
@@ -62,7 +62,12 @@ def test_resampling_that_finds_nothing_better_keeps_the_first_subset():
     assert "seeds" in seen and d is diverse
 
 
+def test_a_new_subset_that_is_clearer_but_still_short_of_the_bar_is_not_taken():
+    diverse, d, r, seen = _run([-0.05, 0.02, 0.035], [0.05])  # 0.5 cm -> 2 cm of clearance, the bar is 2.5 cm
+    assert "seeds" in seen and d is diverse
+
+
 def test_a_clear_candidate_that_will_not_hold_triggers_it():
     holds = lambda grasps: [0.3 if g.center[0] < 0.1 else 0.95 for g in grasps]  # noqa: E731
     diverse, d, r, _ = _run([-0.05, 0.06, 0.09], [0.12], holds_of=holds)
-    assert d is not diverse and _robust_best(r.clearances_m, holds(r.candidates), 0.025) > 0.9
+    assert d is not diverse and _n_viable(r.clearances_m, holds(r.candidates), 0.025, 0.8) == 1

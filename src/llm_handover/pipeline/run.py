@@ -429,17 +429,15 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
 #: the clear-side re-sampling run's seed is the run's seed plus this (clutter's re-sampling adds 500, the
 #: diversity step's regenerations 1000 k)
 CLEAR_RESAMPLE_SEED_OFFSET = 700
-#: the re-sampled subset is taken when its best candidate (:func:`_robust_best`) is better by this much: a
-#: perceived hand clearance is off by up to ~5 mm (0.2 of the 2.5 cm target) on the dev sets, so a smaller
-#: gain (2.5 mm of clearance, 0.1 of hold chance) is no evidence the new candidate is better
-CLEAR_RESAMPLE_MIN_GAIN = 0.1
 
 
-def _robust_best(clearances: Sequence[float], holds: Sequence[float] | None, target_m: float) -> float:
-    """How well the best candidate keeps the person's part clear and holds the object: the largest
-    ``min(clearance / target, 1) * hold`` (hold 1 without a hold model)."""
-    c = np.minimum(np.asarray(clearances, float) / max(target_m, 1e-9), 1.0)
-    return float(np.max(c * (np.ones(len(c)) if holds is None else np.asarray(holds, float))))
+def _n_viable(clearances: Sequence[float], holds: Sequence[float] | None, target_m: float, min_hold: float) -> int:
+    """How many candidates keep the hand ``target_m`` from the person's part and, with hold estimates,
+    hold with at least ``min_hold``."""
+    ok = np.asarray(clearances, float) >= target_m
+    if holds is not None:
+        ok &= np.asarray(holds, float) >= min_hold
+    return int(np.count_nonzero(ok))
 
 
 def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part_points_cam: Mapping[str, np.ndarray],
@@ -450,8 +448,8 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     part and holds with an estimated chance of ``clear_resample_min_hold`` (a knife whose thin blade gave
     the sampler few grasps, a toothbrush head, a lying spray bottle): sample once more seeded on the
     robot's side away from the human part (:func:`~llm_handover.grasping.refine.clear_side_points`), and
-    take the diverse subset of the larger pool when its best candidate (:func:`_robust_best`) is better by
-    ``CLEAR_RESAMPLE_MIN_GAIN``.
+    take the diverse subset of the larger pool when it has such a candidate (a subset that has none
+    either is no better: among candidates that all miss the bar the selector's choice is a coin flip).
     Returns ``(diverse, refined)``."""
     from llm_handover.errors import NoFeasibleGraspError
     from llm_handover.grasping.clutter import off_part_points
@@ -463,11 +461,9 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     clear = refined.clearances_m
     if dist <= 0 or human_pts is None or not len(human_pts) or not clear:
         return diverse, refined
-    holds = holds_of(refined.candidates) if g_cfg.clear_resample_min_hold > 0 else None
-    ok = np.asarray(clear) >= target
-    if holds is not None:
-        ok &= np.asarray(holds) >= g_cfg.clear_resample_min_hold
-    if ok.any():
+    min_hold = g_cfg.clear_resample_min_hold
+    holds = holds_of(refined.candidates) if min_hold > 0 else None
+    if _n_viable(clear, holds, target, min_hold):
         return diverse, refined
     seeds = clear_side_points(off_part_points(part_points_cam, human_part), human_pts, dist)
     if not len(seeds):
@@ -483,11 +479,11 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     diverse2 = diverse_subset(list(pool) + new, k=config.selection.k_diverse,
                               dominant_side_m=float(np.max(object_geometry_cam.obb_extent)), preferred=preferred)
     refined2 = refine(diverse2.grasps)
-    before = _robust_best(clear, holds, target)
-    after = _robust_best(refined2.clearances_m, holds_of(refined2.candidates) if holds is not None else None, target)
-    log.info("clear-side re-sampling: %d grasps joined a pool of %d; best clear-and-holding candidate %.2f -> %.2f",
-             len(new), len(pool), before, after)
-    return (diverse2, refined2) if after >= before + CLEAR_RESAMPLE_MIN_GAIN else (diverse, refined)
+    n = _n_viable(refined2.clearances_m, holds_of(refined2.candidates) if holds is not None else None, target, min_hold)
+    log.info("clear-side re-sampling: %d grasps joined a pool of %d; %d of the new subset's %d candidates keep the "
+             "hand %.3f m clear%s", len(new), len(pool), n, len(refined2.candidates), target,
+             f" and hold with >= {min_hold}" if holds is not None else "")
+    return (diverse2, refined2) if n else (diverse, refined)
 
 
 def perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
