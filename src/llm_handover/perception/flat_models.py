@@ -26,6 +26,22 @@ from llm_handover.errors import InputError
 log = logging.getLogger(__name__)
 
 
+
+def _leaves(X: np.ndarray, roots: np.ndarray, feature: np.ndarray, threshold: np.ndarray, left: np.ndarray,
+            right: np.ndarray, missing_left: np.ndarray | None = None) -> np.ndarray:
+    """The leaf each sample of ``X`` reaches in each tree, ``(trees, samples)``: all trees walked at once,
+    left where the feature is ``<=`` the threshold (a NaN goes where ``missing_left`` says, when given)."""
+    nodes = np.repeat(roots[:, None], len(X), axis=1)
+    cols = np.broadcast_to(np.arange(len(X)), nodes.shape)
+    while True:
+        inner = left[nodes] >= 0
+        if not inner.any():
+            return nodes
+        at = nodes[inner]
+        x = X[cols[inner], feature[at]]
+        go_left = x <= threshold[at] if missing_left is None else np.where(np.isnan(x), missing_left[at], x <= threshold[at])
+        nodes[inner] = np.where(go_left, left[at], right[at])
+
 class FlatForest:
     """A fitted scikit-learn forest classifier's trees as flat arrays, walked for all trees at once.
 
@@ -61,16 +77,7 @@ class FlatForest:
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         X = np.asarray(X, dtype=np.float32).astype(np.float64)  # the trees compare float32 features
         n = len(self.roots)
-        nodes = np.repeat(self.roots[:, None], len(X), axis=1)  # (trees, samples)
-        cols = np.broadcast_to(np.arange(len(X)), nodes.shape)
-        while True:
-            inner = self.left[nodes] >= 0
-            if not inner.any():
-                break
-            at = nodes[inner]
-            go_left = X[cols[inner], self.feature[at]] <= self.threshold[at]
-            nodes[inner] = np.where(go_left, self.left[at], self.right[at])
-        leaf_p = self.proba[nodes]  # (trees, samples, classes)
+        leaf_p = self.proba[_leaves(X, self.roots, self.feature, self.threshold, self.left, self.right)]  # (trees, samples, classes)
         total = np.cumsum(leaf_p, axis=0)[-1]  # sequential, in tree order, as the forest adds them
         return total / n
 
@@ -126,16 +133,7 @@ class FlatBoosting:
         from scipy.special import expit
 
         X = np.asarray(X, dtype=np.float64)
-        nodes = np.repeat(self.roots[:, None], len(X), axis=1)  # (trees, samples)
-        cols = np.broadcast_to(np.arange(len(X)), nodes.shape)
-        while True:
-            inner = self.left[nodes] >= 0
-            if not inner.any():
-                break
-            at = nodes[inner]
-            x = X[cols[inner], self.feature[at]]
-            go_left = np.where(np.isnan(x), self.missing_left[at], x <= self.threshold[at])
-            nodes[inner] = np.where(go_left, self.left[at], self.right[at])
+        nodes = _leaves(X, self.roots, self.feature, self.threshold, self.left, self.right, self.missing_left)
         raw = np.full(len(X), self.baseline)
         for v in self.value[nodes]:  # iteration order, as the estimator adds its trees
             raw += v
