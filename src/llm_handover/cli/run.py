@@ -24,7 +24,8 @@ def add_pipeline_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reasoner", help="reasoner backend (default: the embedded offline reasoner)")
     p.add_argument("--segmenter", default=None, help="object segmentation backend: depth | gt | langsam (default: depth)")
     p.add_argument("--parts-backend", default=None,
-                   help="part segmentation: geometric | gt | gt-degraded | vlpart (default: geometric)")
+                   help="part segmentation: learned | geometric | gt | gt-degraded | vlpart (default: learned, which "
+                        "falls back to geometric outside its 12 classes or when unsure)")
     p.add_argument("--no-part-reasoning", action="store_true", help="skip stage 3(b)")
     # defaults None: a flag given on the command line goes over --config; the defaults are the config's
     p.add_argument("--grasp-backend", default=None, help="antipodal | vn-edgegrasp (parameters from $LLM_HANDOVER_EDGEGRASP_DIR; default: antipodal)")
