@@ -91,3 +91,17 @@ def test_with_several_objects_the_generator_and_the_lift_see_the_neighbours_unse
     # the sampler sees the occupancy; the cover test keeps the visible points
     gset = st.generate(0)
     assert len(gset.grasps) and np.array_equal(st.visible_cam, top)
+
+
+def test_several_objects_means_an_instance_outside_the_target():
+    from llm_handover.perception.grounding import Grounding
+    from llm_handover.pipeline.run import _several
+
+    def g(chosen, n):
+        return Grounding("classifier:size-shape-trees", "hammer", tuple(chosen), 0.9, 0.1, n)
+
+    assert not _several(None)
+    assert not _several(g([1], 1))
+    assert not _several(g([1, 2], 2))  # a hammer cut in two, taken whole: one object on the table
+    assert _several(g([1], 2))  # a neighbour
+    assert _several(g([1, 2], 3))

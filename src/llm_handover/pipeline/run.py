@@ -282,8 +282,12 @@ class _Generator:
 
 
 def _several(grounding: Any) -> bool:
-    """Grounding saw more than one object on the table."""
-    return grounding is not None and int(getattr(grounding, "n_instances", 1)) > 1
+    """Grounding saw another object on the table than the target: an instance it did not take as part of
+    it (an object the instance segmentation cut into pieces that grounding took whole is one object)."""
+    if grounding is None or int(getattr(grounding, "n_instances", 1)) <= 1:
+        return False
+    chosen = getattr(grounding, "chosen", ())
+    return not chosen or len(set(chosen)) < int(grounding.n_instances)
 
 
 def _generator(frame: RGBDFrame, objseg: Any, config: PipelineConfig, timer: _Timer) -> tuple[Any, _Generator]:
