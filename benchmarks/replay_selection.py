@@ -23,7 +23,6 @@ grasps (tens of MB per data set), not a portable format.
 from __future__ import annotations
 
 import argparse
-import json
 import pickle
 import sys
 import time
@@ -163,13 +162,14 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("replay", help="the selection's HSR, shipped and variants, on trial files")
     r.add_argument("trials", type=Path, nargs="+")
     r.add_argument("--weight", action="append", default=[], help="NAME=V[,V...]: an offline selector weight")
-    r.add_argument("--model", type=Path, action="append", default=[], help="a hold-model JSON to try")
+    r.add_argument("--model", type=Path, action="append", default=[],
+                   help="a hold model to try: a logistic JSON, a boosted .npz, or 'shipped' (the package's estimate now)")
     args = ap.parse_args(argv)
     if args.cmd == "collect":
         return collect(args.data, args.out, args.per_task)
 
     import llm_handover.llm.offline.grasp_selection as GS
-    from llm_handover.grasping.hold import HoldModel
+    from llm_handover.grasping.hold import load_hold_model
 
     sets = {p.stem: pickle.loads(p.read_bytes())["cases"] for p in args.trials}
     oracle = {k: sum(c["recorded"]["success"] if c.get("upstream") else any(o["success"] for o in c["outcomes"])
@@ -178,8 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'variant':28s} " + " ".join(f"{k:>10s}" for k in sets) + f" {'total':>7s}")
     print(f"{'recorded':28s} " + " ".join(f"{recorded[k]:10d}" for k in sets) + f" {sum(recorded.values()):7d}")
     print(f"{'oracle (best candidate)':28s} " + " ".join(f"{oracle[k]:10d}" for k in sets) + f" {sum(oracle.values()):7d}")
-    models: list[tuple[str, Any]] = [("shipped hold model", None)] + [
-        (p.name, HoldModel.from_dict(json.loads(p.read_text()))) for p in args.model]
+    models: list[tuple[str, Any]] = [("recorded hold estimates", None)] + [
+        (p.name, load_hold_model(p)) for p in args.model]
     w0 = dict(GS.WEIGHTS)
     for label, model in models:
         holds_of = None if model is None else (

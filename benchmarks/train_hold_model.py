@@ -5,6 +5,9 @@
     # 2. fit on some trial files, validate on others, write the model
     python3 benchmarks/train_hold_model.py fit --trials t11.json --trials t13.json --validate dev.json \
         --out src/llm_handover/grasping/hold_model.json
+    # 3. the boosted half of the shipped estimate, on replay_selection.py collect pickles (docs/grasping.md)
+    python3 benchmarks/train_hold_model.py fit-boost --trials train_3203.pkl ... --validate dev.pkl \
+        --out src/llm_handover/grasping/hold_boost.npz
 
 ``collect`` runs the whole pipeline (offline default, without a hold model: the candidates do not
 depend on it, only the choice among them) on the hardware table's cases of a data set
@@ -235,6 +238,59 @@ def fit(trials: list[Path], validate: list[Path], out: Path | None, cs: tuple[fl
     return info
 
 
+#: the boosted model's learner (fixed: chosen once on the cross-validation below, not tuned on an HSR set)
+BOOST_PARAMS = {"max_iter": 300, "learning_rate": 0.05, "max_leaf_nodes": 15, "min_samples_leaf": 40,
+                "l2_regularization": 1.0, "random_state": 0}
+
+
+def fit_boost(trials: list[Path], validate: list[Path], out: Path | None) -> dict:
+    """Gradient-boosted trees on the features and the class indicator (``grasping.hold.BoostedHoldModel``):
+    5-fold grouped cross-validation, the validation files' AUC / log-loss / within-case AUC next to the
+    shipped logistic model's and the two's mean (the pipeline's ``"shipped"`` estimate), and the flat model
+    written to ``out`` (``.npz``)."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.metrics import log_loss, roc_auc_score
+    from sklearn.model_selection import GroupKFold
+
+    from llm_handover.core.flat_models import flatten, save_flat
+    from llm_handover.grasping.hold import BoostedHoldModel, HoldModel
+
+    X, y, groups = load_trials(trials, by_class=True)
+    print(f"training trials: {len(y)} ({int((~y).sum())} dropped) from {len(set(groups))} cases")
+    p = np.zeros(len(y))
+    for tr, te in GroupKFold(n_splits=5).split(X, y, groups):
+        p[te] = HistGradientBoostingClassifier(**BOOST_PARAMS).fit(X[tr], y[tr]).predict_proba(X[te])[:, 1]
+    info = {"learner": "HistGradientBoostingClassifier", "params": BOOST_PARAMS, "cv_auc": round(float(roc_auc_score(y, p)), 4),
+            "cv_log_loss": round(float(log_loss(y, p)), 4), "cv_within_case_auc": round(within_case_auc(p, y, groups), 4),
+            "n_trials": int(len(y)), "n_dropped": int((~y).sum()), "trials": [Path(t).name for t in trials]}
+    print(f"  cross-validated AUC {info['cv_auc']:.3f}, within-case {info['cv_within_case_auc']:.3f}, "
+          f"log-loss {info['cv_log_loss']:.3f}")
+    t0 = time.perf_counter()
+    clf = HistGradientBoostingClassifier(**BOOST_PARAMS).fit(X, y)
+    info["fit_s"] = round(time.perf_counter() - t0, 1)
+    flat = flatten(clf)
+    boosted = BoostedHoldModel(flat, info)
+    if validate:
+        rows = [r for v in validate for r in _trial_rows(v) if r["cause"] != "motion_failure"]
+        yv = np.array([r["cause"] != "grasp_slip_drop" for r in rows])
+        gv = np.array([r["group"] for r in rows])
+        logistic = HoldModel.load()
+        pb = np.array([boosted.predict(np.asarray([r["features"]]), r["object"])[0] for r in rows])
+        pl = np.array([logistic.predict(np.asarray([r["features"]]), r["object"])[0] for r in rows])
+        for name, pv in (("boosted", pb), ("shipped logistic", pl), ("mean of the two", 0.5 * (pb + pl))):
+            info[f"validation_{name.replace(' ', '_')}"] = {
+                "auc": round(float(roc_auc_score(yv, pv)), 4), "log_loss": round(float(log_loss(yv, pv)), 4),
+                "within_case_auc": round(within_case_auc(pv, yv, gv), 4)}
+            print(f"validation ({len(yv)} trials, {int((~yv).sum())} dropped), {name}: AUC "
+                  f"{roc_auc_score(yv, pv):.3f}, log-loss {log_loss(yv, pv):.3f}, within-case {within_case_auc(pv, yv, gv):.3f}")
+        info["validation"] = [Path(v).name for v in validate]
+    if out is not None:
+        save_flat(out, flat, json.dumps(info["trials"]), **{k: v for k, v in info.items() if k != "trials"},
+                  trials=info["trials"])
+        print(f"wrote {out}")
+    return info
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -255,8 +311,14 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--c", type=float, action="append", default=None,
                    help="regularisation strength(s) to try (default 0.01 ... 3; the strongest within 0.002 of the "
                         "best cross-validated log-loss is kept)")
+    b = sub.add_parser("fit-boost", help="fit the boosted hold model (the shipped estimate's other half) on trial files")
+    b.add_argument("--trials", type=Path, action="append", required=True)
+    b.add_argument("--validate", type=Path, action="append", default=[])
+    b.add_argument("--out", type=Path, default=None, help="flat model .npz to write")
     a = ap.parse_args(argv)
-    if a.cmd == "collect":
+    if a.cmd == "fit-boost":
+        fit_boost(a.trials, a.validate, a.out)
+    elif a.cmd == "collect":
         n = collect(a.data, a.per_task, a.trials)
         print(f"{n} trials -> {a.trials}")
     else:

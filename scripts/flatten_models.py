@@ -24,7 +24,7 @@ from pathlib import Path
 def main() -> int:
     from llm_handover.perception import grounding as G
     from llm_handover.perception import instances as I
-    from llm_handover.perception.flat_models import flatten, save_flat
+    from llm_handover.core.flat_models import flatten, save_flat
 
     pkg = Path(str(resources.files("llm_handover.perception")))
     t0 = time.perf_counter()

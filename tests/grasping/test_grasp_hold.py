@@ -151,3 +151,43 @@ def test_per_class_slopes_scale_a_feature_for_the_named_class_only(bar):
     assert m.predict(F, "hammer") == pytest.approx(base.predict(F))
     with pytest.raises(ConfigError):
         HoldModel(tuple(FEATURES) + ("class:bottle*colour",), np.zeros(n), np.ones(n), np.zeros(n), 0.0, {})
+
+
+def test_boosted_model_round_trip_and_the_shipped_ensemble(bar, tmp_path):
+    """A boosted hold model (``train_hold_model.py fit-boost``) answers as the fitted scikit-learn model on
+    the features plus the class indicators, survives its .npz, and the shipped estimate is the mean of the
+    logistic and the boosted model; a file that is not a flat model is a configuration error."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    from llm_handover.core.catalog import CLASSES
+    from llm_handover.core.flat_models import flatten, save_flat
+    from llm_handover.grasping.hold import BoostedHoldModel, HoldEnsemble, load_hold_model
+
+    rng = np.random.default_rng(0)
+    X = rng.random((300, len(FEATURES) + len(CLASSES)))
+    y = X[:, 0] + 0.3 * X[:, len(FEATURES)] > 0.6
+    clf = HistGradientBoostingClassifier(max_iter=20, random_state=0).fit(X, y)
+    path = save_flat(tmp_path / "boost.npz", flatten(clf), "test", n_trials=300)
+    m = load_hold_model(path)
+    assert isinstance(m, BoostedHoldModel) and m.info["n_trials"] == 300
+    F = X[:5, :len(FEATURES)]
+    rows = np.column_stack([F, np.tile([1.0 if c == CLASSES[0] else 0.0 for c in CLASSES], (5, 1))])
+    assert np.array_equal(m.predict(F, CLASSES[0]), clf.predict_proba(rows)[:, 1])
+    with pytest.raises(InputError):
+        m.predict(F[:, :3])
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ConfigError, match="not a flat model"):
+        load_hold_model(bad)
+    with pytest.raises(ConfigError, match="not found"):
+        load_hold_model(tmp_path / "missing.npz")
+
+    P, N, table = bar
+    shipped = load_hold_model("shipped")
+    assert isinstance(shipped, HoldEnsemble) and len(shipped.members) == 2
+    Fb = hold_features([_top_down(0.0), _top_down(0.10)], P, N, table)
+    for cls in (None, "bottle"):
+        mean = np.mean([mm.predict(Fb, cls) for mm in shipped.members], axis=0)
+        assert np.allclose(shipped.predict(Fb, cls), mean)
+        assert np.allclose(hold_probabilities([_top_down(0.0), _top_down(0.10)], P, N, table, object_name=cls), mean)
+    assert BoostedHoldModel.load().info["n_trials"] > 1000

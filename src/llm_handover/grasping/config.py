@@ -30,8 +30,9 @@ class GraspingConfig:
     Measured (HSR, 75 each): 0 / 3 mm / 2 mm: test 66 / 67 / 68, dev 64 / 64 / 64, seed-11 set 54 / 56 /
     56, seed-13 54 / 55 / 55. ``hidden_side``: clearances are measured from the human part extruded
     along the view rays by its width (its hidden side). ``hold_model``: each candidate's estimated
-    chance of holding the object (grasping.hold), shown to the selector: "shipped" (the model fitted on
-    simulated trials), a path to another hold-model JSON, or "" (off).
+    chance of holding the object (grasping.hold), shown to the selector: "shipped" (the mean of the
+    logistic and the boosted model fitted on simulated trials), a path to one model (a logistic JSON or a
+    boosted .npz), or "" (off).
     """
 
     backend: str = "antipodal"  # antipodal | vn-edgegrasp (alias edgegrasp)

@@ -16,7 +16,11 @@ the arm lifts and turns it also depends on where the weight hangs and on how muc
 :class:`HoldModel` is a logistic regression on those features, fitted by
 ``benchmarks/train_hold_model.py`` on simulated pick-carry-hold trials of every candidate of scenes
 generated with seeds other than the test set's (``dataset generate`` seed 0 is never used), and
-shipped as ``hold_model.json`` (coefficients, feature means and scales). It learns this project's
+shipped as ``hold_model.json`` (coefficients, feature means and scales). :class:`BoostedHoldModel` is
+gradient-boosted trees on the same features and the object's class, fitted by the same script
+(``fit-boost``) on trials of later seeds and shipped as ``hold_boost.npz`` (flat arrays,
+:mod:`llm_handover.core.flat_models`). The pipeline's ``"shipped"`` estimate is the mean of the two
+(:class:`HoldEnsemble`). It learns this project's
 simulated Panda (``llm_handover.simulation``) -- a sim-trained grasp-quality model in the sense of
 Dex-Net, not a physical truth; a real cell would refit it on its own trials with the same script.
 """
@@ -27,7 +31,7 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -203,18 +207,82 @@ class HoldModel:
         return cls.from_dict(d)
 
 
-_SHIPPED: HoldModel | None = None
+class BoostedHoldModel:
+    """Gradient-boosted trees (:class:`~llm_handover.core.flat_models.FlatBoosting`) on the
+    :data:`FEATURES` of each grasp followed by one indicator per class of
+    :data:`~llm_handover.core.catalog.CLASSES` (1 for the object's class; none for an unknown one)."""
+
+    def __init__(self, flat: Any, info: dict):
+        if getattr(flat, "kind", None) != "boosting":
+            raise ConfigError("a boosted hold model needs a flat hist-gradient-boosting model")
+        n = len(FEATURES) + len(CLASSES)
+        if int(np.max(flat.feature, initial=-1)) >= n:
+            raise ConfigError(f"boosted hold model uses feature columns beyond its {n} "
+                              "(FEATURES and one indicator per class); refit it with benchmarks/train_hold_model.py fit-boost")
+        self.flat, self.info = flat, dict(info)
+
+    @staticmethod
+    def columns(features: np.ndarray, object_name: str | None) -> np.ndarray:
+        """The model's input rows: the features, then the class indicators."""
+        F = np.atleast_2d(np.asarray(features, float))
+        if F.shape[1] != len(FEATURES):
+            raise InputError(f"expected {len(FEATURES)} features per grasp, got {F.shape[1]}")
+        onehot = np.array([1.0 if object_name == c else 0.0 for c in CLASSES])
+        return np.column_stack([F, np.broadcast_to(onehot, (len(F), len(CLASSES)))])
+
+    def predict(self, features: np.ndarray, object_name: str | None = None) -> np.ndarray:
+        """(N,) probability that each grasp holds, from (N, len(FEATURES)) :func:`hold_features` rows."""
+        return self.flat.predict_proba(self.columns(features, object_name))[:, 1]
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "BoostedHoldModel":
+        """The model at ``path`` (``.npz`` written by ``train_hold_model.py fit-boost``), or the shipped one."""
+        from llm_handover.core.flat_models import load_flat
+
+        name = str(path) if path is not None else "hold_boost.npz"
+        try:
+            data = (Path(path).read_bytes() if path is not None
+                    else resources.files("llm_handover.grasping").joinpath("hold_boost.npz").read_bytes())
+            flat, info = load_flat(data)
+        except FileNotFoundError as e:
+            raise ConfigError(f"boosted hold model {name} not found; fit one with "
+                              "benchmarks/train_hold_model.py fit-boost") from e
+        except (OSError, ValueError, KeyError) as e:
+            raise ConfigError(f"boosted hold model {name} is not a flat model file ({type(e).__name__}: {e})") from e
+        return cls(flat, info)
+
+
+@dataclass(frozen=True)
+class HoldEnsemble:
+    """The mean of its members' probabilities (each a model with ``predict(features, object_name)``)."""
+
+    members: tuple[Any, ...]
+
+    def predict(self, features: np.ndarray, object_name: str | None = None) -> np.ndarray:
+        return np.mean([np.asarray(m.predict(features, object_name), float) for m in self.members], axis=0)
+
+
+def load_hold_model(spec: str | Path = "shipped") -> Any:
+    """``"shipped"``: the mean of the shipped logistic (``hold_model.json``) and boosted
+    (``hold_boost.npz``) models; a path: that model alone (``.npz``: boosted, else logistic JSON)."""
+    if str(spec) == "shipped":
+        return HoldEnsemble((HoldModel.load(), BoostedHoldModel.load()))
+    return BoostedHoldModel.load(spec) if str(spec).endswith(".npz") else HoldModel.load(spec)
+
+
+_SHIPPED: Any = None
 
 
 def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.ndarray | None,
-                       table: TablePlane, model: HoldModel | None = None,
+                       table: TablePlane, model: Any = None,
                        object_name: str | None = None) -> np.ndarray:
-    """(N,) the shipped (or given) :class:`HoldModel`'s probability that each grasp holds
-    (``object_name``: the object's class, for a model with per-class terms)."""
+    """(N,) the shipped (or given: :class:`HoldModel`, :class:`BoostedHoldModel`, :class:`HoldEnsemble`)
+    model's probability that each grasp holds (``object_name``: the object's class, for a model with
+    per-class terms)."""
     global _SHIPPED
     if model is None:
         if _SHIPPED is None:
-            _SHIPPED = HoldModel.load()
+            _SHIPPED = load_hold_model("shipped")
         model = _SHIPPED
     if not len(grasps):
         return np.zeros(0)
@@ -224,12 +292,14 @@ def hold_probabilities(grasps: Sequence[Grasp], points: np.ndarray, normals: np.
 def hold_estimates(grasps: Sequence[Grasp], points: np.ndarray, normals: np.ndarray | None, table: TablePlane | None,
                    hold_model: str = "shipped", object_name: str | None = None) -> tuple[float, ...] | None:
     """:func:`hold_probabilities` per candidate as the pipeline uses them: ``hold_model`` "shipped", a path
-    to a hold-model JSON, or "" (off); None when off, without a table (no gravity) or without candidates."""
+    to a hold-model JSON or boosted ``.npz`` (:func:`load_hold_model`), or "" (off); None when off,
+    without a table (no gravity) or without candidates."""
     if not hold_model or table is None or not len(grasps):
         return None
-    model = None if hold_model == "shipped" else HoldModel.load(hold_model)
+    model = None if hold_model == "shipped" else load_hold_model(hold_model)
     return tuple(float(v) for v in hold_probabilities(grasps, points, normals, table, model, object_name=object_name))
 
 
-__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "INTERACTION_SEPARATOR", "HoldModel", "class_of_feature", "hold_estimates",
-           "hold_features", "hold_probabilities", "split_class_feature"]
+__all__ = ["CLASS_FEATURE_PREFIX", "FEATURES", "INTERACTION_SEPARATOR", "BoostedHoldModel", "HoldEnsemble", "HoldModel",
+           "class_of_feature", "hold_estimates", "hold_features", "hold_probabilities", "load_hold_model",
+           "split_class_feature"]

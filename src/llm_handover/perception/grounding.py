@@ -45,7 +45,7 @@ from llm_handover.core.catalog import CLASSES
 from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
-from llm_handover.perception.flat_models import FlatForest, load_matching
+from llm_handover.core.flat_models import FlatForest, load_matching
 
 log = logging.getLogger(__name__)
 

@@ -431,7 +431,7 @@ MERGE_LEARNERS = ("extra-trees", "hist-gb")
 
 
 class _MergeModel:
-    """A fitted region-merge classifier (flat arrays, :mod:`llm_handover.perception.flat_models`) and the
+    """A fitted region-merge classifier (flat arrays, :mod:`llm_handover.core.flat_models`) and the
     columns of :data:`PAIR_FEATURES` it was fitted on."""
 
     def __init__(self, clf: Any, columns: list[int], boundary_cut: float = 0.0):
@@ -493,7 +493,7 @@ def _merge_forest(path: str | None = None) -> _MergeModel:
     samples the packaged ``merge_model.npz`` fitted on exactly them, else fitted once per process."""
     import json
 
-    from llm_handover.perception.flat_models import flatten, load_matching
+    from llm_handover.core.flat_models import flatten, load_matching
 
     text = _merge_samples_text(path)
     cut = float(json.loads(text).get("boundary_cut", 0.0))  # the over-segmentation its pairs came from

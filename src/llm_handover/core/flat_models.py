@@ -4,7 +4,7 @@ loaded from ``.npz`` so that a process need not fit them (or import scikit-learn
 Two kinds, each answering exactly what the fitted estimator's ``predict_proba`` answers (tested bit for
 bit): :class:`FlatForest` (a random/extra-trees forest classifier: the grounding's size/shape baseline)
 and :class:`FlatBoosting` (a binary ``HistGradientBoostingClassifier`` on numeric features: the learned
-region merge). The package ships each model beside the training samples it was fitted on, with the
+region merge, the boosted half of the grasp hold model). The package ships each model beside the training samples it was fitted on, with the
 SHA-256 of those samples' file in the ``.npz``; :func:`load_matching` returns the model only when that
 hash matches, so samples refitted without re-flattening fall back to fitting (``scripts/flatten_models.py``
 rebuilds both).
@@ -189,12 +189,13 @@ def load_flat(data: bytes) -> tuple[FlatForest | FlatBoosting, dict[str, Any]]:
     return _KINDS[info["kind"]].from_arrays(a), info
 
 
-def load_matching(package_file: str, source_text: str) -> tuple[FlatForest | FlatBoosting, dict[str, Any]] | None:
-    """The packaged flat model ``package_file`` (in ``llm_handover.perception``) when it was fitted on
-    exactly ``source_text``; None when it is absent or stale (the caller then fits)."""
+def load_matching(package_file: str, source_text: str, package: str = "llm_handover.perception"
+                  ) -> tuple[FlatForest | FlatBoosting, dict[str, Any]] | None:
+    """The packaged flat model ``package_file`` (in ``package``) when it was fitted on exactly
+    ``source_text``; None when it is absent or stale (the caller then fits)."""
     from importlib import resources
 
-    res = resources.files("llm_handover.perception").joinpath(package_file)
+    res = resources.files(package).joinpath(package_file)
     if not res.is_file():
         return None
     model, info = load_flat(res.read_bytes())

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from llm_handover.perception import flat_models as FM
+from llm_handover.core import flat_models as FM
 
 
 def _rows(S: np.ndarray, rng: np.random.Generator, n: int = 400) -> np.ndarray:
