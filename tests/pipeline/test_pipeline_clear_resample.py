@@ -40,9 +40,9 @@ def _run(pool_x, new_x, holds_of=lambda g: None):
     pool = [_grasp(x) for x in pool_x]
     diverse = diverse_subset(pool, k=10)
     refined = _refine(diverse.grasps)
-    d, r = _clear_side_resample(pool, diverse, refined, PARTS, "handle", HANDLE, SimpleNamespace(generate=generate),
-                                PipelineConfig(), lambda g: g, None, _refine,
-                                geometry_in_frame(np.vstack([HANDLE, BLADE]), "object", None), holds_of)
+    d, r, _ = _clear_side_resample(pool, diverse, refined, PARTS, "handle", HANDLE,
+                                   SimpleNamespace(generate=generate, keep=lambda g: g), PipelineConfig(), None, _refine,
+                                   geometry_in_frame(np.vstack([HANDLE, BLADE]), "object", None), holds_of)
     return diverse, d, r, seen
 
 

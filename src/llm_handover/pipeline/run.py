@@ -363,16 +363,17 @@ def _select(task: str, obj: str, reasoning: Any, objseg: Any, side: _HumanSide, 
             list(grasps), cloud.points_cam, human_pts, g_cfg.refine, relaxed_overlap_m=g_cfg.relaxed_overlap_m,
             success_clearance_m=g_cfg.success_clearance_m, table=objseg.table, scene_points=stage.obstacles_cam)
 
-    refined = refine(diverse.grasps)
+    def holds_of(grasps: Sequence[Grasp]) -> tuple[float, ...] | None:
+        return hold_estimates(list(grasps), objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table,
+                              g_cfg.hold_model, object_name=obj)
+
+    refined, holds = refine(diverse.grasps), None
     if not stage.several and g_cfg.backend == "antipodal":
-        diverse, refined = _clear_side_resample(pool, diverse, refined, part_points_cam, human_part, human_pts,
-                                                stage, config, stage.keep, preferred, refine, object_geometry_cam,
-                                                lambda grasps: hold_estimates(list(grasps), objseg.points_cam,
-                                                                              getattr(objseg, "normals_cam", None),
-                                                                              objseg.table, g_cfg.hold_model, object_name=obj))
+        diverse, refined, holds = _clear_side_resample(pool, diverse, refined, part_points_cam, human_part, human_pts,
+                                                       stage, config, preferred, refine, object_geometry_cam, holds_of)
     candidates = list(refined.candidates)
-    holds = hold_estimates(candidates, objseg.points_cam, getattr(objseg, "normals_cam", None), objseg.table,
-                           g_cfg.hold_model, object_name=obj)
+    if holds is None:  # (the re-sampling's check computed them for these candidates already)
+        holds = holds_of(candidates)
     geometries_cam = {n: geometry_in_frame(pts, n, None) for n, pts in part_points_cam.items()}
     sel = select_grasp(
         candidates, geometries_cam, part_points_cam, object_geometry_cam, human_part,
@@ -399,8 +400,8 @@ def _n_viable(clearances: Sequence[float], holds: Sequence[float] | None, target
 
 
 def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part_points_cam: Mapping[str, np.ndarray],
-                         human_part: str | None, human_pts: np.ndarray | None, gen: Any, config: PipelineConfig,
-                         keep: Callable, preferred: Any, refine: Callable, object_geometry_cam: PartGeometry,
+                         human_part: str | None, human_pts: np.ndarray | None, stage: Any, config: PipelineConfig,
+                         preferred: Any, refine: Callable, object_geometry_cam: PartGeometry,
                          holds_of: Callable[[Sequence[Grasp]], Sequence[float] | None] = lambda g: None):
     """One object, and no diverse candidate both keeps the hand ``refine.target_clear_m`` from the human
     part and holds with an estimated chance of ``clear_resample_min_hold`` (a knife whose thin blade gave
@@ -408,7 +409,8 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     robot's side away from the human part (:func:`~llm_handover.grasping.refine.clear_side_points`), and
     take the diverse subset of the larger pool when it has such a candidate (a subset that has none
     either is no better: among candidates that all miss the bar the selector's choice is a coin flip).
-    Returns ``(diverse, refined)``."""
+    ``stage``: the candidate pool's path (its ``generate`` and ``keep``). Returns ``(diverse, refined,
+    holds)``: ``holds`` the hold estimates of ``refined``'s candidates when the check computed them, else None."""
     from llm_handover.errors import NoFeasibleGraspError
     from llm_handover.grasping.clutter import off_part_points
     from llm_handover.grasping.refine import clear_side_points
@@ -418,30 +420,31 @@ def _clear_side_resample(pool: Sequence[Grasp], diverse: Any, refined: Any, part
     dist, target = g_cfg.clear_resample_distance_m, g_cfg.refine.target_clear_m
     clear = refined.clearances_m
     if dist <= 0 or human_pts is None or not len(human_pts) or not clear:
-        return diverse, refined
+        return diverse, refined, None
     min_hold = g_cfg.clear_resample_min_hold
     holds = holds_of(refined.candidates) if min_hold > 0 else None
     if _n_viable(clear, holds, target, min_hold):
-        return diverse, refined
+        return diverse, refined, holds
     seeds = clear_side_points(off_part_points(part_points_cam, human_part), human_pts, dist)
     if not len(seeds):
-        return diverse, refined
+        return diverse, refined, holds
     try:
-        new = list(keep(gen.generate(config.seed + CLEAR_RESAMPLE_SEED_OFFSET, seed_points=seeds,
-                                     **g_cfg.clutter.generator_options()).grasps))
+        new = list(stage.keep(stage.generate(config.seed + CLEAR_RESAMPLE_SEED_OFFSET, seed_points=seeds,
+                                             **g_cfg.clutter.generator_options()).grasps))
     except NoFeasibleGraspError as e:
         log.info("clear-side re-sampling found no grasp: %s", e)
-        return diverse, refined
+        return diverse, refined, holds
     if not new:
-        return diverse, refined
+        return diverse, refined, holds
     diverse2 = diverse_subset(list(pool) + new, k=config.selection.k_diverse,
                               dominant_side_m=float(np.max(object_geometry_cam.obb_extent)), preferred=preferred)
     refined2 = refine(diverse2.grasps)
-    n = _n_viable(refined2.clearances_m, holds_of(refined2.candidates) if holds is not None else None, target, min_hold)
+    holds2 = holds_of(refined2.candidates) if holds is not None else None
+    n = _n_viable(refined2.clearances_m, holds2, target, min_hold)
     log.info("clear-side re-sampling: %d grasps joined a pool of %d; %d of the new subset's %d candidates keep the "
              "hand %.3f m clear%s", len(new), len(pool), n, len(refined2.candidates), target,
              f" and hold with >= {min_hold}" if holds is not None else "")
-    return (diverse2, refined2) if n else (diverse, refined)
+    return (diverse2, refined2, holds2) if n else (diverse, refined, holds)
 
 
 def perceived_up_axis(obj: str, objseg: Any, part_points_cam: Mapping[str, np.ndarray],
