@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from llm_handover.core.catalog import CLASSES
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.errors import HandoverError
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
@@ -81,20 +82,31 @@ def main() -> None:
                     help="comma-separated grounding classifiers to compare (perception.grounding.CLASSIFIERS), "
                          "each optionally NAME@PRIORS.json (the baseline's samples from that file) and/or "
                          "ending in /learned (the learned region merge), /learned:SAMPLES.json (the learned merge "
-                         "fitted on those samples, benchmarks/fit_merge_model.py) or /rules")
+                         "fitted on those samples, benchmarks/fit_merge_model.py) or /rules, and then optionally "
+                         "~coarse (no second look in finer segmentations: GroundingConfig.finer_merge_thresholds=()) and then "
+                         "~anyclass (GroundingConfig.named_top_class=False)")
+    ap.add_argument("--absent", action="store_true",
+                    help="also ask each scene for a known class it does not hold (the right answer: ObjectNotFoundError)")
     ap.add_argument("--no-instance-iou", action="store_true", help="skip the full-resolution instance IoU")
     a = ap.parse_args()
     variants = [v.strip() for v in a.classifiers.split(",") if v.strip()]
 
     def config(v: str) -> GroundingConfig:
         merge, model = GroundingConfig().instance_merge, None
+        finer = GroundingConfig().finer_merge_thresholds
+        top = GroundingConfig().named_top_class
+        if v.endswith("~anyclass"):  # any candidate whose posterior of the named class is high enough
+            v, top = v[: -len("~anyclass")], False
+        if v.endswith("~coarse"):  # no second look in finer segmentations
+            v, finer = v[: -len("~coarse")], ()
         # ends in /rules, /learned or /learned:SAMPLES.json (the learned merge's samples file)
         found = re.search(r"/(rules|learned)(?::(.+))?$", v)
         if found:
             v, merge, model = v[: found.start()], found.group(1), found.group(2)
         name, _, priors = v.partition("@")
         return GroundingConfig(classifier=name, priors_path=priors or None, instance_merge=merge,
-                               merge_model=model or None)
+                               merge_model=model or None, finer_merge_thresholds=finer,
+                               named_top_class=top)
 
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
     ious, t_seg = [], []
@@ -104,6 +116,8 @@ def main() -> None:
     bins: dict[str, Counter] = defaultdict(Counter)
     inst_acc: dict[str, list[int]] = defaultdict(list)
     seg_kinds: Counter = Counter()
+    absent: dict[str, Counter] = defaultdict(Counter)
+    n_scene = 0
     for d in dataset_scene_dirs(a.data)[: a.limit]:
         sc = load_scene(d)
         gt = read_instance_image(d)
@@ -166,6 +180,19 @@ def main() -> None:
             log_line = f"{d.name}: {v} [{group}{': ' + referring.text if referring else ''}] -> {res}" + (
                 f" [{kind}]" if kind else "")
             print(log_line, flush=True)
+        if a.absent:  # a class not on this table, chosen by the scene's index (deterministic)
+            present = {r["class"] for r in meta["instances"]}
+            missing = [c for c in CLASSES if c not in present]
+            name = missing[n_scene % len(missing)]
+            for v in variants:
+                try:
+                    _, g = locate_target(sc.frame, name, config=config(v))
+                    res = "an object taken: " + g.method.split(":")[0]
+                except HandoverError as e:
+                    res = type(e).__name__
+                absent[v][res] += 1
+                print(f"{d.name}: {v} [absent {name}] -> {res}", flush=True)
+        n_scene += 1
     ious = np.array(ious)
     report = {"scenes": len(dataset_scene_dirs(a.data)[: a.limit]),
               "target_visible_segmentation": dict(seg_kinds)}
@@ -186,6 +213,8 @@ def main() -> None:
             "misses_target_visible": dict(sorted(bins[v].items())),
             "locate_target_s_median": round(statistics.median(t_ground[v]), 3),
         }
+        if a.absent:
+            report[v]["absent_class"] = dict(sorted(absent[v].items()))
     print(json.dumps(report, indent=1))
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip())
 

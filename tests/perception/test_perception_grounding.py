@@ -7,7 +7,13 @@ import pytest
 
 from llm_handover.core.types import Mask
 from llm_handover.errors import AmbiguousTargetError, ObjectNotFoundError
-from llm_handover.perception.grounding import classify_cloud, cloud_features, ground_target, locate_target
+from llm_handover.perception.grounding import (
+    GroundingConfig,
+    classify_cloud,
+    cloud_features,
+    ground_target,
+    locate_target,
+)
 from llm_handover.perception.instances import Instance, InstanceSegmentation, segment_instances
 
 
@@ -245,3 +251,42 @@ def test_a_merge_samples_file_names_its_features_and_learner(tmp_path):
     bad.write_text(json.dumps({"features": ["gap_3d_m"], "learner": "svm", "X": [[0.0]], "y": [1]}))
     with pytest.raises(InputError, match="'svm' is unknown"):
         merge_probabilities(rows, str(bad))  # (a failed fit is not cached)
+
+
+def test_a_thin_tool_merged_with_its_neighbour_is_found_in_a_finer_segmentation():
+    """A generated clutter scene whose screwdriver the learned merge joins to what it touches: at the default
+    merge nothing looks like a screwdriver; the second look in finer segmentations finds it (a piece
+    that is a screwdriver first, posterior >= finer_min_posterior), with the rest of the table as neighbours."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+
+    sc = make_clutter_scene(16, seed=9907).gs.scene
+    assert sc.meta["object"] == "screwdriver"
+    with pytest.raises(ObjectNotFoundError):
+        locate_target(sc.frame, "screwdriver", config=GroundingConfig(finer_merge_thresholds=()))
+    objseg, g = locate_target(sc.frame, "screwdriver")
+    iou = (objseg.mask.data & sc.object_mask.data).sum() / (objseg.mask.data | sc.object_mask.data).sum()
+    assert g.method.endswith("+finer") and ("over-segmentation" in g.reason or "stopped at" in g.reason)
+    assert iou > 0.5 and g.confidence >= GroundingConfig().finer_min_posterior
+    assert len(g.chosen) < g.n_instances and len(objseg.scene_points_cam) > len(objseg.points_cam) // 4
+
+
+def test_an_absent_class_is_not_taken_from_an_object_that_looks_more_like_another():
+    """Asked for a knife on a table without one: a candidate's knife posterior passes min_posterior, but it
+    looks more like another class -- ObjectNotFoundError saying so (named_top_class=False takes it)."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+
+    sc = make_clutter_scene(21, seed=9907).gs.scene
+    assert "knife" not in {r["class"] for r in sc.meta["instances"]}
+    with pytest.raises(ObjectNotFoundError, match="looks more like"):
+        locate_target(sc.frame, "knife")
+    _, g = locate_target(sc.frame, "knife", config=GroundingConfig(named_top_class=False, finer_merge_thresholds=()))
+    assert g.method.startswith("classifier:") and g.confidence >= GroundingConfig().min_posterior
+
+
+def test_grounding_config_rejects_bad_finer_settings():
+    from llm_handover.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="finer_merge_thresholds"):
+        GroundingConfig(finer_merge_thresholds=(0.0,))
+    with pytest.raises(ConfigError, match="finer_min_posterior"):
+        GroundingConfig(finer_min_posterior=1.5)

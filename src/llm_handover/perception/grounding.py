@@ -42,10 +42,10 @@ from typing import Any
 import numpy as np
 
 from llm_handover.core.catalog import CLASSES
+from llm_handover.core.flat_models import FlatForest, load_matching
 from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
-from llm_handover.core.flat_models import FlatForest, load_matching
 
 log = logging.getLogger(__name__)
 
@@ -78,12 +78,29 @@ class GroundingConfig:
     # (seeds 8181 / 5100, docs/clutter.md), with fewer silent wrong choices
     instance_merge: str = "learned"
     merge_model: str | None = None  # the learned merge's samples (perception.instances.InstanceConfig.merge_model)
+    # when no instance of the learned merge looks like the named (known) class, grounding looks again in
+    # finer segmentations of the same frame: the learned merge stopped at each of these thresholds in turn
+    # (a value above 1: the over-segmentation, nothing merged), the first that finds the object wins -- a
+    # thin tool the merge joined to what it touches is found among the pieces. () : no second look
+    finer_merge_thresholds: tuple[float, ...] = (0.8, 0.9, 0.97, 1.01)
+    # ... where a piece is taken only if the named class is its most likely one with at least this posterior
+    # (pieces of other objects look like many things)
+    finer_min_posterior: float = 0.8
+    # a candidate is the named object only if the named class is its most likely class (False: any
+    # candidate whose posterior of it reaches ``min_posterior``). Asked for a class absent from the dev
+    # tables' scenes, False took an object in 14.5 % of the requests, True in 7.2 %, for 2 of 90 present
+    # targets fewer found (docs/clutter.md)
+    named_top_class: bool = True
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
             raise ConfigError(f"grounding classifier {self.classifier!r} is unknown; use one of {list(CLASSIFIERS)}")
         if self.instance_merge not in ("rules", "learned"):
             raise ConfigError(f"grounding instance_merge {self.instance_merge!r} is unknown; use 'rules' or 'learned'")
+        if any(not 0.0 < t for t in self.finer_merge_thresholds):
+            raise ConfigError(f"grounding finer_merge_thresholds must be positive, got {self.finer_merge_thresholds!r}")
+        if not 0.0 <= self.finer_min_posterior <= 1.0:
+            raise ConfigError(f"grounding finer_min_posterior must be in [0, 1], got {self.finer_min_posterior!r}")
         if not 0.0 < self.referring_ratio <= 1.0:
             raise ConfigError(f"grounding referring_ratio must be in (0, 1], got {self.referring_ratio!r}; e.g. 0.5")
 
@@ -391,10 +408,11 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         post, f, clf = classify_cloud(cand.points, seg.table, config, colors=colour_image[px[:, 0], px[:, 1]] / 255.0)
         top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
+        eligible = not known or not config.named_top_class or score >= top[0][1]
         rows.append({"instances": list(cand.ids), "pixels": int(len(px)),
                      "features": {k2: round(float(v), 3) for k2, v in zip(FEATURE_NAMES, f)},
                      "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
-                     "classifier": clf, "_k": k})
+                     "classifier": clf, "eligible": bool(eligible), "_k": k})
     if not rows:
         raise ObjectNotFoundError(f"no instance on the table has enough depth to be recognised as the {object_name!r}")
     rows.sort(key=lambda r: (-r["score"], -r["pixels"]))
@@ -415,6 +433,12 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         raise ObjectNotFoundError(
             f"no object on the table looks like a {object_name} (best posterior {best['score']:.2f} < "
             f"{config.min_posterior:.2f} among {n} instances: {desc}); is it in view? point at it with "
+            "--target-pixel u,v")
+    if known and not best["eligible"]:
+        raise ObjectNotFoundError(
+            f"no object on the table looks more like a {object_name} than like another class (the best, "
+            f"{name(best)}, has posterior {best['score']:.2f} but looks more like {best['top_classes'][0][0]} "
+            f"{best['top_classes'][0][1]:.2f}; {n} instances: {desc}); is it in view? point at it with "
             "--target-pixel u,v")
     if referred is not None:
         return Grounding(f"referring:{best['classifier'] if known else 'unknown-class'}", object_name,
@@ -467,22 +491,77 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
                                                                     scene=scene, **seg_cfg)
     try:
-        g = ground_target(seg, frame, object_name, target_pixel, config, referring=referring)
+        try:
+            g = ground_target(seg, frame, object_name, target_pixel, config, referring=referring)
+        except ObjectNotFoundError as e:
+            finer = None if target_pixel is not None else _ground_finer(frame, seg_impl, seg, object_name, config,
+                                                                         referring, e)
+            if finer is None:
+                raise
+            seg, g = finer
+            return _finish_grounded(frame, seg_impl, seg, g), g
     except (ObjectNotFoundError, AmbiguousTargetError) as e:
         # one object-sized instance (the rest fragments): the single-object segmenter's choice, unsure
         largest = max(i.area for i in seg.instances)
         sized = [i for i in seg.instances if i.area >= config.min_rel_area * largest]
         if old is None or len(sized) != 1 or not _covers(old, sized[0]) or isinstance(e, AmbiguousTargetError):
             raise
+        second = _second_opinion(old, seg.table, object_name, config)
+        if second is not None and second < config.min_posterior:
+            raise ObjectNotFoundError(
+                f"{e}; the only object-sized instance does not look like a {object_name} to the learned shape "
+                f"head either (posterior {second:.2f} < {config.min_posterior:.2f})") from e
         log.info("grounding: %s; the only object-sized instance is taken", e)
         return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
                               reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
-                                     f"it does not look like a {object_name} to the classifier: {e}")
+                                     f"it does not look like a {object_name} to the classifier: {e}" + (
+                                  "" if second is None else f"; the learned shape head gives it {second:.2f}"))
     if old is not None and g.method.startswith("classifier:"):
         kept = _keep_single_object(old, seg, g, object_name, config)
         if kept is not None:
             return old, kept
     return _finish_grounded(frame, seg_impl, seg, g), g
+
+
+def _ground_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, object_name: str, config: GroundingConfig,
+                  referring: Any, first: ObjectNotFoundError) -> tuple[Any, Grounding] | None:
+    """Grounding again on finer segmentations of the frame (``config.finer_merge_thresholds``, coarse to
+    fine) when the learned merge's instances hold no candidate of a known class: ``(segmentation,
+    grounding)`` of the first level that finds it, None when none does. There a candidate must be the
+    named class first and reach ``config.finer_min_posterior``. An ambiguity at a finer level is raised
+    (two pieces that each look like the object)."""
+    from llm_handover.perception.instances import segment_instances
+
+    if object_name not in CLASSES or config.instance_merge != "learned" or not config.finer_merge_thresholds:
+        return None
+    n0 = len(seg)
+    strict = replace(config, min_posterior=max(config.min_posterior, config.finer_min_posterior), named_top_class=True)
+    for t in sorted(config.finer_merge_thresholds):
+        finer = segment_instances(frame, segmenter=seg_impl, full_resolution=False, clusters=seg.clusters,
+                                  merge="learned", merge_model=config.merge_model, merge_threshold=t)
+        if len(finer) <= n0:
+            continue
+        n0 = len(finer)
+        try:
+            g = ground_target(finer, frame, object_name, None, strict, referring=referring)
+        except ObjectNotFoundError:
+            continue
+        log.info("grounding: found in the segmentation merged to %.2f (%d instances)", t, len(finer))
+        level = "the over-segmentation" if t > 1.0 else f"the learned merge stopped at {t:.2f}"
+        return finer, replace(g, method=f"{g.method}+finer", reason=(
+            f"{g.reason}; in {level} ({len(finer)} instances): at the default merge ({len(seg)} instances) "
+            f"nothing looked like it ({first})"))
+    return None
+
+
+def _second_opinion(objseg: Any, table: TablePlane, object_name: str, config: GroundingConfig) -> float | None:
+    """The learned shape head's posterior of the named (known) class on ``objseg``'s cloud, when the
+    grounding classifier is the baseline (the single-object fallback's check: the real pan_1 capture,
+    a mug to the trees, is a pan to the net); None when it does not apply or no net ships."""
+    if object_name not in CLASSES or config.classifier != BASELINE or len(objseg.points_cam) < 10:
+        return None
+    net = _net_posterior(objseg.points_cam, table)
+    return None if net is None else float(net.get(object_name, 0.0))
 
 
 def _keep_single_object(old: Any, seg: Any, g: Grounding, object_name: str, config: GroundingConfig) -> Grounding | None:
