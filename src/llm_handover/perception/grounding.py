@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_handover.core.catalog import CLASSES
+from llm_handover.core.catalog import CLASSES, plausible_size_m
 from llm_handover.core.flat_models import FlatForest, load_matching
 from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
@@ -91,6 +91,9 @@ class GroundingConfig:
     # tables' scenes, False took an object in 14.5 % of the requests, True in 7.2 %, for 2 of 90 present
     # targets fewer found (docs/clutter.md)
     named_top_class: bool = True
+    # a candidate whose largest extent is outside the named class's size range (core.catalog.plausible_size_m,
+    # the pipeline's size check) is not the object: a 3 cm piece is no toothbrush
+    size_check: bool = True
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
@@ -401,6 +404,7 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
     colour_image = np.asarray(frame.color, float)
     cands = _instance_candidates(seg, known, config)
     rows = []
+    lo, hi, _ = plausible_size_m(object_name)
     for k, cand in enumerate(cands):
         if len(cand.points) < 10:
             continue
@@ -409,16 +413,20 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
         eligible = not known or not config.named_top_class or score >= top[0][1]
-        rows.append({"instances": list(cand.ids), "pixels": int(len(px)),
+        size = _extent_m(cand.points)
+        rows.append({"instances": list(cand.ids), "pixels": int(len(px)), "size_m": round(size, 4),
+                     "plausible_size": bool(not known or not config.size_check or lo <= size <= hi),
                      "features": {k2: round(float(v), 3) for k2, v in zip(FEATURE_NAMES, f)},
                      "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
                      "classifier": clf, "eligible": bool(eligible), "_k": k})
     if not rows:
         raise ObjectNotFoundError(f"no instance on the table has enough depth to be recognised as the {object_name!r}")
-    rows.sort(key=lambda r: (-r["score"], -r["pixels"]))
+    # a candidate too small or too large to be the named class (the pipeline's size check) comes last
+    rows.sort(key=lambda r: (not r["plausible_size"], -r["score"], -r["pixels"]))
     best = rows[0]
     # the runner-up that is a different object: no instance in common with the best
-    rival = next((r for r in rows if r is not best and not set(r["instances"]) & set(best["instances"])), None)
+    rival = next((r for r in rows if r is not best and r["plausible_size"]
+                  and not set(r["instances"]) & set(best["instances"])), None)
     referred = None if referring is None else _resolve_referring(rows, cands, referring, config, colour_image)
     if referred is not None:
         best, rival, referred_gap, referred_how = referred
@@ -434,6 +442,11 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
             f"no object on the table looks like a {object_name} (best posterior {best['score']:.2f} < "
             f"{config.min_posterior:.2f} among {n} instances: {desc}); is it in view? point at it with "
             "--target-pixel u,v")
+    if known and not best["plausible_size"]:
+        sizes = ", ".join(f"{r['size_m']:.3f} m" for r in rows[:4])
+        raise ObjectNotFoundError(
+            f"no object on the table has the size of a {object_name} ({lo:.2g}-{hi:.2g} m across; the "
+            f"candidates: {sizes}); is it in view? point at it with --target-pixel u,v")
     if known and not best["eligible"]:
         raise ObjectNotFoundError(
             f"no object on the table looks more like a {object_name} than like another class (the best, "
@@ -486,8 +499,9 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
     single = len(seg) <= 1 and target_pixel is None
     if single:
         objseg = OS.segment_object(frame, object_name=object_name, backend="depth", scene=scene, **seg_cfg)
-        return objseg, Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
-                                 len(seg), reason="one object on the table: the single-object segmenter's choice")
+        g = Grounding("single-instance", object_name, tuple(i.id for i in seg.instances), 1.0, 1.0,
+                      len(seg), reason="one object on the table: the single-object segmenter's choice")
+        return _single_or_finer(frame, seg_impl, seg, objseg, g, config, referring)
     old = None if target_pixel is not None else OS.segment_object(frame, object_name=object_name, backend="depth",
                                                                     scene=scene, **seg_cfg)
     try:
@@ -520,7 +534,32 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
         kept = _keep_single_object(old, seg, g, object_name, config)
         if kept is not None:
             return old, kept
+    if old is not None and g.method == "single-instance":  # the learned merge joined everything into one
+        return _single_or_finer(frame, seg_impl, seg, old, g, config, referring)
     return _finish_grounded(frame, seg_impl, seg, g), g
+
+
+def _single_or_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, objseg: Any, g: Grounding, config: GroundingConfig,
+                     referring: Any) -> tuple[Any, Grounding]:
+    """One instance on the table: the single-object segmenter's ``objseg`` as it is, unless neither
+    classifier (the baseline's trees, the learned shape head) gives it the named known class a posterior
+    of ``min_posterior`` and a finer segmentation (:func:`_ground_finer`) finds the object there -- a
+    toothbrush the depth steps did not part from the plier it lies against."""
+    name = g.object_name
+    if (name not in CLASSES or not len(seg) or len(objseg.points_cam) < 10 or config.instance_merge != "learned"
+            or not config.finer_merge_thresholds):
+        return objseg, g
+    post, _, _ = classify_cloud(objseg.points_cam, seg.table, replace(config, classifier=BASELINE))
+    second = _second_opinion(objseg, seg.table, name, replace(config, classifier=BASELINE))
+    if post.get(name, 0.0) >= config.min_posterior or second is None or second >= config.min_posterior:
+        return objseg, g
+    why = ObjectNotFoundError(f"the one object on the table does not look like a {name} (posterior "
+                              f"{post.get(name, 0.0):.2f}, learned shape head {second:.2f})")
+    finer = _ground_finer(frame, seg_impl, seg, name, config, referring, why)
+    if finer is None:
+        return objseg, g
+    seg2, g2 = finer
+    return _finish_grounded(frame, seg_impl, seg2, g2), g2
 
 
 def _ground_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, object_name: str, config: GroundingConfig,
@@ -552,6 +591,14 @@ def _ground_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, object_name: str, c
             f"{g.reason}; in {level} ({len(finer)} instances): at the default merge ({len(seg)} instances) "
             f"nothing looked like it ({first})"))
     return None
+
+
+def _extent_m(points_cam: np.ndarray) -> float:
+    """A cloud's largest extent along its own axes (the pipeline's size check's measure)."""
+    from llm_handover.core.geometry import geometry_in_frame
+
+    P = np.asarray(points_cam, float)
+    return float(np.max(geometry_in_frame(P[:: max(len(P) // 4000, 1)], "object", None).obb_extent))
 
 
 def _second_opinion(objseg: Any, table: TablePlane, object_name: str, config: GroundingConfig) -> float | None:
