@@ -522,9 +522,14 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
             raise
         second = _second_opinion(old, seg.table, object_name, config)
         if second is not None and second < config.min_posterior:
+            lo, hi, _ = plausible_size_m(object_name)
+            size = _extent_m(old.points_cam)
+            hint = "" if lo <= size <= hi else (
+                f"; it is {size:.3g} m across, but a {object_name} is {lo:.2g}-{hi:.2g} m (size check): the "
+                "scene shows another object, or the depth is in the wrong unit (depth_scale), inverted or garbled")
             raise ObjectNotFoundError(
                 f"{e}; the only object-sized instance does not look like a {object_name} to the learned shape "
-                f"head either (posterior {second:.2f} < {config.min_posterior:.2f})") from e
+                f"head either (posterior {second:.2f} < {config.min_posterior:.2f}){hint}") from e
         log.info("grounding: %s; the only object-sized instance is taken", e)
         return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
                               reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
