@@ -44,6 +44,22 @@ def test_styles_and_stretch():
     assert np.allclose(T._part_vertices(base, "body"), T._part_vertices(long, "body"))  # body below untouched
 
 
+def test_closed_stapler_rests_on_its_base():
+    from llm_handover.datasets.shapes import build_stapler
+
+    for seed in range(4):
+        m = build_stapler(np.random.default_rng(seed), closed=True)
+        arm, base = T._part_vertices(m, "upper arm"), m.parts["base"][0].mesh.vertices
+        slab = base[base[:, 0] > 0.03]  # the slab in front of the hinge post
+        assert 0.0 <= arm[:, 2].min() - slab[:, 2].max() <= 0.0016  # gap 0-1.5 mm
+        assert np.ptp(arm[:, 1]) >= 0.8 * np.ptp(base[:, 1])  # nearly as wide as the base
+        assert base[:, 0].max() - arm[:, 0].max() <= 0.0065  # small front overhang
+        assert 0.12 <= slab[:, 2].max() / m.all_vertices()[:, 2].max() <= 0.33
+    fam = T.build_family_model("stapler", "closed", np.random.default_rng(7))
+    assert fam.params["family"] == "closed" and "global_scale" in fam.params and fam.params["gap"] <= 0.0015
+    assert "closed" in T.families_for("stapler", "train") and "closed" not in T.families_for("stapler", "heldout")
+
+
 def test_view_is_labelled_and_deterministic():
     def view():
         rng = np.random.default_rng(3)

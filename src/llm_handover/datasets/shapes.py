@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -479,12 +480,31 @@ def build_spraying_bottle(rng: np.random.Generator) -> ObjectModel:
                        {"radius": R, "bottle_height": Hb, "head_height": hh, "head_reach": fl, "trigger_length": tl})
 
 
-def build_stapler(rng: np.random.Generator) -> ObjectModel:
+def build_stapler(rng: np.random.Generator, closed: bool = False) -> ObjectModel:
+    """A desk stapler: a base slab with a hinge post and an anvil, an arm above it with an open gap, the base
+    sticking out in front. ``closed``: the arm resting on the base (gap 0-1.5 mm), as wide as the base
+    (0.85-1.0 x), nearly as long (0-6 mm front overhang), the base 15-30 % of the height (the closed
+    mini / desk staplers the training family ``closed`` of :mod:`training` draws); the default output is
+    unchanged by the option."""
     L = _u(rng, 0.13, 0.18)
     W = _u(rng, 0.034, 0.045)
-    bh = _u(rng, 0.007, 0.010)
-    gap = _u(rng, 0.005, 0.008)
-    at = _u(rng, 0.014, 0.02)  # arm thickness
+    if not closed:
+        bh = _u(rng, 0.007, 0.010)
+        gap = _u(rng, 0.005, 0.008)
+        at = _u(rng, 0.014, 0.02)  # arm thickness
+        return _stapler(rng, L, W, bh, gap, at, arm_hw=0.4, front=(0.012, 0.02), rear_lift=0.002)
+    gap = _u(rng, 0.0, 0.0015)
+    at = _u(rng, 0.014, 0.024)
+    share = _u(rng, 0.15, 0.30)  # base height / total height
+    bh = float(np.clip(share / (1 - share) * (gap + 1.18 * at), 0.004, 0.014))
+    arm_w = _u(rng, 0.85, 1.0)
+    model = _stapler(rng, L, W, bh, gap, at, arm_hw=arm_w / 2, front=(0.0, 0.006), rear_lift=0.0)
+    model.params.update(base_height=bh, gap=gap, arm_width=arm_w)
+    return model
+
+
+def _stapler(rng: np.random.Generator, L: float, W: float, bh: float, gap: float, at: float, arm_hw: float,
+             front: tuple[float, float], rear_lift: float) -> ObjectModel:
     bmat = plastic(rng, ["#111111", "#3a3a3a", "#7f8c8d"], 0.3)
     amat = plastic(rng, ["#c0392b", "#1f4e99", "#7f8c8d", "#27ae60", "#e8e8e8", "#111111", "#e67e22"], 0.45, 40)
     base_outline = np.vstack([mk.ellipse_pts(W / 2, W / 2, 24, L - W / 2, 0)[np.r_[18:24, 0:7]],
@@ -496,14 +516,14 @@ def build_stapler(rng: np.random.Generator) -> ObjectModel:
     base_p = [Piece(mk.concat([base, post]), bmat), Piece(anvil, metal(rng))]
     n = 36
     s = np.linspace(0, 1, n)
-    front = _u(rng, 0.012, 0.02)  # the base sticks out in front of the arm
+    front = _u(rng, *front)  # the base sticks out in front of the arm
     x = 0.002 + (L - front - 0.002) * s
     nose = np.clip((s - 0.8) / 0.2, 0, 1)
     nose = nose * nose * (3 - 2 * nose)
-    bottom = bh + gap * (1 - 0.75 * nose) + 0.002 * (1 - s) ** 2
+    bottom = bh + gap * (1 - 0.75 * nose) + rear_lift * (1 - s) ** 2
     top = bh + gap + at * (1.0 + 0.18 * np.sin(np.pi * s)) - 0.002 * nose
     zc, hz = (top + bottom) / 2, (top - bottom) / 2 * mk.rounded_ends(n, 1, 0.04, 0.6)
-    hw = W * 0.4 * (1 - 0.1 * s**3) * mk.rounded_ends(n, 1, 0.03, 0.75)
+    hw = W * arm_hw * (1 - 0.1 * s**3) * mk.rounded_ends(n, 1, 0.03, 0.75)
     arm = mk.tube(np.column_stack([x, np.zeros(n), zc]), hw, hz, sections=24, power=3.2)
     arm_p = [Piece(arm, amat)]
     if rng.random() < 0.6:  # metal top plate
@@ -600,9 +620,10 @@ BUILDERS: dict[str, Callable[[np.random.Generator], ObjectModel]] = {
 }
 
 
-def build_model(object_class: str, rng: np.random.Generator) -> ObjectModel:
-    """Build one instance of ``object_class``; parts in catalog order, params rounded for meta.json."""
-    model = BUILDERS[object_class](rng)
+def build_model(object_class: str, rng: np.random.Generator, **variant: Any) -> ObjectModel:
+    """Build one instance of ``object_class``; parts in catalog order, params rounded for meta.json.
+    ``variant``: keyword options of the class's builder (e.g. ``closed=True`` for :func:`build_stapler`)."""
+    model = BUILDERS[object_class](rng, **variant)
     order = CLASS_PARTS[object_class]
     model.parts = {p: model.parts[p] for p in order}
     model.params = {k: (round(float(v), 4) if not isinstance(v, str) else v) for k, v in model.params.items()}

@@ -60,6 +60,8 @@ TRAINING_SCANS_FILE = Path(__file__).with_name("training_scans.json")
 #                                      "c" bbox centre, "min"/"max" bbox side, "0" the origin
 #   ("square", lo, hi)                 squarify the cross-section about z (superellipse warp, strength)
 #   ("global", (lo, hi) x 3)           scale the whole object per axis
+#   ("builder", {option: value})       build with the class builder's keyword options (a builder variant:
+#                                      ``closed`` staplers, the arm resting on the base)
 #   ("collar", lo, hi)                 a bottle neck as a band as wide as the cap: the neck's cross-section
 #                                      scaled to U(lo, hi) x the cap's radius (the PartNet bottle's collar)
 #   ("shoulder-neck", lo, hi)          a bottle without a neck cylinder: the cap sits on the shoulder, and the
@@ -138,6 +140,10 @@ FAMILIES: dict[str, dict[str, list[Op]]] = {
         "tall-arm": [("scale", "upper arm", ((1, 1), (1, 1.1), (1.3, 1.6)), "ccmin")],
         "mini": [("global", ((0.7, 0.85), (0.8, 0.9), (0.85, 1.0)))],
         "compact": [("global", ((0.4, 0.55), (0.65, 0.85), (1.0, 1.25)))],
+        # the arm resting on the base (gap 0-1.5 mm), 0.85-1.0 x the base's width, 0-6 mm front overhang, the
+        # base 15-30 % of the height (shapes.build_stapler(closed=True)); scaled from mini (the 63 x 28 x 43 mm
+        # OCRTOC stapler: x0.4 long, x0.7 wide, x1.3 tall) to desk size
+        "closed": [("builder", {"closed": True}), ("global", ((0.4, 1.05), (0.65, 1.0), (0.95, 1.3)))],
     },
     "toothbrush": {
         "manual": [],
@@ -368,14 +374,15 @@ def build_family_model(object_class: str, family: str, rng: np.random.Generator)
         raise InputError(f"unknown family {family!r} of {object_class!r}; known: {sorted(FAMILIES.get(object_class, {}))}")
     ops = FAMILIES[object_class][family]
     styles = [op for op in ops if op[0] == "style"]
+    variant = {k: v for op in ops if op[0] == "builder" for k, v in op[1].items()}
     from llm_handover.datasets.shapes import build_model
 
     for _ in range(40):
-        model = build_model(object_class, rng)
+        model = build_model(object_class, rng, **variant)
         if all(str(model.params.get(p)) == str(v) for _, p, v in styles):
             break
     for op in ops:
-        if op[0] != "style":
+        if op[0] not in ("style", "builder"):
             model = apply_op(model, op, rng)
     model.params["family"] = family
     return model
