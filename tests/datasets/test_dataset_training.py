@@ -53,7 +53,7 @@ def test_closed_stapler_rests_on_its_base():
         slab = base[base[:, 0] > 0.03]  # the slab in front of the hinge post
         assert 0.0 <= arm[:, 2].min() - slab[:, 2].max() <= 0.0016  # gap 0-1.5 mm
         assert np.ptp(arm[:, 1]) >= 0.8 * np.ptp(base[:, 1])  # nearly as wide as the base
-        assert base[:, 0].max() - arm[:, 0].max() <= 0.0065  # small front overhang
+        assert abs(base[:, 0].max() - arm[:, 0].max()) <= 0.0045  # the nose near the base's front
         assert 0.12 <= slab[:, 2].max() / m.all_vertices()[:, 2].max() <= 0.33
     fam = T.build_family_model("stapler", "closed", np.random.default_rng(7))
     assert fam.params["family"] == "closed" and "global_scale" in fam.params and fam.params["gap"] <= 0.0015

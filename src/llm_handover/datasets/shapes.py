@@ -483,7 +483,8 @@ def build_spraying_bottle(rng: np.random.Generator) -> ObjectModel:
 def build_stapler(rng: np.random.Generator, closed: bool = False) -> ObjectModel:
     """A desk stapler: a base slab with a hinge post and an anvil, an arm above it with an open gap, the base
     sticking out in front. ``closed``: the arm resting on the base (gap 0-1.5 mm), as wide as the base
-    (0.85-1.0 x), nearly as long (0-6 mm front overhang), the base 15-30 % of the height (the closed
+    (0.85-1.0 x), its nose from 4 mm short of the base's front to 4 mm beyond it, the arm a wedge in most
+    (its thickness falling 0-45 % from the hinge to the nose), the base 15-30 % of the height (the closed
     mini / desk staplers the training family ``closed`` of :mod:`training` draws); the default output is
     unchanged by the option."""
     L = _u(rng, 0.13, 0.18)
@@ -498,13 +499,14 @@ def build_stapler(rng: np.random.Generator, closed: bool = False) -> ObjectModel
     share = _u(rng, 0.15, 0.30)  # base height / total height
     bh = float(np.clip(share / (1 - share) * (gap + 1.18 * at), 0.004, 0.014))
     arm_w = _u(rng, 0.85, 1.0)
-    model = _stapler(rng, L, W, bh, gap, at, arm_hw=arm_w / 2, front=(0.0, 0.006), rear_lift=0.0)
-    model.params.update(base_height=bh, gap=gap, arm_width=arm_w)
+    slope = _u(rng, 0.0, 0.45) if rng.random() < 0.75 else 0.0
+    model = _stapler(rng, L, W, bh, gap, at, arm_hw=arm_w / 2, front=(-0.004, 0.004), rear_lift=0.0, slope=slope)
+    model.params.update(base_height=bh, gap=gap, arm_width=arm_w, arm_slope=slope)
     return model
 
 
 def _stapler(rng: np.random.Generator, L: float, W: float, bh: float, gap: float, at: float, arm_hw: float,
-             front: tuple[float, float], rear_lift: float) -> ObjectModel:
+             front: tuple[float, float], rear_lift: float, slope: float = 0.0) -> ObjectModel:
     bmat = plastic(rng, ["#111111", "#3a3a3a", "#7f8c8d"], 0.3)
     amat = plastic(rng, ["#c0392b", "#1f4e99", "#7f8c8d", "#27ae60", "#e8e8e8", "#111111", "#e67e22"], 0.45, 40)
     base_outline = np.vstack([mk.ellipse_pts(W / 2, W / 2, 24, L - W / 2, 0)[np.r_[18:24, 0:7]],
@@ -516,12 +518,14 @@ def _stapler(rng: np.random.Generator, L: float, W: float, bh: float, gap: float
     base_p = [Piece(mk.concat([base, post]), bmat), Piece(anvil, metal(rng))]
     n = 36
     s = np.linspace(0, 1, n)
-    front = _u(rng, *front)  # the base sticks out in front of the arm
+    front = _u(rng, *front)  # the base sticks out in front of the arm (< 0: the arm's nose beyond it)
     x = 0.002 + (L - front - 0.002) * s
     nose = np.clip((s - 0.8) / 0.2, 0, 1)
     nose = nose * nose * (3 - 2 * nose)
     bottom = bh + gap * (1 - 0.75 * nose) + rear_lift * (1 - s) ** 2
     top = bh + gap + at * (1.0 + 0.18 * np.sin(np.pi * s)) - 0.002 * nose
+    if slope:  # a wedge: the arm thins toward the nose
+        top = bh + gap + at * (1.0 + 0.18 * np.sin(np.pi * s)) * (1.0 - slope * s) - 0.002 * nose
     zc, hz = (top + bottom) / 2, (top - bottom) / 2 * mk.rounded_ends(n, 1, 0.04, 0.6)
     hw = W * arm_hw * (1 - 0.1 * s**3) * mk.rounded_ends(n, 1, 0.03, 0.75)
     arm = mk.tube(np.column_stack([x, np.zeros(n), zc]), hw, hz, sections=24, power=3.2)
