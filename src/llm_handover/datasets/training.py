@@ -9,7 +9,8 @@ points with their part labels. This module adds:
   preserving deformations of the built meshes — a part's axial stretch (the parts beyond it move with it:
   a long bottle neck, a stubby screwdriver), a part's anisotropic scale about an anchor (a chef knife's
   deep blade, a thick mug handle, a mallet head), a square cross-section warp (square mugs and bottles) and
-  a whole-object scale (cups, teaspoons). Random proportions inside each family's ranges.
+  a whole-object scale (cups, teaspoons), and builder variants (closed staplers: ``("builder", {...})``
+  passes keyword options to the class's builder). Random proportions inside each family's ranges.
 * **views** (:func:`render_training_view`): a resting pose, a camera 0.35-1.0 m away at 20-75 deg
   elevation, 0-2 box/cylinder distractors beside the object (partly occluding it in some views), the
   D455 depth model of :func:`render.realsense_depth`, plus depth lost on shiny metal and black plastic
