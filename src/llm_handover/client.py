@@ -33,9 +33,12 @@ ImageInput = Union[str, os.PathLike, bytes, Any]  # a file path, encoded bytes, 
 class ServiceRequestError(HandoverError):
     """The service answered with an error: ``status`` (HTTP), ``type`` and the one-line ``message``."""
 
-    def __init__(self, status: int, type_: str, message: str, retry_after_s: float | None = None):
+    def __init__(self, status: int, type_: str, message: str, retry_after_s: float | None = None,
+                 candidates: list[dict[str, Any]] | None = None):
         super().__init__(f"{message} (HTTP {status} {type_})")
         self.status, self.type, self.message, self.retry_after_s = status, type_, message, retry_after_s
+        #: AmbiguousTargetError: the objects it could be, each with ``pixel_uv`` to send back as ``target_pixel``
+        self.candidates = list(candidates or [])
         self.exit_code = 2 if 400 <= status < 500 else 1
 
 
@@ -88,13 +91,17 @@ class HandoverClient:
     def handover(self, color: ImageInput, depth: ImageInput, intrinsics: Mapping[str, Any] | str | os.PathLike,
                  task: str, object: str | None = None, camera_pose: Any = None,
                  config: Mapping[str, Any] | None = None, simulate: bool = False,
-                 deadline_s: float | None = None, request_id: str | None = None) -> HandoverResult:
+                 deadline_s: float | None = None, request_id: str | None = None,
+                 target_pixel: tuple[int, int] | None = None) -> HandoverResult:
         """``POST /v1/handover``: the whole pipeline. ``depth``: uint16 mm PNG (path/bytes/uint16 array) or
-        float32 metres (.npy path, or a float array); ``camera_pose``: cam2world 4x4, a dict or a JSON path."""
+        float32 metres (.npy path, or a float array); ``camera_pose``: cam2world 4x4, a dict or a JSON path;
+        ``target_pixel``: (u, v) on the object meant (after an AmbiguousTargetError: a candidate's ``pixel_uv``)."""
         files, data = _frame_parts(color, depth, intrinsics, camera_pose)
         data["task"] = task
         if object:
             data["object"] = object
+        if target_pixel is not None:
+            data["target_pixel"] = f"{int(target_pixel[0])},{int(target_pixel[1])}"
         if config:
             data["config"] = json.dumps(dict(config))
         if simulate:
@@ -135,13 +142,14 @@ class HandoverClient:
     @staticmethod
     def _json(r: httpx.Response) -> Any:
         if r.status_code >= 400:
+            cands = None
             try:
                 err = r.json()["error"]
-                type_, msg = err["type"], err["message"]
-            except (ValueError, KeyError, TypeError):
+                type_, msg, cands = err["type"], err["message"], err.get("candidates")
+            except (ValueError, KeyError, TypeError, AttributeError):
                 type_, msg = "HTTPError", r.text[:200]
             retry = r.headers.get("retry-after")
-            raise ServiceRequestError(r.status_code, type_, msg, float(retry) if retry else None)
+            raise ServiceRequestError(r.status_code, type_, msg, float(retry) if retry else None, cands)
         return r.json()
 
 

@@ -61,12 +61,14 @@ def test_bad_config_is_refused():
 
 
 def test_target_pixel_argument():
-    from llm_handover.cli.run import parse_target_pixel
+    from llm_handover.core.text import parse_target_pixel
 
     assert parse_target_pixel("320,240") == (320, 240)
     assert parse_target_pixel(None) is None
     with pytest.raises(InputError, match="--target-pixel must be two integers"):
-        parse_target_pixel("320")
+        parse_target_pixel("320", "--target-pixel")
+    with pytest.raises(InputError, match="target_pixel '-1,4' is outside the image"):
+        parse_target_pixel("-1,4")
 
 
 def test_a_twin_scene_carries_a_true_referring_phrase():

@@ -189,6 +189,32 @@ def test_reason_and_perceive(server, scenes):
     assert p.masks.parts and all(decode_mask(m).shape == (h, w) for m in p.masks.parts.values())
 
 
+def test_an_ambiguous_target_lists_pixels_to_point_with_and_a_pointed_pixel_answers(server, tmp_path):
+    """Two hammers and "the hammer": 422 AmbiguousTargetError whose error lists the candidates with a pixel
+    each (and says how to point in this service); the same request with ``target_pixel`` at the true
+    target's candidate pixel is answered, grounded by that pixel, on the target."""
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.io import save_scene
+    from llm_handover.io.scene import Scene
+
+    sc = make_clutter_scene(23, seed=8181).gs.scene
+    d = save_scene(Scene(frame=sc.frame), tmp_path / "twins")
+    c = server["client"]
+    with pytest.raises(ServiceRequestError) as e:
+        c.handover_scene(d, "Hand me the hammer, I need to hammer a nail.", "hammer")
+    err = e.value
+    assert err.status == 422 and err.type == "AmbiguousTargetError" and "target_pixel" in err.message
+    assert len(err.candidates) >= 2 and all(len(k["pixel_uv"]) == 2 for k in err.candidates)
+    on_target = [k for k in err.candidates if sc.object_mask.data[k["pixel_uv"][1], k["pixel_uv"][0]]]
+    assert len(on_target) == 1  # the candidates' pixels lie on their objects: one on the target
+    r = c.handover_scene(d, "Hand me the hammer, I need to hammer a nail.", "hammer",
+                         target_pixel=tuple(on_target[0]["pixel_uv"]))
+    assert r.grounding["method"] == "target-pixel"
+    files, data = _form(d, "Hand me the hammer", target_pixel="12")
+    bad = httpx.post(server["url"] + "/v1/handover", files=files, data=data, headers=_auth(), timeout=60)
+    assert bad.status_code == 422 and "target_pixel must be two integers" in bad.json()["error"]["message"]
+
+
 def test_401_without_or_with_a_wrong_token(server, scenes):
     files, data = _form(scenes["hammer"], TASKS["hammer"])
     for headers in ({}, {"Authorization": "Bearer wrong"}):

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from llm_handover.cli.common import add_llm_arguments, out_path, print_lines
+from llm_handover.core.text import parse_target_pixel
 
 HELP = "run the pipeline on one RGB-D image"
 
@@ -81,23 +82,8 @@ def config_from_args(args: argparse.Namespace):
     if getattr(args, "llm_timeout", None) is not None:
         over["llm_timeout_s"] = args.llm_timeout
     if getattr(args, "target_pixel", None) is not None:
-        over["target_pixel"] = parse_target_pixel(args.target_pixel)
+        over["target_pixel"] = parse_target_pixel(args.target_pixel, "--target-pixel")
     return base.with_overrides(over) if over else base
-
-
-def parse_target_pixel(text: str | None) -> tuple[int, int] | None:
-    """``"u,v"`` -> (u, v) integers; :class:`InputError` naming the value otherwise."""
-    from llm_handover.errors import InputError
-
-    if text is None:
-        return None
-    parts = [t.strip() for t in str(text).split(",")]
-    if len(parts) != 2 or not all(t.lstrip("-").isdigit() for t in parts):
-        raise InputError(f"--target-pixel must be two integers u,v (column, row), got {text!r}")
-    u, v = (int(t) for t in parts)
-    if u < 0 or v < 0:
-        raise InputError(f"--target-pixel {text!r} is outside the image; u and v must be >= 0")
-    return u, v
 
 
 def default_run_dir() -> Path:

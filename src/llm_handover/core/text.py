@@ -104,3 +104,18 @@ def safe_filename(name: str, what: str = "name") -> str:
     if not s or not any(c.isalnum() for c in s):
         raise InputError(f"{what} {_short(str(name))} cannot be used as a file name; use letters and digits")
     return s
+
+
+def parse_target_pixel(text: str | None, what: str = "target_pixel") -> tuple[int, int] | None:
+    """``"u,v"`` -> (u, v) integers (column, row); :class:`InputError` naming ``what`` and the value otherwise."""
+    from llm_handover.errors import InputError
+
+    if text is None:
+        return None
+    parts = [t.strip() for t in str(text).split(",")]
+    if len(parts) != 2 or not all(t.lstrip("-").isdigit() for t in parts):
+        raise InputError(f"{what} must be two integers u,v (column, row), got {text!r}")
+    u, v = (int(t) for t in parts)
+    if u < 0 or v < 0:
+        raise InputError(f"{what} {text!r} is outside the image; u and v must be >= 0")
+    return u, v

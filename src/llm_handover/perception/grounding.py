@@ -414,7 +414,8 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
         eligible = not known or not config.named_top_class or score >= top[0][1]
         size = _extent_m(cand.points)
-        rows.append({"instances": list(cand.ids), "pixels": int(len(px)), "size_m": round(size, 4),
+        rows.append({"instances": list(cand.ids), "pixels": int(len(px)), "pixel_uv": _inner_pixel_uv(px),
+                     "size_m": round(size, 4),
                      "plausible_size": bool(not known or not config.size_check or lo <= size <= hi),
                      "features": {k2: round(float(v), 3) for k2, v in zip(FEATURE_NAMES, f)},
                      "top_classes": [[c, round(p, 3)] for c, p in top], "score": round(float(score), 4),
@@ -596,6 +597,15 @@ def _ground_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, object_name: str, c
             f"{g.reason}; in {level} ({len(finer)} instances): at the default merge ({len(seg)} instances) "
             f"nothing looked like it ({first})"))
     return None
+
+
+def _inner_pixel_uv(pixels: np.ndarray) -> list[int]:
+    """A pixel of the candidate to point at it with (``target_pixel`` u, v): the one nearest its pixels'
+    median -- on the object even when the object is bent or ring-shaped."""
+    px = np.asarray(pixels)
+    med = np.median(px, axis=0)
+    r, c = px[int(np.argmin(((px - med) ** 2).sum(axis=1)))]
+    return [int(c), int(r)]
 
 
 def _extent_m(points_cam: np.ndarray) -> float:

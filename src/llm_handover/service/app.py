@@ -44,15 +44,22 @@ _ERRORS = {code: {"model": ErrorBody} for code in (401, 413, 422, 500, 503, 504)
 
 
 class ServiceError(Exception):
-    """An error answer: HTTP ``status``, ``type`` and one-line ``message``."""
+    """An error answer: HTTP ``status``, ``type`` and one-line ``message``; ``candidates``: the objects an
+    ambiguous target could be, each with a pixel to point at it by (``ErrorDetail.candidates``)."""
 
-    def __init__(self, status: int, type_: str, message: str, headers: dict[str, str] | None = None):
+    def __init__(self, status: int, type_: str, message: str, headers: dict[str, str] | None = None,
+                 candidates: list[dict[str, Any]] | None = None):
         super().__init__(message)
         self.status, self.type, self.message, self.headers = status, type_, message, headers or {}
+        self.candidates = candidates
 
 
-def error_response(status: int, type_: str, message: str, headers: dict[str, str] | None = None) -> JSONResponse:
-    return JSONResponse({"error": {"type": type_, "message": message}}, status_code=status, headers=headers)
+def error_response(status: int, type_: str, message: str, headers: dict[str, str] | None = None,
+                   candidates: list[dict[str, Any]] | None = None) -> JSONResponse:
+    err: dict[str, Any] = {"type": type_, "message": message}
+    if candidates:
+        err["candidates"] = candidates
+    return JSONResponse({"error": err}, status_code=status, headers=headers)
 
 
 # ------------------------------------------------------------------------------------------------ middleware
@@ -250,7 +257,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     @app.exception_handler(ServiceError)
     async def _service_error(request: Request, exc: ServiceError):
         request.state.outcome, request.state.error_type = "error", exc.type
-        return error_response(exc.status, exc.type, exc.message, exc.headers)
+        return error_response(exc.status, exc.type, exc.message, exc.headers, exc.candidates)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
@@ -294,7 +301,11 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         st.timings_ms.update(queue=round(t["queue"], 2), worker=round(t["worker"], 2))
         st.worker = t["worker_index"]
         if not answer["ok"]:
-            raise ServiceError(answer["status"], answer["type"], answer["message"])
+            msg, cands = answer["message"], answer.get("candidates")
+            if cands:  # the CLI's advice, as this service takes it
+                msg += ('; here: send the form field target_pixel="u,v" with the pixel_uv of the one meant '
+                        "(error.candidates)")
+            raise ServiceError(answer["status"], answer["type"], msg, candidates=cands)
         st.timings_ms.update({k: round(v, 2) for k, v in answer.get("timings_ms", {}).items()})
         server_timing = ", ".join(f"{k};dur={v:.1f}" for k, v in st.timings_ms.items())
         return Response(answer["body"], media_type="application/json", headers={"Server-Timing": server_timing})
@@ -334,10 +345,20 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         object: str | None = Form(None, max_length=200, description="object name (default: read from the task)"),
         config: str | None = Form(None, description='JSON text of pipeline overrides, e.g. {"k_diverse": 5}'),
         simulate: bool = Form(False, description="also execute the grasp and handover on a simulated Panda"),
+        target_pixel: str | None = Form(None, description='"u,v": a pixel on the object meant (column, row), as '
+                                        "`run --target-pixel`; an AmbiguousTargetError lists the candidates' pixels"),
     ):
         job = await _frame_job(settings, color, depth, intrinsics, camera_pose)
-        job.update(kind="handover", task=task, object=object or None, config=_config_overrides(config),
-                   simulate=simulate)
+        overrides = _config_overrides(config)
+        if target_pixel not in (None, ""):
+            from llm_handover.core.text import parse_target_pixel
+            from llm_handover.errors import InputError
+
+            try:
+                overrides["target_pixel"] = list(parse_target_pixel(target_pixel, "target_pixel"))
+            except InputError as e:
+                raise ServiceError(422, "InputError", str(e)) from None
+        job.update(kind="handover", task=task, object=object or None, config=overrides, simulate=simulate)
         request.state.object = object
         return await run_job(request, job)
 

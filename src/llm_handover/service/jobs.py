@@ -42,6 +42,24 @@ def error_status(exc: BaseException) -> int:
     return 500
 
 
+def pointable_candidates(e: BaseException, limit: int = 6) -> list[dict[str, Any]]:
+    """The objects an :class:`~llm_handover.errors.AmbiguousTargetError` found about equally likely (its
+    grounding candidates, best first, at most ``limit`` of them sharing no instance), each with a pixel to
+    point at it by: the client sends it back as the form field ``target_pixel`` = ``"u,v"``."""
+    out: list[dict[str, Any]] = []
+    taken: set[int] = set()
+    for r in getattr(e, "candidates", None) or []:
+        ids = set(r.get("instances", ()))
+        if "pixel_uv" not in r or ids & taken:
+            continue
+        taken |= ids
+        out.append({"instances": sorted(ids), "pixel_uv": list(r["pixel_uv"]), "score": r.get("score"),
+                    "looks_like": (r.get("top_classes") or [[None]])[0][0]})
+        if len(out) >= limit:
+            break
+    return out
+
+
 def one_line(exc: BaseException) -> str:
     """The CLI's one-line message (``llm-handover`` prints ``error: <this>``)."""
     return " ".join(str(exc).split()) or type(exc).__name__
@@ -177,7 +195,11 @@ class Worker:
                                f"after {getattr(e, 'stage', '') or 'a stage'}); send a longer X-Deadline-S, up to the "
                                "server's deadline_s"}
         except HandoverError as e:
-            return {"ok": False, "status": error_status(e), "type": type(e).__name__, "message": one_line(e)}
+            out = {"ok": False, "status": error_status(e), "type": type(e).__name__, "message": one_line(e)}
+            cands = pointable_candidates(e)
+            if cands:
+                out["candidates"] = cands
+            return out
         except Exception as e:  # a bug: answered as 500, logged with its traceback, the worker survives
             log.exception("job %s failed", job.get("request_id"))
             return {"ok": False, "status": 500, "type": "InternalError",

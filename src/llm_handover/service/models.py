@@ -25,6 +25,9 @@ class _Open(BaseModel):
 class ErrorDetail(BaseModel):
     type: str = Field(description="the error's class, e.g. SceneIOError, ObjectNotFoundError, PayloadTooLarge")
     message: str = Field(description="one line, the same as the CLI's `error: ...` line for the same input")
+    candidates: list[dict[str, Any]] | None = Field(
+        None, description="AmbiguousTargetError: the objects it could be, best first: instances, pixel_uv "
+                          "(send it back as target_pixel), score, looks_like")
 
 
 class ErrorBody(BaseModel):
