@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 from llm_handover.cli.common import add_llm_arguments, out_path, print_lines
-from llm_handover.core.text import parse_target_pixel
 
 HELP = "run the pipeline on one RGB-D image"
 
@@ -82,6 +81,8 @@ def config_from_args(args: argparse.Namespace):
     if getattr(args, "llm_timeout", None) is not None:
         over["llm_timeout_s"] = args.llm_timeout
     if getattr(args, "target_pixel", None) is not None:
+        from llm_handover.core.text import parse_target_pixel
+
         over["target_pixel"] = parse_target_pixel(args.target_pixel, "--target-pixel")
     return base.with_overrides(over) if over else base
 

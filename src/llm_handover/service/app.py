@@ -227,6 +227,37 @@ def _config_overrides(text: str | None) -> dict[str, Any]:
     return obj
 
 
+def _validation_message(exc: RequestValidationError) -> str:
+    """FastAPI's validation error as one line naming the form field."""
+    errs = exc.errors()
+    e = errs[0] if errs else {"loc": (), "msg": "invalid request"}
+    loc = [str(x) for x in e.get("loc", ()) if x not in ("body", "query", "header")]
+    where = f"form field {'.'.join(loc)!r}" if loc else "request"
+    return f"{where}: {e.get('msg', 'invalid')}" + (f" (and {len(errs) - 1} more)" if len(errs) > 1 else "")
+
+
+def _target_pixel_override(text: str | None) -> dict[str, Any]:
+    """The form field ``target_pixel`` ("u,v") as the pipeline setting of that name ({} when absent)."""
+    if text in (None, ""):
+        return {}
+    from llm_handover.core.text import parse_target_pixel
+    from llm_handover.errors import InputError
+
+    try:
+        return {"target_pixel": list(parse_target_pixel(text, "target_pixel"))}
+    except InputError as e:
+        raise ServiceError(422, "InputError", str(e)) from None
+
+
+def _answer_error(answer: dict[str, Any]) -> ServiceError:
+    """A worker's error answer as the HTTP error; with candidates (an ambiguous target) the message says
+    how to point at one in this service (the CLI's message names ``--target-pixel``)."""
+    msg, cands = answer["message"], answer.get("candidates")
+    if cands:
+        msg += '; here: send the form field target_pixel="u,v" with the pixel_uv of the one meant (error.candidates)'
+    return ServiceError(answer["status"], answer["type"], msg, candidates=cands)
+
+
 # ------------------------------------------------------------------------------------------------ app
 def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     """The service's ASGI app. The bearer token is read from ``LLM_HANDOVER_API_TOKEN`` here, once."""
@@ -261,13 +292,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
-        errs = exc.errors()
-        e = errs[0] if errs else {"loc": (), "msg": "invalid request"}
-        loc = [str(x) for x in e.get("loc", ()) if x not in ("body", "query", "header")]
-        where = f"form field {'.'.join(loc)!r}" if loc else "request"
-        msg = f"{where}: {e.get('msg', 'invalid')}" + (f" (and {len(errs) - 1} more)" if len(errs) > 1 else "")
         request.state.outcome, request.state.error_type = "error", "InputError"
-        return error_response(422, "InputError", msg)
+        return error_response(422, "InputError", _validation_message(exc))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):
@@ -301,11 +327,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         st.timings_ms.update(queue=round(t["queue"], 2), worker=round(t["worker"], 2))
         st.worker = t["worker_index"]
         if not answer["ok"]:
-            msg, cands = answer["message"], answer.get("candidates")
-            if cands:  # the CLI's advice, as this service takes it
-                msg += ('; here: send the form field target_pixel="u,v" with the pixel_uv of the one meant '
-                        "(error.candidates)")
-            raise ServiceError(answer["status"], answer["type"], msg, candidates=cands)
+            raise _answer_error(answer)
         st.timings_ms.update({k: round(v, 2) for k, v in answer.get("timings_ms", {}).items()})
         server_timing = ", ".join(f"{k};dur={v:.1f}" for k, v in st.timings_ms.items())
         return Response(answer["body"], media_type="application/json", headers={"Server-Timing": server_timing})
@@ -345,20 +367,11 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         object: str | None = Form(None, max_length=200, description="object name (default: read from the task)"),
         config: str | None = Form(None, description='JSON text of pipeline overrides, e.g. {"k_diverse": 5}'),
         simulate: bool = Form(False, description="also execute the grasp and handover on a simulated Panda"),
-        target_pixel: str | None = Form(None, description='"u,v": a pixel on the object meant (column, row), as '
-                                        "`run --target-pixel`; an AmbiguousTargetError lists the candidates' pixels"),
+        target_pixel: str | None = Form(None, description='"u,v": a pixel on the object meant (run --target-pixel)'),
     ):
         job = await _frame_job(settings, color, depth, intrinsics, camera_pose)
-        overrides = _config_overrides(config)
-        if target_pixel not in (None, ""):
-            from llm_handover.core.text import parse_target_pixel
-            from llm_handover.errors import InputError
-
-            try:
-                overrides["target_pixel"] = list(parse_target_pixel(target_pixel, "target_pixel"))
-            except InputError as e:
-                raise ServiceError(422, "InputError", str(e)) from None
-        job.update(kind="handover", task=task, object=object or None, config=overrides, simulate=simulate)
+        over = {**_config_overrides(config), **_target_pixel_override(target_pixel)}
+        job.update(kind="handover", task=task, object=object or None, config=over, simulate=simulate)
         request.state.object = object
         return await run_job(request, job)
 
