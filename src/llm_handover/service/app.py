@@ -250,11 +250,12 @@ def _target_pixel_override(text: str | None) -> dict[str, Any]:
 
 
 def _answer_error(answer: dict[str, Any]) -> ServiceError:
-    """A worker's error answer as the HTTP error; with candidates (an ambiguous target) the message says
-    how to point at one in this service (the CLI's message names ``--target-pixel``)."""
+    """A worker's error answer as the HTTP error; where the CLI's message says to point with
+    ``--target-pixel``, it also says how in this service (with an ambiguous target's candidates)."""
     msg, cands = answer["message"], answer.get("candidates")
-    if cands:
-        msg += '; here: send the form field target_pixel="u,v" with the pixel_uv of the one meant (error.candidates)'
+    if "--target-pixel" in msg:
+        msg += '; here: send the form field target_pixel="u,v"' + (
+            " with the pixel_uv of the one meant (error.candidates)" if cands else "")
     return ServiceError(answer["status"], answer["type"], msg, candidates=cands)
 
 
