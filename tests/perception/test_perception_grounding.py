@@ -290,3 +290,14 @@ def test_grounding_config_rejects_bad_finer_settings():
         GroundingConfig(finer_merge_thresholds=(0.0,))
     with pytest.raises(ConfigError, match="finer_min_posterior"):
         GroundingConfig(finer_min_posterior=1.5)
+
+
+def test_a_lone_object_that_is_not_the_named_class_is_refused(spoon_scene):
+    """One spoon on the table, asked for a mug: neither classifier takes it for one -> ObjectNotFoundError
+    that says what it looks like; lone_object_check=False keeps the paper's assumption (the one object is
+    the one asked for); the spoon itself is still taken."""
+    with pytest.raises(ObjectNotFoundError, match="the one object on the table does not look like a mug"):
+        locate_target(spoon_scene.frame, "mug")
+    _, g = locate_target(spoon_scene.frame, "mug", config=GroundingConfig(lone_object_check=False))
+    assert g.method == "single-instance"
+    assert locate_target(spoon_scene.frame, "spoon")[1].method == "single-instance"

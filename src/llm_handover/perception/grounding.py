@@ -94,6 +94,11 @@ class GroundingConfig:
     # a candidate whose largest extent is outside the named class's size range (core.catalog.plausible_size_m,
     # the pipeline's size check) is not the object: a 3 cm piece is no toothbrush
     size_check: bool = True
+    # one object on the table that neither classifier gives the named known class ``min_posterior``, and
+    # no finer segmentation finds it: ObjectNotFoundError (False: the paper's assumption, the one object
+    # is the one asked for). Both classifiers rejected the true class of 2 of 720 single-object scenes
+    # (two spoons; HSR sets 2503-2617, docs/clutter.md)
+    lone_object_check: bool = True
 
     def __post_init__(self) -> None:
         if self.classifier not in CLASSIFIERS:
@@ -549,23 +554,31 @@ def _single_or_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, objseg: Any, g: 
                      referring: Any) -> tuple[Any, Grounding]:
     """One instance on the table: the single-object segmenter's ``objseg`` as it is, unless neither
     classifier (the baseline's trees, the learned shape head) gives it the named known class a posterior
-    of ``min_posterior`` and a finer segmentation (:func:`_ground_finer`) finds the object there -- a
-    toothbrush the depth steps did not part from the plier it lies against."""
+    of ``min_posterior``. Then a finer segmentation (:func:`_ground_finer`) may find the object -- a
+    toothbrush the depth steps did not part from the plier it lies against -- and otherwise, with
+    ``config.lone_object_check``, :class:`ObjectNotFoundError`: the one object is not the one asked for."""
     name = g.object_name
-    if (name not in CLASSES or not len(seg) or len(objseg.points_cam) < 10 or config.instance_merge != "learned"
-            or not config.finer_merge_thresholds):
+    if name not in CLASSES or not len(seg) or len(objseg.points_cam) < 10:
         return objseg, g
     post, _, _ = classify_cloud(objseg.points_cam, seg.table, replace(config, classifier=BASELINE))
     second = _second_opinion(objseg, seg.table, name, replace(config, classifier=BASELINE))
-    if post.get(name, 0.0) >= config.min_posterior or second is None or second >= config.min_posterior:
+    p = post.get(name, 0.0)
+    if p >= config.min_posterior or second is None or second >= config.min_posterior:
         return objseg, g
-    why = ObjectNotFoundError(f"the one object on the table does not look like a {name} (posterior "
-                              f"{post.get(name, 0.0):.2f}, learned shape head {second:.2f})")
-    finer = _ground_finer(frame, seg_impl, seg, name, config, referring, why)
-    if finer is None:
-        return objseg, g
-    seg2, g2 = finer
-    return _finish_grounded(frame, seg_impl, seg2, g2), g2
+    top = max(post, key=post.get)
+    why = ObjectNotFoundError(
+        f"the one object on the table does not look like a {name} (posterior {p:.2f}, learned shape head "
+        f"{second:.2f}; it looks like a {top} {post[top]:.2f}); if it is the {name}, point at it with "
+        "--target-pixel u,v")
+    finer = None
+    if config.instance_merge == "learned" and config.finer_merge_thresholds:
+        finer = _ground_finer(frame, seg_impl, seg, name, config, referring, why)
+    if finer is not None:
+        seg2, g2 = finer
+        return _finish_grounded(frame, seg_impl, seg2, g2), g2
+    if config.lone_object_check:
+        raise why
+    return objseg, g
 
 
 def _ground_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, object_name: str, config: GroundingConfig,
