@@ -528,14 +528,9 @@ def locate_target(frame: RGBDFrame, object_name: str, backend: str = "depth", sc
             raise
         second = _second_opinion(old, seg.table, object_name, config)
         if second is not None and second < config.min_posterior:
-            lo, hi, _ = plausible_size_m(object_name)
-            size = _extent_m(old.points_cam)
-            hint = "" if lo <= size <= hi else (
-                f"; it is {size:.3g} m across, but a {object_name} is {lo:.2g}-{hi:.2g} m (size check): the "
-                "scene shows another object, or the depth is in the wrong unit (depth_scale), inverted or garbled")
             raise ObjectNotFoundError(
                 f"{e}; the only object-sized instance does not look like a {object_name} to the learned shape "
-                f"head either (posterior {second:.2f} < {config.min_posterior:.2f}){hint}") from e
+                f"head either (posterior {second:.2f} < {config.min_posterior:.2f}){_size_hint(old, object_name)}") from e
         log.info("grounding: %s; the only object-sized instance is taken", e)
         return old, Grounding("single-object-fallback", object_name, (sized[0].id,), 0.0, 0.0, len(seg),
                               reason=f"the only object-sized instance of {len(seg)} (the rest are fragments); "
@@ -568,8 +563,8 @@ def _single_or_finer(frame: RGBDFrame, seg_impl: Any, seg: Any, objseg: Any, g: 
     top = max(post, key=post.get)
     why = ObjectNotFoundError(
         f"the one object on the table does not look like a {name} (posterior {p:.2f}, learned shape head "
-        f"{second:.2f}; it looks like a {top} {post[top]:.2f}); if it is the {name}, point at it with "
-        "--target-pixel u,v")
+        f"{second:.2f}; it looks like a {top} {post[top]:.2f}){_size_hint(objseg, name)}; if it is the "
+        f"{name}, point at it with --target-pixel u,v")
     finer = None
     if config.instance_merge == "learned" and config.finer_merge_thresholds:
         finer = _ground_finer(frame, seg_impl, seg, name, config, referring, why)
@@ -619,6 +614,17 @@ def _inner_pixel_uv(pixels: np.ndarray) -> list[int]:
     med = np.median(px, axis=0)
     r, c = px[int(np.argmin(((px - med) ** 2).sum(axis=1)))]
     return [int(c), int(r)]
+
+
+def _size_hint(objseg: Any, object_name: str) -> str:
+    """What a refusal adds when the object's size cannot be the named class (the pipeline's size check):
+    another object, or depth in the wrong unit, inverted or garbled; "" when the size fits."""
+    lo, hi, _ = plausible_size_m(object_name)
+    size = _extent_m(objseg.points_cam)
+    if lo <= size <= hi:
+        return ""
+    return (f"; it is {size:.3g} m across, but a {object_name} is {lo:.2g}-{hi:.2g} m (size check): the scene "
+            "shows another object, or the depth is in the wrong unit (depth_scale), inverted or garbled")
 
 
 def _extent_m(points_cam: np.ndarray) -> float:
