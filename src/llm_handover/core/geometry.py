@@ -129,6 +129,16 @@ def geometry_in_frame(points_cam: np.ndarray, name: str, cam2world: np.ndarray |
     return geometry_from_points(transform_points(cam2world, points_cam), name, "world")
 
 
+def largest_extent_m(points: np.ndarray, max_points: int | None = None) -> float:
+    """A cloud's largest extent along its own (PCA box) axes, metres: the size the pipeline's size check and
+    grounding's size rule compare with a class's range. ``max_points``: every k-th point, at most about
+    that many (a faster estimate on large clouds)."""
+    P = np.asarray(points, float)
+    if max_points:
+        P = P[:: max(len(P) // max_points, 1)]
+    return float(np.max(geometry_from_points(P, "object", "cam").obb_extent))
+
+
 def extrude_along_view(
     points_cam: np.ndarray,
     depth_m: float,

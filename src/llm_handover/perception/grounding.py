@@ -43,6 +43,7 @@ import numpy as np
 
 from llm_handover.core.catalog import CLASSES, plausible_size_m
 from llm_handover.core.flat_models import FlatForest, load_matching
+from llm_handover.core.geometry import largest_extent_m
 from llm_handover.core.referring import chromaticity, colour_distance, colour_share
 from llm_handover.core.types import RGBDFrame, TablePlane
 from llm_handover.errors import AmbiguousTargetError, ConfigError, InputError, ObjectNotFoundError
@@ -418,7 +419,7 @@ def ground_target(seg: Any, frame: RGBDFrame, object_name: str, target_pixel: tu
         top = sorted(post.items(), key=lambda kv: -kv[1])[:3]
         score = post.get(object_name, 0.0) if known else 1.0 - top[0][1]
         eligible = not known or not config.named_top_class or score >= top[0][1]
-        size = _extent_m(cand.points)
+        size = largest_extent_m(cand.points, max_points=4000)
         rows.append({"instances": list(cand.ids), "pixels": int(len(px)), "pixel_uv": _inner_pixel_uv(px),
                      "size_m": round(size, 4),
                      "plausible_size": bool(not known or not config.size_check or lo <= size <= hi),
@@ -620,19 +621,11 @@ def _size_hint(objseg: Any, object_name: str) -> str:
     """What a refusal adds when the object's size cannot be the named class (the pipeline's size check):
     another object, or depth in the wrong unit, inverted or garbled; "" when the size fits."""
     lo, hi, _ = plausible_size_m(object_name)
-    size = _extent_m(objseg.points_cam)
+    size = largest_extent_m(objseg.points_cam, max_points=4000)
     if lo <= size <= hi:
         return ""
     return (f"; it is {size:.3g} m across, but a {object_name} is {lo:.2g}-{hi:.2g} m (size check): the scene "
             "shows another object, or the depth is in the wrong unit (depth_scale), inverted or garbled")
-
-
-def _extent_m(points_cam: np.ndarray) -> float:
-    """A cloud's largest extent along its own axes (the pipeline's size check's measure)."""
-    from llm_handover.core.geometry import geometry_in_frame
-
-    P = np.asarray(points_cam, float)
-    return float(np.max(geometry_in_frame(P[:: max(len(P) // 4000, 1)], "object", None).obb_extent))
 
 
 def _second_opinion(objseg: Any, table: TablePlane, object_name: str, config: GroundingConfig) -> float | None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from llm_handover.core.geometry import geometry_in_frame
+from llm_handover.core.geometry import largest_extent_m
 from llm_handover.core.types import RGBDFrame
 from llm_handover.errors import ConfigError, ImplausibleObjectError, InputError, SceneIOError
 
@@ -85,7 +85,7 @@ def check_object_plausible(obj: str, objseg: Any, frame: RGBDFrame) -> ObjectChe
     lo, hi, known = plausible_size_m(obj)
     size = None
     if len(pts) >= 10:
-        ext = float(np.max(geometry_in_frame(pts, "object", None).obb_extent))
+        ext = largest_extent_m(pts)
         size = round(ext, 4)
         if ext > hi or ext < lo:
             what = f"a {obj} is {lo:.2g}-{hi:.2g} m" if known else f"a handheld object is {lo:.2g}-{hi:.2g} m"
