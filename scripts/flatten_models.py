@@ -4,6 +4,8 @@
 
 * ``perception/class_priors_forest.npz`` -- grounding's size/shape baseline (extra trees) fitted on
   ``perception/class_priors.json`` (``benchmarks/fit_class_priors.py`` rebuilds the samples);
+* ``perception/class_priors_net_forest.npz`` -- grounding's ``shape-net-trees`` (size/shape features and the
+  learned shape head's posteriors) fitted on ``perception/class_priors_net.json`` (``fit_class_priors.py --net``);
 * ``perception/merge_model.npz`` -- the learned region merge fitted on ``perception/merge_pairs.json``
   (``benchmarks/fit_merge_model.py`` rebuilds the samples).
 
@@ -22,14 +24,18 @@ from pathlib import Path
 
 
 def main() -> int:
+    from llm_handover.core.flat_models import flatten, save_flat
     from llm_handover.perception import grounding as G
     from llm_handover.perception import instances as I
-    from llm_handover.core.flat_models import flatten, save_flat
 
     pkg = Path(str(resources.files("llm_handover.perception")))
     t0 = time.perf_counter()
     priors = (pkg / "class_priors.json").read_text()
     out = save_flat(pkg / G.PRIORS_FOREST_FILE, flatten(G._trees(None)), priors, samples="class_priors.json")
+    print(f"{out}: {out.stat().st_size / 1e6:.2f} MB")
+    net_priors = (pkg / G.PRIORS_FILES[G.NET_TREES]).read_text()
+    out = save_flat(pkg / G.FOREST_FILES[G.NET_TREES], flatten(G._trees(None, G.NET_TREES)), net_priors,
+                    samples=G.PRIORS_FILES[G.NET_TREES])
     print(f"{out}: {out.stat().st_size / 1e6:.2f} MB")
     pairs = (pkg / "merge_pairs.json").read_text()
     clf, columns, learner = I.fit_merge_classifier(pairs)

@@ -21,7 +21,8 @@ def test_the_packaged_flat_models_match_their_samples():
     from importlib import resources
 
     pkg = resources.files("llm_handover.perception")
-    for npz, samples in (("class_priors_forest.npz", "class_priors.json"), ("merge_model.npz", "merge_pairs.json")):
+    for npz, samples in (("class_priors_forest.npz", "class_priors.json"), ("merge_model.npz", "merge_pairs.json"),
+                         ("class_priors_net_forest.npz", "class_priors_net.json")):
         hit = FM.load_matching(npz, pkg.joinpath(samples).read_text())
         assert hit is not None, f"{npz} is stale: run python3 scripts/flatten_models.py"
         assert hit[1]["samples"] == samples
@@ -36,6 +37,18 @@ def test_the_packaged_grounding_trees_answer_bit_for_bit_as_the_fitted_forest():
     assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
     assert np.array_equal(clf.predict_proba(X[:1]), flat.predict_proba(X[:1]))
     assert list(flat.classes_) == list(clf.classes_)
+
+
+def test_the_packaged_shape_net_trees_answer_bit_for_bit_as_the_fitted_forest():
+    from llm_handover.perception.grounding import NET_TREES, _columns, _flat_trees, _trees, load_priors
+
+    pri = load_priors(None, NET_TREES)
+    flat, clf = _flat_trees(None, NET_TREES), _trees(None, NET_TREES)
+    cols = _columns(pri, NET_TREES)
+    assert len(cols) == 17
+    S = np.vstack([v[:, cols] for v in pri["samples"].values() if len(v)])
+    X = _rows(S, np.random.default_rng(3))
+    assert np.array_equal(clf.predict_proba(X), flat.predict_proba(X))
 
 
 def test_the_packaged_merge_model_answers_bit_for_bit_as_the_fitted_one():

@@ -41,7 +41,7 @@ def test_features_are_finite_and_named(spoon_objseg):
     f = cloud_features(spoon_objseg.points_cam, spoon_objseg.table, spoon_objseg.colors)
     assert f.shape == (8,) and np.isfinite(f).all()
     post, _, name = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table)
-    assert sum(post.values()) <= 1.0 + 1e-6 and name == "size-shape-trees"
+    assert sum(post.values()) <= 1.0 + 1e-6 and name == "shape-net-trees"
 
 
 def test_two_equally_likely_instances_raise_ambiguous(spoon_scene, spoon_objseg):
@@ -125,6 +125,25 @@ def test_classifier_variants_and_a_bad_name(spoon_objseg):
         assert all(0.0 <= p <= 1.0 for p in post.values()) and sum(post.values()) <= 1.0 + 1e-6
     with pytest.raises(ConfigError, match="grounding classifier 'shape-oracle' is unknown"):
         GroundingConfig(classifier="shape-oracle")
+
+
+def test_shape_net_trees_names_the_spoon_and_needs_samples_with_the_heads_posteriors(spoon_objseg, tmp_path):
+    """The default classifier reads the shape head's posteriors beside the size/shape features; a samples
+    file without them (the baseline's) is refused with a message that says how to build one."""
+    import json
+    from importlib import resources
+
+    from llm_handover.errors import ConfigError
+    from llm_handover.perception.grounding import NET_TREES
+
+    assert GroundingConfig().classifier == NET_TREES
+    post, _, used = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table, GroundingConfig())
+    assert used == NET_TREES and max(post, key=post.get) == "spoon" and post["spoon"] > 0.5
+    base = json.loads(resources.files("llm_handover.perception").joinpath("class_priors.json").read_text())
+    path = tmp_path / "priors.json"
+    path.write_text(json.dumps(base))
+    with pytest.raises(ConfigError, match="fit_class_priors.py --net"):
+        classify_cloud(spoon_objseg.points_cam, spoon_objseg.table, GroundingConfig(priors_path=str(path)))
 
 
 def _moved(objseg, k, shift_cam, shift_px):
@@ -271,15 +290,20 @@ def test_a_thin_tool_merged_with_its_neighbour_is_found_in_a_finer_segmentation(
 
 
 def test_an_absent_class_is_not_taken_from_an_object_that_looks_more_like_another():
-    """Asked for a knife on a table without one: a candidate's knife posterior passes min_posterior, but it
-    looks more like another class -- ObjectNotFoundError saying so (named_top_class=False takes it)."""
+    """Asked for a knife on a table without one: to the baseline a candidate's knife posterior passes
+    min_posterior, but it looks more like another class -- ObjectNotFoundError saying so
+    (named_top_class=False takes it). The default classifier gives no candidate the knife at all."""
     from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.perception.grounding import BASELINE
 
     sc = make_clutter_scene(21, seed=9907).gs.scene
     assert "knife" not in {r["class"] for r in sc.meta["instances"]}
-    with pytest.raises(ObjectNotFoundError, match="looks more like"):
+    with pytest.raises(ObjectNotFoundError, match="no object on the table looks like a knife"):
         locate_target(sc.frame, "knife")
-    _, g = locate_target(sc.frame, "knife", config=GroundingConfig(named_top_class=False, finer_merge_thresholds=()))
+    with pytest.raises(ObjectNotFoundError, match="looks more like"):
+        locate_target(sc.frame, "knife", config=GroundingConfig(classifier=BASELINE))
+    _, g = locate_target(sc.frame, "knife", config=GroundingConfig(classifier=BASELINE, named_top_class=False,
+                                                                   finer_merge_thresholds=()))
     assert g.method.startswith("classifier:") and g.confidence >= GroundingConfig().min_posterior
 
 

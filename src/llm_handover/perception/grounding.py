@@ -15,7 +15,13 @@ single-object segmenter's result is returned unchanged. Each candidate is scored
   not one object (``perception/class_priors.json``, rebuilt by ``benchmarks/fit_class_priors.py`` on
   seeds 1000 / 2000 / 3000, which no evaluation uses);
 * ``part-net``: #19's learned shape head (:func:`llm_handover.perception.part_net.classify_object`);
-* ``trees*part-net``: the normalised product of both.
+* ``trees*part-net``: the normalised product of both;
+* ``shape-net-trees`` (the default): extra trees on the five size/shape features and the shape head's 12
+  posteriors, fitted on the candidates of the segmentations grounding scores (the learned merge at its
+  default and finer thresholds) on training seeds (``perception/class_priors_net.json``,
+  ``benchmarks/fit_class_priors.py --grounding-levels --net``): the trees learn where the head sees what
+  no size feature does (a spraying bottle's trigger) and where it is sure of a piece of another object.
+  A lone object on the table is still judged by the baseline and the head (``lone_object_check``).
 
 For a class outside the 12 (``--object whisk``): no prior; among the single instances of
 at least ``min_rel_area`` of the largest one's area (fragments are not objects), the one least like any
@@ -55,11 +61,17 @@ FEATURE_NAMES = ("log_length", "log_width", "log_height", "height_profile", "foo
 BASELINE = "size-shape-trees"
 LEARNED = "part-net"
 PRODUCT = "trees*part-net"
+#: extra trees on the baseline's size/shape features and the learned shape head's 12 class posteriors:
+#: the trees learn when to trust the net (a spraying bottle's trigger, which no size feature sees) and
+#: when not (a piece of another object the net is sure of)
+NET_TREES = "shape-net-trees"
+#: the learned shape head's posteriors as classifier features (the samples' last 12 columns)
+NET_FEATURES = tuple(f"net_{c}" for c in CLASSES)
 #: the baseline's label for a cloud that is not one object (two merged, a piece of one): its posterior is
 #: not any class's, so the 12 posteriors sum to less than one
 NONE_CLASS = "none"
 #: the classifiers :func:`classify_cloud` offers (``GroundingConfig.classifier``)
-CLASSIFIERS = (BASELINE, LEARNED, PRODUCT)
+CLASSIFIERS = (BASELINE, LEARNED, PRODUCT, NET_TREES)
 
 
 @dataclass(frozen=True)
@@ -68,8 +80,8 @@ class GroundingConfig:
     ambiguity_ratio: float = 0.85  # a different object this close to the best -> ambiguous
     pick_radius_px: float = 12.0  # --target-pixel: nearest instance within this many pixels
     min_rel_area: float = 0.2  # a class outside the 12: candidates with >= this share of the largest's area
-    classifier: str = BASELINE  # one of CLASSIFIERS
-    priors_path: str | None = None  # the baseline's samples (JSON as class_priors.json); None: the packaged ones
+    classifier: str = NET_TREES  # one of CLASSIFIERS
+    priors_path: str | None = None  # the trees' samples (JSON as class_priors.json); None: the packaged ones
     # a referring phrase ("the mug on the left") chooses among the objects whose posterior of the named
     # class reaches this share of the best's (and ``min_posterior``)
     referring_ratio: float = 0.5
@@ -170,11 +182,17 @@ def cloud_features(points_cam: np.ndarray, table: TablePlane, colors: np.ndarray
     return np.array([np.log(length), np.log(width), np.log(top), profile, fill, *col])
 
 
-@lru_cache(maxsize=4)
-def load_priors(path: str | None = None) -> dict[str, Any]:
-    """The fitted class priors (package file ``class_priors.json`` unless ``path``)."""
+#: the packaged samples of each trees classifier (``benchmarks/fit_class_priors.py``; ``--net`` for
+#: :data:`NET_TREES`, whose file also holds the shape head's posteriors)
+PRIORS_FILES = {BASELINE: "class_priors.json", NET_TREES: "class_priors_net.json"}
+
+
+@lru_cache(maxsize=8)
+def load_priors(path: str | None = None, kind: str = BASELINE) -> dict[str, Any]:
+    """The fitted class priors of the trees classifier ``kind`` (its package file, :data:`PRIORS_FILES`,
+    unless ``path``)."""
     if path is None:
-        text = resources.files("llm_handover.perception").joinpath("class_priors.json").read_text()
+        text = resources.files("llm_handover.perception").joinpath(PRIORS_FILES[kind]).read_text()
     else:
         from pathlib import Path
 
@@ -194,33 +212,53 @@ CLASSIFY_FEATURES = FEATURE_NAMES[:5]
 PRIORS_FOREST_FILE = "class_priors_forest.npz"
 
 
-@lru_cache(maxsize=4)
-def _trees(path: str | None = None) -> Any:
-    """The baseline's extra-trees classifier, fitted once per process on the packaged samples (~0.5 s)."""
+def _columns(pri: dict[str, Any], kind: str) -> list[int]:
+    """The samples' columns a classifier reads: the size/shape features, and for :data:`NET_TREES` also
+    the shape head's posteriors (which the samples file must hold)."""
+    names = list(pri.get("features", FEATURE_NAMES))
+    cols = [names.index(f) for f in CLASSIFY_FEATURES]
+    if kind == NET_TREES:
+        missing = [f for f in NET_FEATURES if f not in names]
+        if missing:
+            raise ConfigError(f"the grounding samples hold no learned shape-head features ({missing[0]}, ...); "
+                              f"{NET_TREES} needs samples from benchmarks/fit_class_priors.py --net")
+        cols += [names.index(f) for f in NET_FEATURES]
+    return cols
+
+
+@lru_cache(maxsize=8)
+def _trees(path: str | None = None, kind: str = BASELINE) -> Any:
+    """The baseline's extra-trees classifier (or with ``kind`` :data:`NET_TREES` the one that also reads
+    the shape head's posteriors), fitted once per process on the packaged samples (~0.5 s)."""
     from sklearn.ensemble import ExtraTreesClassifier
 
-    pri = load_priors(path)
+    pri = load_priors(path, kind)
+    cols = _columns(pri, kind)
     X, y = [], []
     for c in sorted(pri["samples"]):
         S = pri["samples"][c]
         if len(S):
-            X.append(S[:, : len(CLASSIFY_FEATURES)])
+            X.append(S[:, cols])
             y += [c] * len(S)
     clf = ExtraTreesClassifier(n_estimators=300, random_state=0, n_jobs=1)
     clf.fit(np.vstack(X), np.array(y))
     return clf
 
 
-@lru_cache(maxsize=4)
-def _flat_trees(path: str | None = None) -> FlatForest:
-    """The baseline's trees as arrays: the packaged ``class_priors_forest.npz`` when it was fitted on the
-    packaged samples, else fitted now (``_trees``)."""
+#: the packaged flat forest of each trees classifier
+FOREST_FILES = {BASELINE: PRIORS_FOREST_FILE, NET_TREES: "class_priors_net_forest.npz"}
+
+
+@lru_cache(maxsize=8)
+def _flat_trees(path: str | None = None, kind: str = BASELINE) -> FlatForest:
+    """A trees classifier (``kind``: :data:`BASELINE` or :data:`NET_TREES`) as arrays: the packaged forest
+    file when it was fitted on the packaged samples, else fitted now (``_trees``)."""
     if path is None:
-        text = resources.files("llm_handover.perception").joinpath("class_priors.json").read_text()
-        hit = load_matching(PRIORS_FOREST_FILE, text)
+        text = resources.files("llm_handover.perception").joinpath(PRIORS_FILES[kind]).read_text()
+        hit = load_matching(FOREST_FILES[kind], text)
         if hit is not None:
             return hit[0]
-    return FlatForest.from_sklearn(_trees(path))
+    return FlatForest.from_sklearn(_trees(path, kind))
 
 
 def preload(config: GroundingConfig | None = None) -> None:
@@ -229,17 +267,25 @@ def preload(config: GroundingConfig | None = None) -> None:
     fitted at their first use (a few seconds with scikit-learn's import); a service calls this in its
     warm-up so that its first cluttered request does not pay it."""
     config = config or GroundingConfig()
-    if config.classifier in (BASELINE, PRODUCT):
+    if config.classifier in (BASELINE, PRODUCT, NET_TREES):
         _flat_trees(config.priors_path)
+    if config.classifier == NET_TREES:
+        _flat_trees(config.priors_path, NET_TREES)
     if config.instance_merge == "learned":
         from llm_handover.perception.instances import PAIR_FEATURES, merge_probabilities
 
         merge_probabilities(np.zeros((1, len(PAIR_FEATURES))))
 
 
-def _trees_posterior(f: np.ndarray, priors_path: str | None) -> dict[str, float]:
-    clf = _flat_trees(priors_path)
-    p = clf.predict_proba(f[None, : len(CLASSIFY_FEATURES)])[0]
+def _trees_posterior(f: np.ndarray, priors_path: str | None, net: dict[str, float] | None = None
+                     ) -> dict[str, float]:
+    """The baseline's posteriors from the features ``f``; with the shape head's ``net`` posteriors, those
+    of :data:`NET_TREES`."""
+    clf = _flat_trees(priors_path, BASELINE if net is None else NET_TREES)
+    x = f[: len(CLASSIFY_FEATURES)]
+    if net is not None:
+        x = np.concatenate([x, [net[c] for c in CLASSES]])
+    p = clf.predict_proba(x[None, :])[0]
     post = {c: 0.0 for c in CLASSES}
     post.update({str(c): float(v) for c, v in zip(clf.classes_, p)})
     return post
@@ -280,6 +326,8 @@ def classify_cloud(points_cam: np.ndarray, table: TablePlane, config: GroundingC
         return _trees_posterior(f, priors_path), f, BASELINE
     if config.classifier == LEARNED:
         return net, f, LEARNED
+    if config.classifier == NET_TREES:
+        return _trees_posterior(f, priors_path, net), f, NET_TREES
     trees = _trees_posterior(f, priors_path)
     one = sum(trees.values())  # 1 - the baseline's "none" posterior: how much it looks like one object
     prod = {c: max(trees[c], 1e-3) * max(net[c], 1e-3) for c in CLASSES}
@@ -632,7 +680,7 @@ def _second_opinion(objseg: Any, table: TablePlane, object_name: str, config: Gr
     """The learned shape head's posterior of the named (known) class on ``objseg``'s cloud, when the
     grounding classifier is the baseline (the single-object fallback's check: the real pan_1 capture,
     a mug to the trees, is a pan to the net); None when it does not apply or no net ships."""
-    if object_name not in CLASSES or config.classifier != BASELINE or len(objseg.points_cam) < 10:
+    if object_name not in CLASSES or config.classifier not in (BASELINE, NET_TREES) or len(objseg.points_cam) < 10:
         return None
     net = _net_posterior(objseg.points_cam, table)
     return None if net is None else float(net.get(object_name, 0.0))
@@ -680,5 +728,5 @@ def _finish_grounded(frame: RGBDFrame, seg_impl: Any, seg: Any, g: Grounding):
     log.info("grounding: %s", g.reason)
     return objseg
 
-__all__ = ["BASELINE", "CLASSIFIERS", "FEATURE_NAMES", "LEARNED", "NONE_CLASS", "PRODUCT", "Grounding", "GroundingConfig", "classify_cloud", "cloud_features",
+__all__ = ["BASELINE", "CLASSIFIERS", "FEATURE_NAMES", "LEARNED", "NET_FEATURES", "NET_TREES", "NONE_CLASS", "PRODUCT", "Grounding", "GroundingConfig", "classify_cloud", "cloud_features",
            "ground_target", "load_priors", "locate_target"]
