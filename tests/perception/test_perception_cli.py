@@ -91,3 +91,22 @@ def test_generated_scene_end_to_end(cls, min_parts):
     assert len(res.parts) >= min_parts and any(p.name for p in res.parts)
     assert res.geometry["object"].frame == "world"
     assert set(res.timings_ms) >= {"object_segmentation", "part_segmentation", "geometry", "total"}
+
+
+def test_eval_parts_takes_other_weights_and_names_missing_ones(dataset, tmp_path, capsys):
+    """``--weights``: the learned backend scored with another exported model -- the shipped file named
+    explicitly scores as the default does; a missing file is one error line that says how to get one."""
+    from llm_handover.perception.part_net import DEFAULT_WEIGHTS
+
+    scores = {}
+    for name, extra in (("default", []), ("named", ["--weights", str(DEFAULT_WEIGHTS)])):
+        out = tmp_path / name
+        assert main(["eval", "parts", "--data", str(dataset), "--out", str(out), "--parts-backend", "learned", *extra]) == 0
+        scores[name] = json.loads((out / "parts.json").read_text())["tables"]["learned"]
+    capsys.readouterr()
+    assert scores["named"] == scores["default"]
+    rc = main(["eval", "parts", "--data", str(dataset), "--out", str(tmp_path / "x"), "--parts-backend", "learned",
+               "--weights", str(tmp_path / "none.npz")])
+    assert rc != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "train_part_segmenter.py" in err[0]

@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=None, help="evaluate at most this many scenes")
     p.add_argument("--iou-threshold", type=float, default=IOU_THRESHOLD, help="IoU for a part to count as detected")
     p.add_argument("--seed", type=int, default=0, help="seed of the gt-degraded corruptions")
+    p.add_argument("--weights", type=Path, default=None,
+                   help="the learned backend's exported parameters (.npz of scripts/train_part_segmenter.py; "
+                        "default: the shipped data/part_net.npz)")
     from llm_handover.evaluation.parts_reasoning import add_arguments as add_reasoning_arguments
 
     add_reasoning_arguments(p)  # --reasoning {off,on,both}, --reasoner (part-reasoning helper)
@@ -210,6 +213,7 @@ def run_cli(args: argparse.Namespace) -> int:
         iou_threshold=getattr(args, "iou_threshold", IOU_THRESHOLD),
         seed=getattr(args, "seed", 0),
         post_steps={"reasoning": step} if step is not None else None,
+        backend_cfg={"learned": {"weights": str(args.weights)}} if getattr(args, "weights", None) else None,
     )
     import sys
 
