@@ -47,6 +47,16 @@ def test_forward_shapes_and_masked_slots(arch):
     assert F.shape == (128, PN.N_FEATURES) and F.dtype == np.float32
 
 
+@pytest.mark.parametrize("arch", ["pointnet", "edge"])
+def test_class_logits_are_the_forward_passes(arch):
+    """The shape head alone (what grounding runs on every candidate) gives the forward pass's numbers."""
+    net = _random_net(arch)
+    pts, nrm, _ = _blob()
+    F = PN.features_from_canonical(*PN.to_canonical(pts[:128], nrm[:128], np.array([0, 0, -1.0]), 0.5))
+    _, full = net.forward(F, np.zeros(12, np.float32))
+    assert np.array_equal(net.class_logits(F), full)
+
+
 def test_inference_is_deterministic_and_pose_invariant():
     net = _random_net("pointnet", 3)
     pts, nrm, _ = _blob(seed=1)
@@ -315,8 +325,8 @@ def test_learned_backend_island_option(gen_scene):
 
 def test_scan_training_views(shared_ext):
     """Training views of a labelled real scan: size-jittered copies, labels of the scan's parts."""
-    from llm_handover.datasets.training import _scan_views
     from llm_handover.datasets.real_scans import LABELS_FILE
+    from llm_handover.datasets.training import _scan_views
 
     views = _scan_views(("ycb_knife", str(shared_ext), str(LABELS_FILE), 1, 1, 0, 512))
     assert len(views) == 1

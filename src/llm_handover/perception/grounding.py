@@ -174,8 +174,10 @@ def cloud_features(points_cam: np.ndarray, table: TablePlane, colors: np.ndarray
     top = max(float(np.percentile(h, 98)), 0.002)
     profile = float(np.clip(np.mean(np.clip(h, 0, None)) / top, 0, 1))
     cell = 0.005
-    occ = np.unique(np.floor(q / cell).astype(np.int64), axis=0)
-    fill = float(np.clip(len(occ) * cell * cell / (length * width), 0, 1.5))
+    ij = np.floor(q / cell).astype(np.int64)
+    ij -= ij.min(axis=0)
+    n_occ = len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))  # occupied 5 mm cells
+    fill = float(np.clip(n_occ * cell * cell / (length * width), 0, 1.5))
     col = [np.nan, np.nan, np.nan]
     if colors is not None and len(colors) == len(P):
         col = [float(v) for v in np.median(chromaticity(colors), axis=0)]

@@ -156,10 +156,14 @@ class PartNet:
                 np.maximum(x, 0, out=x)
         return x
 
-    def forward(self, F: np.ndarray, onehot: np.ndarray | None, F_dense: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(part_logits (n, 3), class_logits (12,))`` for one object's (n, 12) features; with
-        ``onehot`` None the part head is conditioned on the predicted class. ``F_dense`` (m, 12) (pointnet
-        only): the part head runs on these points instead, with the global feature of ``F``."""
+    def class_logits(self, F: np.ndarray) -> np.ndarray:
+        """The shape head's (12,) class logits for one object's (n, 12) features, without the part head
+        (what :func:`classify_object` needs; the same numbers as :meth:`forward`'s)."""
+        _, _, _, cls_logits = self._trunk(F)
+        return cls_logits
+
+    def _trunk(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The per-point features f1, f2, the global feature and the class logits."""
         x = np.asarray(F, np.float32)
         if self.arch == "edge":
             from scipy.spatial import cKDTree
@@ -178,6 +182,13 @@ class PartNet:
         f2 = self._mlp(f1, ["p2"])
         g = self._mlp(f2, ["g"]).max(axis=0)
         cls_logits = self._mlp(g[None], ["c1", "c2"], last_linear=True)[0]
+        return f1, f2, g, cls_logits
+
+    def forward(self, F: np.ndarray, onehot: np.ndarray | None, F_dense: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(part_logits (n, 3), class_logits (12,))`` for one object's (n, 12) features; with
+        ``onehot`` None the part head is conditioned on the predicted class. ``F_dense`` (m, 12) (pointnet
+        only): the part head runs on these points instead, with the global feature of ``F``."""
+        f1, f2, g, cls_logits = self._trunk(F)
         if onehot is None:
             onehot = np.zeros(len(CLASSES), np.float32)
             onehot[int(np.argmax(cls_logits))] = 1.0
@@ -288,8 +299,7 @@ def classify_object(points_cam: np.ndarray, normals_cam: np.ndarray, table_norma
     idx = sample_indices(pts, net.n_points, np.random.default_rng(seed))
     P, N, view = to_canonical(pts[idx], np.asarray(normals_cam)[idx], table_normal_cam, table_offset,
                               support_m=support_height(pts, table_normal_cam, table_offset))
-    _, cls_logits = net.forward(features_from_canonical(P, N, view), np.zeros(len(CLASSES), np.float32))
-    probs = _softmax(cls_logits)
+    probs = _softmax(net.class_logits(features_from_canonical(P, N, view)))
     k = int(np.argmax(probs))
     return CLASSES[k], float(probs[k]), {c: float(p) for c, p in zip(CLASSES, probs)}
 
