@@ -325,3 +325,21 @@ def test_a_lone_object_that_is_not_the_named_class_is_refused(spoon_scene):
     _, g = locate_target(spoon_scene.frame, "mug", config=GroundingConfig(lone_object_check=False))
     assert g.method == "single-instance"
     assert locate_target(spoon_scene.frame, "spoon")[1].method == "single-instance"
+
+
+def test_a_none_class_in_the_samples_lowers_the_12_posteriors_and_is_never_a_class(spoon_objseg, tmp_path):
+    """Samples fitted with ``--none`` (candidates that are not one object): the 12 class posteriors sum to
+    1 minus the ``none`` posterior, and ``none`` is never reported as a class."""
+    import json
+    from importlib import resources
+
+    from llm_handover.perception.grounding import BASELINE, NONE_CLASS
+
+    base = json.loads(resources.files("llm_handover.perception").joinpath("class_priors.json").read_text())
+    base["samples"][NONE_CLASS] = base["samples"]["spoon"]  # spoon-shaped clouds are "not one object" too
+    path = tmp_path / "priors_none.json"
+    path.write_text(json.dumps(base))
+    post, _, _ = classify_cloud(spoon_objseg.points_cam, spoon_objseg.table,
+                                GroundingConfig(classifier=BASELINE, priors_path=str(path)))
+    assert NONE_CLASS not in post and len(post) == 12
+    assert 0.2 < sum(post.values()) < 0.9  # about half of the spoon's share went to "none"

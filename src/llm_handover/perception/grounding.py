@@ -289,8 +289,8 @@ def _trees_posterior(f: np.ndarray, priors_path: str | None, net: dict[str, floa
         x = np.concatenate([x, [net[c] for c in CLASSES]])
     p = clf.predict_proba(x[None, :])[0]
     post = {c: 0.0 for c in CLASSES}
-    post.update({str(c): float(v) for c, v in zip(clf.classes_, p)})
-    return post
+    post.update({str(c): float(v) for c, v in zip(clf.classes_, p) if str(c) != NONE_CLASS})
+    return post  # the 12 sum to 1 minus the NONE_CLASS posterior (samples fitted with --none)
 
 
 def _net_posterior(points_cam: np.ndarray, table: TablePlane) -> dict[str, float] | None:
