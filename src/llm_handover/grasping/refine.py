@@ -303,6 +303,10 @@ def clear_side_points(other_points: np.ndarray, avoid_points: np.ndarray, min_di
 class ClearanceMove:
     """One candidate :func:`refine_for_clearance` moved (``index`` into the candidates), in metres."""
 
+    # the JSON schema of a run forbids other keys here, whichever pydantic writes it (2.14 inherits the
+    # parent model's extra="forbid" into stdlib dataclasses, 2.13 does not); a plain dict: no import
+    __pydantic_config__ = {"extra": "forbid"}
+
     index: int
     shift_x_m: float
     shift_z_m: float

@@ -19,6 +19,10 @@ GEOMETRY = "geometry"
 class ReasoningStep:
     """One decision. ``decided_by`` is ``"geometry"`` or the id of the reasoner call that decided it."""
 
+    # the JSON schema of a run forbids other keys here, whichever pydantic writes it (2.14 inherits the
+    # parent model's extra="forbid" into stdlib dataclasses, 2.13 does not); a plain dict: no import
+    __pydantic_config__ = {"extra": "forbid"}
+
     step: str
     part: str
     change: str
