@@ -680,8 +680,9 @@ def _size_hint(objseg: Any, object_name: str) -> str:
 
 def _second_opinion(objseg: Any, table: TablePlane, object_name: str, config: GroundingConfig) -> float | None:
     """The learned shape head's posterior of the named (known) class on ``objseg``'s cloud, when the
-    grounding classifier is the baseline (the single-object fallback's check: the real pan_1 capture,
-    a mug to the trees, is a pan to the net); None when it does not apply or no net ships."""
+    grounding classifier is the baseline or :data:`NET_TREES` (the single-object fallback's and the
+    lone-object check's second opinion: the real pan_1 capture, a mug to the trees, is a pan to the net);
+    None when it does not apply or no net ships."""
     if object_name not in CLASSES or config.classifier not in (BASELINE, NET_TREES) or len(objseg.points_cam) < 10:
         return None
     net = _net_posterior(objseg.points_cam, table)
