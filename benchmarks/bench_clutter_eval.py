@@ -3,7 +3,7 @@
 noise), one table side by side.
 
     PYTHONPATH=src python3 benchmarks/bench_clutter_eval.py --clutter DATA_C --alone DATA_A --out OUT \
-        [--grounding pipeline|pointed] [--reuse] [--limit N] [--jobs 2]
+        [--grounding pipeline|pointed|ask] [--reuse] [--limit N] [--jobs 2]
 
 Rows: target found (the pipeline's mask IoU >= 0.3 with the true target, target >= 50 % visible), the
 grasp on the target, robot-grasp success (`eval grasps`, end to end, ours: the paper's metric plus, with
@@ -11,7 +11,9 @@ neighbours, rule 5 -- the hand clear of the other objects' true surfaces on its 
 same on the cases whose target was found (alone: the same cases), HSR (`eval handover --mode pipeline
 --constraints on --every-scene`), simulated handovers without a neighbour collision, and those refused
 because another object lies on the target. ``--grounding pointed`` is the oracle that points at the true
-target (--target-pixel), to separate grounding from grasping. ``--reuse`` reprints from OUT's JSON files.
+target (--target-pixel), to separate grounding from grasping; ``--grounding ask`` grounds by name and,
+when the pipeline answers that two objects are equally likely (the service's 422), points as that oracle
+does and runs again (the "asked to point" rows count those runs). ``--reuse`` reprints from OUT's JSON files.
 ``--jobs N`` runs the four evaluations in N processes (longest first; each process one torch/BLAS thread).
 Prints the machine load (uptime) before and after, and each evaluation's wall time.
 """
@@ -105,6 +107,10 @@ def table(gc: dict, ga: dict, hc: dict, ha: dict) -> str:
         ("grounding", gc.get("grounding", "pipeline"), "-"),
         ("eval handover: right object (target >= 50 % visible, mask IoU >= 0.3)",
          _pct(cl.get("target_found", 0), cl.get("n_target_visible", 0)), "-"),
+        *([("  asked to point (two objects equally likely) / right by name alone",
+            f"{cl.get('asked', 0)} / {_pct(cl.get('right_by_name', 0), cl.get('n_target_visible', 0))}", "-"),
+           ("eval grasps: asked to point", str(sum(o.get("asked", False) for o in oc)), "-")]
+          if gc.get("grounding") == "ask" else []),
         ("eval grasps: target found (mask IoU >= 0.3)", _pct(len(found), len(oc)), "-"),
         ("eval grasps: grasp on the target", _pct(sum(not o["reason"].startswith(("off_object", "pipeline failed"))
                                                       for o in oc), len(oc)), "-"),
@@ -135,7 +141,7 @@ def main() -> None:
     ap.add_argument("--clutter", type=Path, required=True)
     ap.add_argument("--alone", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--grounding", choices=("pipeline", "pointed"), default="pipeline")
+    ap.add_argument("--grounding", choices=("pipeline", "pointed", "ask"), default="pipeline")
     ap.add_argument("--limit", type=int, default=None, help="eval grasps: only the first N scenes")
     ap.add_argument("--reuse", action="store_true", help="reprint from the JSON files already in --out")
     ap.add_argument("--jobs", type=int, default=1, help="evaluations run in parallel processes (default 1)")

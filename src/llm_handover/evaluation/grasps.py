@@ -34,7 +34,13 @@ from llm_handover.core.geometry import backproject, geometry_from_points
 from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.transforms import invert_transform, transform_points
 from llm_handover.core.types import Grasp, TablePlane
-from llm_handover.errors import HandoverError, InputError, NoFeasibleGraspError, SceneIOError
+from llm_handover.errors import (
+    AmbiguousTargetError,
+    HandoverError,
+    InputError,
+    NoFeasibleGraspError,
+    SceneIOError,
+)
 from llm_handover.evaluation.grasp_metric import grasp_success, split_human_region
 
 log = logging.getLogger(__name__)
@@ -297,6 +303,8 @@ class Outcome:
     timings_ms: dict[str, float] = field(default_factory=dict)
     #: several objects: the pipeline's target mask's IoU with the true target's (e2e; None: one object)
     target_iou: float | None = None
+    #: ``--grounding ask``: grounding answered that two objects are equally likely and the person pointed
+    asked: bool = False
 
 
 def _success(case: CaseData, grasp: Any, gt_points: Mapping[str, np.ndarray], human_part: str,
@@ -391,9 +399,12 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
 
 
 #: how the end-to-end half finds the target on a cluttered table: ``pipeline`` (the pipeline's grounding by
-#: name) or ``pointed`` (an oracle: ``target_pixel`` at the most interior pixel of the true target's mask,
-#: as a user pointing at it -- the instance segmentation still decides the mask)
-GROUNDING_MODES = ("pipeline", "pointed")
+#: name), ``pointed`` (an oracle: ``target_pixel`` at the most interior pixel of the true target's mask,
+#: as a user pointing at it -- the instance segmentation still decides the mask) or ``ask`` (the
+#: service's exchange: grounding by name, and when it answers that two objects are about equally likely
+#: (:class:`~llm_handover.errors.AmbiguousTargetError`, HTTP 422 with the candidates) the person points
+#: at the one they mean -- the ``pointed`` oracle's pixel -- and the pipeline runs again with it)
+GROUNDING_MODES = ("pipeline", "pointed", "ask")
 
 
 def oracle_target_pixel(object_mask: np.ndarray) -> tuple[int, int]:
@@ -420,9 +431,17 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
     if grounding == "pointed" and case.cluttered and case.scene.object_mask is not None:
         pointed = {"target_pixel": oracle_target_pixel(case.scene.object_mask.data)}
     cfg = pipeline.PipelineConfig(selector="llm", seed=seed, k_diverse=k, write_artifacts=False, **pointed)
+    text = task_text(pair, case.scene.meta if case.cluttered else None)
     t0 = time.perf_counter()
     try:
-        res = pipeline.run_pipeline(case.scene, task_text(pair, case.scene.meta if case.cluttered else None), object_name=pair.object, config=cfg, reasoner=reasoner)
+        try:
+            res = pipeline.run_pipeline(case.scene, text, object_name=pair.object, config=cfg, reasoner=reasoner)
+        except AmbiguousTargetError:
+            if grounding != "ask" or not case.cluttered or case.scene.object_mask is None:
+                raise
+            base["asked"] = True  # the person points at the one they mean; the pipeline runs again
+            cfg = cfg.with_overrides({"target_pixel": oracle_target_pixel(case.scene.object_mask.data)})
+            res = pipeline.run_pipeline(case.scene, text, object_name=pair.object, config=cfg, reasoner=reasoner)
     except HandoverError as e:
         why = f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
         if isinstance(e, NoFeasibleGraspError):
@@ -504,7 +523,7 @@ def clutter_summary(outcomes: Sequence[Outcome], method: str = "llm") -> dict[st
     right = sum(not o.reason.startswith("off_object") for o in ran)
     return {"n": n, "target_found": found, "grasp_on_target": right, "success": sum(o.success for o in cl),
             "success_rate": sum(o.success for o in cl) / n, "hits_neighbour": sum(o.reason.startswith("hits_neighbour") for o in cl),
-            "pipeline_failed": n - len(ran)}
+            "pipeline_failed": n - len(ran), "asked": sum(o.asked for o in cl)}
 
 
 def _fmt(cell: Mapping[str, Any]) -> str:
@@ -645,7 +664,9 @@ def run_eval(
                f"(mask IoU >= {FOUND_IOU}) in {clutter['target_found']}, the grasp on the target in "
                f"{clutter['grasp_on_target']}, robot-grasp success {clutter['success']} "
                f"({100 * clutter['success_rate']:.1f}%); grasps that would hit another object (metric rule 5): "
-               f"{clutter['hits_neighbour']}; pipeline failures (grounding and others): {clutter['pipeline_failed']}.", ""]
+               f"{clutter['hits_neighbour']}; pipeline failures (grounding and others): {clutter['pipeline_failed']}"
+               + (f"; asked to point (two objects equally likely): {clutter['asked']}" if grounding == "ask" else "")
+               + ".", ""]
     md += ["Failure reasons:", ""]
     for half, rows in (("e2e", e2e_rows), ("gt", gt_rows)):
         for m in rows:
@@ -686,8 +707,10 @@ def add_arguments(p) -> None:
     p.add_argument("--human-parts", default=None, help="JSON {'object|task': part} overriding the human-part labels")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
     p.add_argument("--grounding", choices=GROUNDING_MODES, default="pipeline",
-                   help="cluttered sets, end-to-end half: the pipeline's grounding by name, or 'pointed' (an oracle: "
-                        "--target-pixel at the true target's most interior pixel) (default: pipeline)")
+                   help="cluttered sets, end-to-end half: the pipeline's grounding by name; 'pointed' (an oracle: "
+                        "--target-pixel at the true target's most interior pixel); or 'ask' (by name, and when the "
+                        "pipeline answers that two objects are equally likely, the person points as in 'pointed' "
+                        "and it runs again: the service's 422 exchange) (default: pipeline)")
     p.add_argument("--edgegrasp-only", action="store_true",
                    help="add the paper's EdgeGrasp-only baseline row (VN-EdgeGrasp's best grasp; needs torch and "
                         "$LLM_HANDOVER_EDGEGRASP_DIR)")

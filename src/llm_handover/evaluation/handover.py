@@ -39,11 +39,17 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, TablePlane
-from llm_handover.errors import ConfigError, HandoverError, InputError, NoFeasibleGraspError
+from llm_handover.errors import (
+    AmbiguousTargetError,
+    ConfigError,
+    HandoverError,
+    InputError,
+    NoFeasibleGraspError,
+)
 from llm_handover.io.jsonio import json_default
 
 log = logging.getLogger(__name__)
@@ -320,13 +326,19 @@ class Record:
     neighbour_touched_by: dict = field(default_factory=dict)
     carry_check: str = ""
     neighbours_not_at_rest: int = 0  # fell off the table while settling: not measured
+    #: ``grounding="ask"``: grounding answered that two objects are equally likely and the person pointed
+    asked: bool = False
 
 
 def _plan_for(grasp_world: Grasp, sim_obj: Any, part_centers_world: dict, human: str, robot: str,
               cls: str, constraints_on: bool, cfg: Any, kin: Any, up_world: Any = None) -> Any:
     """The constrained handover plan: on the true up axis with ``sim_obj`` (GT mode), else on
     ``up_world`` (the one the pipeline planned with; +z when it has none: not a container)."""
-    from llm_handover.handover.constraints import DEFAULT_CONSTRAINTS, HandoverContext, constrained_handover_pose
+    from llm_handover.handover.constraints import (
+        DEFAULT_CONSTRAINTS,
+        HandoverContext,
+        constrained_handover_pose,
+    )
 
     if sim_obj is not None:  # ground truth
         up_world = sim_obj.object2world[:3, :3] @ up_axis_object(cls)
@@ -406,6 +418,10 @@ def _fill(rec: Record, res: Any) -> None:
 
 
 _PIPELINE_CACHE: dict[tuple, Any] = {}
+#: the cache keys whose run asked the person to point (``grounding="ask"``)
+_ASKED: set[tuple] = set()
+#: how a cluttered scene's target is found in pipeline mode (as evaluation.grasps.GROUNDING_MODES)
+GROUNDINGS = ("pipeline", "pointed", "ask")
 #: a cluttered scene's target counts as the right object when the pipeline's mask overlaps the true
 #: target's by at least this IoU (below it the grasp is planned on another object)
 WRONG_OBJECT_IOU = 0.3
@@ -424,8 +440,13 @@ def _clutter_record(rec: Record, scene: Any) -> None:
 def _upstream_failure(rec: Record, e: Exception) -> None:
     """The cause of a pipeline run that raised: reasoning, grounding (a cluttered scene's target not
     found or ambiguous), segmentation, else a motion failure."""
-    from llm_handover.errors import (AmbiguousTargetError, ObjectNotFoundError, PerceptionError, ReasoningError,
-                                     TargetCoveredError)
+    from llm_handover.errors import (
+        AmbiguousTargetError,
+        ObjectNotFoundError,
+        PerceptionError,
+        ReasoningError,
+        TargetCoveredError,
+    )
 
     rec.cause = "task_reasoning" if isinstance(e, ReasoningError) else (
         "object_grounding" if rec.n_objects > 1 and isinstance(e, (AmbiguousTargetError, ObjectNotFoundError))
@@ -459,7 +480,12 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
-    from llm_handover.pipeline import PipelineConfig, execute_with_reselection, reselection_reason, run_pipeline
+    from llm_handover.pipeline import (
+        PipelineConfig,
+        execute_with_reselection,
+        reselection_reason,
+        run_pipeline,
+    )
     from llm_handover.simulation import as_sim_object, simulate_handover
 
     pair = case.pair
@@ -469,22 +495,30 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     sim_obj = as_sim_object(loaded)
     _clutter_record(rec, scene)
     key = (case.scene_id, pair.task, seed, parts_backend, grounding)
-    pointed = {}
-    if grounding == "pointed" and rec.n_objects > 1 and scene.object_mask is not None:
-        from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
+    from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
 
-        pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)}
+    can_point = rec.n_objects > 1 and scene.object_mask is not None
+    pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)} if grounding == "pointed" and can_point else {}
     try:
         if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
             _PIPELINE_CACHE.clear()
+            _ASKED.clear()
+            cfg_run = PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
+                                     **({"parts_backend": parts_backend} if parts_backend else {}), **pointed)
             try:
-                _PIPELINE_CACHE[key] = run_pipeline(
-                    scene, task_text(pair, scene.meta), pair.object,
-                    PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
-                                   **({"parts_backend": parts_backend} if parts_backend else {}), **pointed),
-                )
+                try:
+                    _PIPELINE_CACHE[key] = run_pipeline(scene, task_text(pair, scene.meta), pair.object, cfg_run)
+                except AmbiguousTargetError:
+                    if grounding != "ask" or not can_point:
+                        raise
+                    # the service's exchange: the person points at the one they mean, the pipeline runs again
+                    _ASKED.add(key)
+                    _PIPELINE_CACHE[key] = run_pipeline(
+                        scene, task_text(pair, scene.meta), pair.object,
+                        cfg_run.with_overrides({"target_pixel": oracle_target_pixel(scene.object_mask.data)}))
             except HandoverError as e:
                 _PIPELINE_CACHE[key] = e
+        rec.asked = key in _ASKED
         r = _PIPELINE_CACHE[key]
         if isinstance(r, HandoverError):
             raise r
@@ -630,8 +664,8 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
-    if grounding not in ("pipeline", "pointed"):
-        raise ConfigError(f"unknown grounding {grounding!r}; use pipeline or pointed")
+    if grounding not in GROUNDINGS:
+        raise ConfigError(f"unknown grounding {grounding!r}; use one of {list(GROUNDINGS)}")
     runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend,
                                                                    grounding=grounding)
     records: list[Record] = []
@@ -713,6 +747,10 @@ def build_report(records: list[Record], mode: str, per_task: int, cfg: Any, wall
             "right_or_correctly_ambiguous": sum((r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU)
                                                 or (r.ambiguity_is_right and r.grounding == "AmbiguousTargetError")
                                                 for r in vis),
+            # grounding="ask": the runs where the person pointed after an AmbiguousTargetError, and the right
+            # object found by name alone (without pointing)
+            "asked": sum(r.asked for r in cl),
+            "right_by_name": sum(r.target_iou is not None and r.target_iou >= WRONG_OBJECT_IOU and not r.asked for r in vis),
             "n_simulated_with_neighbours": len(ran),
             "neighbour_disturbed": sum(r.cause == "neighbour_disturbed" for r in cl),
             "no_neighbour_collision_rate": (sum(r.cause != "neighbour_disturbed" for r in ran) / len(ran)) if ran else None,
@@ -806,7 +844,10 @@ def markdown_report(rep: dict[str, Any]) -> str:
                   f"right object chosen (target mask IoU >= {WRONG_OBJECT_IOU}) in {cl['target_found']} "
                   f"({_pct(cl['right_object_rate'])}); right or correctly ambiguous (two of the class, no referring "
                   f"phrase: AmbiguousTargetError) in {cl.get('right_or_correctly_ambiguous', cl['target_found'])}; "
-                  f"grounding errors {cl['grounding_errors']}; a neighbour knocked "
+                  f"grounding errors {cl['grounding_errors']}; "
+                  + (f"asked to point (two equally likely) in {cl['asked']}, right by name alone in {cl['right_by_name']}; "
+                     if cl.get("grounding") == "ask" else "")
+                  + "a neighbour knocked "
                   f"over or dragged along in {cl['neighbour_disturbed']} of {cl['n_simulated_with_neighbours']} simulated "
                   f"handovers (no neighbour collision {_pct(cl['no_neighbour_collision_rate'])}; by phase "
                   f"{cl.get('disturbed_in', {})}); refused because another object lies on the target: "
@@ -880,9 +921,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--parts-backend", default=None,
                    help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
-    p.add_argument("--grounding", choices=("pipeline", "pointed"), default="pipeline",
-                   help="pipeline mode, cluttered sets: the pipeline's grounding by name, or 'pointed' (an oracle: "
-                        "--target-pixel at the true target's most interior pixel) (default: pipeline)")
+    p.add_argument("--grounding", choices=GROUNDINGS, default="pipeline",
+                   help="pipeline mode, cluttered sets: the pipeline's grounding by name; 'pointed' (an oracle: "
+                        "--target-pixel at the true target's most interior pixel); or 'ask' (by name, and when the "
+                        "pipeline answers that two objects are equally likely, the person points as in 'pointed' "
+                        "and it runs again: the service's 422 exchange) (default: pipeline)")
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")

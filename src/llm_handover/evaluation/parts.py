@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from llm_handover.core.progress import progress as progress_bar
-from llm_handover.errors import ConfigError, HandoverError, InputError
+from llm_handover.errors import HandoverError, InputError
 from llm_handover.evaluation.metrics_parts import IOU_THRESHOLD, SceneScore, TableRow, aggregate, score_scene
 
 log = logging.getLogger(__name__)

@@ -30,8 +30,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from llm_handover.core.progress import progress as progress_bar
 from llm_handover import __version__
+from llm_handover.core.progress import progress as progress_bar
 from llm_handover.errors import ConfigError, HandoverError
 
 log = logging.getLogger(__name__)
