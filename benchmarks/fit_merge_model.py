@@ -142,11 +142,13 @@ def main() -> None:
         X, y, groups, sources = extract(a.data, a.single_limit, a.boundary_cut, a.boundary_net)
         if a.cache:
             np.savez_compressed(a.cache, X=X, y=y, groups=groups, sources=json.dumps(sources),
-                                boundary_cut=a.boundary_cut)
+                                boundary_cut=a.boundary_cut, boundary_net=str(a.boundary_net or ""))
     for i, f in enumerate(a.from_cache, start=1):
         z = np.load(f)
         if (float(z["boundary_cut"]) if "boundary_cut" in z else 0.0) != a.boundary_cut:
             raise SystemExit(f"{f} was extracted with another --boundary-cut than {a.boundary_cut}")
+        if (str(z["boundary_net"]) if "boundary_net" in z else "") != str(a.boundary_net or ""):
+            raise SystemExit(f"{f} was extracted with another --boundary-net than {a.boundary_net or 'the packaged one'}")
         X, y = np.vstack([X, z["X"]]), np.concatenate([y, z["y"]])
         groups = np.concatenate([groups, z["groups"] + 10**7 * i])
         sources += json.loads(str(z["sources"]))
@@ -164,6 +166,7 @@ def main() -> None:
     a.out.write_text(json.dumps({"features": names, "learner": a.learner, "X": Xs.round(4).tolist(),
                                  "y": y.tolist(), "sources": sources, "colour_edge": InstanceConfig().learned_colour_edge,
                                  "boundary_cut": a.boundary_cut,
+                                 **({"boundary_net": str(Path(a.boundary_net).resolve())} if a.boundary_net else {}),
                                  "cv_grouped_by_scene": cv}, separators=(",", ":")))
     print(f"{len(y)} pairs ({int(y.sum())} same object) of {len(set(groups.tolist()))} scenes; features {a.features} "
           f"({len(names)}), {a.learner}; 5-fold CV grouped by scene {cv}; majority-class "

@@ -11,7 +11,7 @@ Per scene: the depth segmenter's step 1 (table plane, above-table pixels at half
 inputs of ``boundary_inputs`` and the targets of ``boundary_targets`` from ``instances.png`` (cropped
 to the above-table pixels' bounding box). Training: random 64x64 crops (half of them centred on an
 object-object boundary), batch 8, Adam (lr 3e-3, cosine to 0), binary cross-entropy over the pixels
-of objects above the table, boundary pixels weighted ``--pos-weight``; torch on one CPU thread,
+of objects above the table, boundary pixels weighted ``--pos-weight``; torch on ``--threads`` CPU threads (1),
 seed 0. The last ``--val`` scenes are held out: their per-edge precision / recall at 0.5 is printed.
 Needs torch (``pip install -e .[train]``).
 """
@@ -150,11 +150,12 @@ def main() -> None:
     ap.add_argument("--val", type=int, default=20, help="hold out the last N scenes")
     ap.add_argument("--limit", type=int, default=None, help="at most N scenes per set")
     ap.add_argument("--time-steps", action="store_true", help="time 10 steps and stop")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "src/llm_handover/perception/boundary_net.npz")
     a = ap.parse_args()
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     print(subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip(), flush=True)

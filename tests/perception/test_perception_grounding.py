@@ -272,6 +272,30 @@ def test_a_merge_samples_file_names_its_features_and_learner(tmp_path):
         merge_probabilities(rows, str(bad))  # (a failed fit is not cached)
 
 
+def test_a_merge_samples_file_names_the_boundary_net_its_pairs_came_from(tmp_path, monkeypatch):
+    """A samples file that names a boundary net (relative to the file) makes the learned merge run that
+    net; one that names none runs the packaged net."""
+    import json
+
+    from llm_handover.datasets.clutter import make_clutter_scene
+    from llm_handover.perception import boundary_net as BN
+    from llm_handover.perception import instances as I
+
+    rng = np.random.default_rng(0)
+    X = rng.random((60, 1))
+    base = {"features": ["gap_3d_m"], "learner": "hist-gb", "X": X.tolist(), "y": (X[:, 0] > 0.5).astype(int).tolist(),
+            "boundary_cut": 0.8}
+    (tmp_path / "with.json").write_text(json.dumps({**base, "boundary_net": "net.npz"}))
+    (tmp_path / "without.json").write_text(json.dumps(base))
+    seen = []
+    monkeypatch.setattr(BN, "load_boundary_net", lambda path=None: seen.append(path) or BN.BoundaryNet.load(
+        BN.resources.files("llm_handover.perception").joinpath("boundary_net.npz")))
+    frame = make_clutter_scene(14, seed=5000).gs.scene.frame
+    for name in ("with.json", "without.json"):
+        I.segment_instances(frame, full_resolution=False, merge="learned", merge_model=str(tmp_path / name))
+    assert seen == [str(tmp_path / "net.npz"), None]
+
+
 def test_a_thin_tool_merged_with_its_neighbour_is_found_in_a_finer_segmentation():
     """A generated clutter scene whose screwdriver the learned merge joins to what it touches: at the default
     merge nothing looks like a screwdriver; the second look in finer segmentations finds it (a piece

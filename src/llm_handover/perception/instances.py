@@ -434,9 +434,11 @@ class _MergeModel:
     """A fitted region-merge classifier (flat arrays, :mod:`llm_handover.core.flat_models`) and the
     columns of :data:`PAIR_FEATURES` it was fitted on."""
 
-    def __init__(self, clf: Any, columns: list[int], boundary_cut: float = 0.0):
+    def __init__(self, clf: Any, columns: list[int], boundary_cut: float = 0.0, boundary_net: str | None = None):
         self.clf, self.columns, self.classes_ = clf, columns, clf.classes_
         self.boundary_cut = float(boundary_cut)  # the samples file's step-1 cut by the boundary net
+        # the boundary net whose map its pairs were extracted with (None: the packaged one)
+        self.boundary_net = boundary_net
         self.uses_geometry = any(PAIR_FEATURES[c] in GEOMETRY_FEATURES for c in columns)
         self.uses_net = any(PAIR_FEATURES[c] in NET_FEATURES for c in columns)
 
@@ -496,13 +498,17 @@ def _merge_forest(path: str | None = None) -> _MergeModel:
     from llm_handover.core.flat_models import flatten, load_matching
 
     text = _merge_samples_text(path)
-    cut = float(json.loads(text).get("boundary_cut", 0.0))  # the over-segmentation its pairs came from
+    d = json.loads(text)
+    cut = float(d.get("boundary_cut", 0.0))  # the over-segmentation its pairs came from
+    net = d.get("boundary_net") or None  # and the boundary net they were extracted with
+    if net is not None and path and not Path(net).is_absolute():
+        net = str(Path(path).resolve().parent / net)
     hit = None if path else load_matching(MERGE_MODEL_FILE, text)
     if hit is not None:
         model, info = hit
-        return _MergeModel(model, [PAIR_FEATURES.index(f) for f in info["features"]], cut)
+        return _MergeModel(model, [PAIR_FEATURES.index(f) for f in info["features"]], cut, net)
     clf, columns, _ = fit_merge_classifier(text)
-    return _MergeModel(flatten(clf), columns, cut)  # the same answers, without per-tree dispatch or threads
+    return _MergeModel(flatten(clf), columns, cut, net)  # the same answers, without per-tree dispatch or threads
 
 
 def merge_probabilities(X: np.ndarray, path: str | None = None) -> np.ndarray:
@@ -615,7 +621,8 @@ def segment_instances(frame: RGBDFrame, segmenter: Any = None, full_resolution: 
     boundary = None
     if c.merge == "learned":
         model = _merge_forest(c.merge_model)
-        c = replace(c, boundary_cut=model.boundary_cut if c.boundary_cut is None else c.boundary_cut)
+        c = replace(c, boundary_cut=model.boundary_cut if c.boundary_cut is None else c.boundary_cut,
+                    boundary_net=model.boundary_net if c.boundary_net is None else c.boundary_net)
     if c.merge == "learned" and (c.boundary_cut or model.uses_net):
         from llm_handover.perception.boundary_net import boundary_map, load_boundary_net
 
