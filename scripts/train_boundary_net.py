@@ -27,7 +27,13 @@ import numpy as np
 
 from llm_handover.datasets.clutter import read_instance_image
 from llm_handover.io.scene import dataset_scene_dirs, load_scene
-from llm_handover.perception.boundary_net import INPUT_CHANNELS, OUTPUTS, BoundaryNet, boundary_inputs, boundary_targets
+from llm_handover.perception.boundary_net import (
+    INPUT_CHANNELS,
+    OUTPUTS,
+    BoundaryNet,
+    boundary_inputs,
+    boundary_targets,
+)
 from llm_handover.perception.object_segmentation import DepthSegmenter
 
 DILATIONS = (1, 2, 4, 8, 4, 1)
