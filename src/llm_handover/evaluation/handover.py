@@ -474,18 +474,50 @@ def _wrong_object(rec: Record, scene: Any, r: Any, object_name: str) -> bool:
     return True
 
 
+def _cached_pipeline_run(case: Case, scene: Any, rec: Record, constraints_on: bool, seed: int,
+                         parts_backend: str | None, grounding: str) -> Any:
+    """The pipeline's result on ``case`` (or the HandoverError it raised, re-raised), computed once for
+    the with/without-constraints runs. ``grounding``: ``pointed`` gives the true target's pixel; ``ask``
+    gives it only after an AmbiguousTargetError (the person points; ``rec.asked``)."""
+    from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
+    from llm_handover.pipeline import PipelineConfig, run_pipeline
+
+    pair = case.pair
+    key = (case.scene_id, pair.task, seed, parts_backend, grounding)
+    can_point = rec.n_objects > 1 and scene.object_mask is not None
+    pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)} if grounding == "pointed" and can_point else {}
+    if key not in _PIPELINE_CACHE:
+        _PIPELINE_CACHE.clear()
+        _ASKED.clear()
+        cfg_run = PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
+                                 **({"parts_backend": parts_backend} if parts_backend else {}), **pointed)
+        try:
+            try:
+                _PIPELINE_CACHE[key] = run_pipeline(scene, task_text(pair, scene.meta), pair.object, cfg_run)
+            except AmbiguousTargetError:
+                if grounding != "ask" or not can_point:
+                    raise
+                # the service's exchange: the person points at the one they mean, the pipeline runs again
+                _ASKED.add(key)
+                _PIPELINE_CACHE[key] = run_pipeline(
+                    scene, task_text(pair, scene.meta), pair.object,
+                    cfg_run.with_overrides({"target_pixel": oracle_target_pixel(scene.object_mask.data)}))
+        except HandoverError as e:
+            _PIPELINE_CACHE[key] = e
+    rec.asked = key in _ASKED
+    r = _PIPELINE_CACHE[key]
+    if isinstance(r, HandoverError):
+        raise r
+    return r
+
+
 def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, kin: Any, seed: int,
                       record_dir: Path | None = None, max_fallbacks: int | None = None,
                       parts_backend: str | None = None, grounding: str = "pipeline") -> Record:
     """Whole pipeline from the image; upstream failures attributed against the ground truth."""
     from scipy.spatial import cKDTree
 
-    from llm_handover.pipeline import (
-        PipelineConfig,
-        execute_with_reselection,
-        reselection_reason,
-        run_pipeline,
-    )
+    from llm_handover.pipeline import execute_with_reselection, reselection_reason
     from llm_handover.simulation import as_sim_object, simulate_handover
 
     pair = case.pair
@@ -494,34 +526,8 @@ def run_pipeline_case(case: Case, loaded: Any, constraints_on: bool, cfg: Any, k
     scene = loaded.scene if hasattr(loaded, "scene") else __import__("llm_handover.io.scene", fromlist=["x"]).load_scene(loaded)
     sim_obj = as_sim_object(loaded)
     _clutter_record(rec, scene)
-    key = (case.scene_id, pair.task, seed, parts_backend, grounding)
-    from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
-
-    can_point = rec.n_objects > 1 and scene.object_mask is not None
-    pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)} if grounding == "pointed" and can_point else {}
     try:
-        if key not in _PIPELINE_CACHE:  # the same perception/grasp for the with/without-constraints runs
-            _PIPELINE_CACHE.clear()
-            _ASKED.clear()
-            cfg_run = PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
-                                     **({"parts_backend": parts_backend} if parts_backend else {}), **pointed)
-            try:
-                try:
-                    _PIPELINE_CACHE[key] = run_pipeline(scene, task_text(pair, scene.meta), pair.object, cfg_run)
-                except AmbiguousTargetError:
-                    if grounding != "ask" or not can_point:
-                        raise
-                    # the service's exchange: the person points at the one they mean, the pipeline runs again
-                    _ASKED.add(key)
-                    _PIPELINE_CACHE[key] = run_pipeline(
-                        scene, task_text(pair, scene.meta), pair.object,
-                        cfg_run.with_overrides({"target_pixel": oracle_target_pixel(scene.object_mask.data)}))
-            except HandoverError as e:
-                _PIPELINE_CACHE[key] = e
-        rec.asked = key in _ASKED
-        r = _PIPELINE_CACHE[key]
-        if isinstance(r, HandoverError):
-            raise r
+        r = _cached_pipeline_run(case, scene, rec, constraints_on, seed, parts_backend, grounding)
     except NoFeasibleGraspError as e:
         rec.cause, rec.detail = "no_diverse_grasps", str(e)
         return rec
