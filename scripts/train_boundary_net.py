@@ -3,12 +3,12 @@
 Data recipe (seeds no evaluation uses; the merge model's pairs come from other seeds, so the net never
 saw the scenes its feature is fitted on):
 
-    llm-handover dataset generate --clutter --scenes 100 --seed 7100 --out data/c7100   # and 7200, ..., 7600
-    PYTHONPATH=src python3 scripts/train_boundary_net.py data/c7100 data/c7200 data/c7300 data/c7400 \
-        data/c7500 data/c7600 [--steps 5000] [--channels 32] [--out src/llm_handover/perception/boundary_net.npz]
+    llm-handover dataset generate --clutter --scenes 100 --seed 7100 --out data/c7100   # and 7200, 7300
+    PYTHONPATH=src python3 scripts/train_boundary_net.py data/c7100 data/c7200 data/c7300 \
+        [--steps 2500] [--channels 16] [--out src/llm_handover/perception/boundary_net.npz]
 
-(the shipped net: those defaults, 22 min on one thread; then the merge model is refitted on the pairs of
-the net's over-segmentation, docs/clutter.md, "The 32-channel boundary net")
+(the shipped net: those defaults. A 32-channel net, 5000 steps on seeds 7100-7600, was trained and
+measured, not shipped: docs/clutter.md, "A 32-channel boundary net")
 
 Per scene: the depth segmenter's step 1 (table plane, above-table pixels at half resolution), the
 inputs of ``boundary_inputs`` and the targets of ``boundary_targets`` from ``instances.png`` (cropped
@@ -152,8 +152,8 @@ def edge_scores(net: BoundaryNet, data: list) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("data", nargs="+", type=Path)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--channels", type=int, default=32)
+    ap.add_argument("--steps", type=int, default=2500)
+    ap.add_argument("--channels", type=int, default=16)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--pos-weight", type=float, default=3.0)
     ap.add_argument("--val", type=int, default=20, help="hold out the last N scenes")

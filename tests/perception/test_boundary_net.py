@@ -121,8 +121,7 @@ def test_the_net_feature_is_higher_on_a_border_between_objects_than_inside_one()
     f = pair_features(sc.frame, cl, seg, 3, pairs, direct, _segment_clouds(sc.frame, cl, seg), boundary=b)
     k = PAIR_FEATURES.index("net_boundary_mean")
     assert (1, 2) in f and (1, 3) in f
-    # (measured: 0.020 against 0.011 with the shipped net, 32 channels; 0.07 against 0.009 with the previous
-    # 16-channel one -- these flat-coloured boxes, a 15 mm step between them, are unlike the generator's
-    # scenes the nets were trained on, so the absolute level is low; the order is what counts)
-    assert f[(1, 2)][k] > 1.5 * f[(1, 3)][k] and f[(1, 2)][k] > 0.015, (f[(1, 2)][k], f[(1, 3)][k])
+    # (measured with the shipped net: 0.07 against 0.009 -- these flat-coloured boxes are unlike the
+    # generator's scenes it was trained on, so the absolute level is low; the order is what counts)
+    assert f[(1, 2)][k] > 3 * f[(1, 3)][k] and f[(1, 2)][k] > 0.03, (f[(1, 2)][k], f[(1, 3)][k])
     assert pair_features(sc.frame, cl, seg, 3, pairs, direct, _segment_clouds(sc.frame, cl, seg))[(1, 2)][k] == -1.0
