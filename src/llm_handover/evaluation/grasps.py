@@ -405,6 +405,27 @@ def run_gt_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Sequ
 #: (:class:`~llm_handover.errors.AmbiguousTargetError`, HTTP 422 with the candidates) the person points
 #: at the one they mean -- the ``pointed`` oracle's pixel -- and the pipeline runs again with it)
 GROUNDING_MODES = ("pipeline", "pointed", "ask")
+#: the ``--grounding`` option's help (eval grasps and eval handover)
+GROUNDING_HELP = ("cluttered sets: the pipeline's grounding by name; 'pointed' (an oracle: --target-pixel at the "
+                  "true target's most interior pixel); or 'ask' (by name, and when the pipeline answers that two "
+                  "objects are equally likely, the person points as in 'pointed' and it runs again: the service's "
+                  "422 exchange) (default: pipeline)")
+
+
+def run_asking(run: Callable[[Any], Any], cfg: Any, grounding: str, object_mask: np.ndarray | None,
+               on_ask: Callable[[], None] | None = None) -> Any:
+    """``run(cfg)`` (a pipeline run with that :class:`~llm_handover.pipeline.PipelineConfig`); with
+    ``grounding`` ``"ask"`` and the true target's ``object_mask``, an AmbiguousTargetError makes the person
+    point at the target (:func:`oracle_target_pixel`): ``on_ask()`` is called and ``run`` runs again with
+    that ``target_pixel``. Any other error, and the second run's, propagates."""
+    try:
+        return run(cfg)
+    except AmbiguousTargetError:
+        if grounding != "ask" or object_mask is None:
+            raise
+        if on_ask is not None:
+            on_ask()
+        return run(cfg.with_overrides({"target_pixel": oracle_target_pixel(object_mask)}))
 
 
 def oracle_target_pixel(object_mask: np.ndarray) -> tuple[int, int]:
@@ -433,15 +454,11 @@ def run_e2e_case(case: CaseData, pair: ObjectTask, human_part: str, methods: Seq
     cfg = pipeline.PipelineConfig(selector="llm", seed=seed, k_diverse=k, write_artifacts=False, **pointed)
     text = task_text(pair, case.scene.meta if case.cluttered else None)
     t0 = time.perf_counter()
+    mask = case.scene.object_mask.data if case.cluttered and case.scene.object_mask is not None else None
     try:
-        try:
-            res = pipeline.run_pipeline(case.scene, text, object_name=pair.object, config=cfg, reasoner=reasoner)
-        except AmbiguousTargetError:
-            if grounding != "ask" or not case.cluttered or case.scene.object_mask is None:
-                raise
-            base["asked"] = True  # the person points at the one they mean; the pipeline runs again
-            cfg = cfg.with_overrides({"target_pixel": oracle_target_pixel(case.scene.object_mask.data)})
-            res = pipeline.run_pipeline(case.scene, text, object_name=pair.object, config=cfg, reasoner=reasoner)
+        res = run_asking(lambda c: pipeline.run_pipeline(case.scene, text, object_name=pair.object, config=c,
+                                                         reasoner=reasoner),
+                         cfg, grounding, mask, on_ask=lambda: base.update(asked=True))
     except HandoverError as e:
         why = f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
         if isinstance(e, NoFeasibleGraspError):
@@ -706,11 +723,7 @@ def add_arguments(p) -> None:
     p.add_argument("--reasoner", default=None, help="reasoner for the llm selectors (default: embedded offline)")
     p.add_argument("--human-parts", default=None, help="JSON {'object|task': part} overriding the human-part labels")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes")
-    p.add_argument("--grounding", choices=GROUNDING_MODES, default="pipeline",
-                   help="cluttered sets, end-to-end half: the pipeline's grounding by name; 'pointed' (an oracle: "
-                        "--target-pixel at the true target's most interior pixel); or 'ask' (by name, and when the "
-                        "pipeline answers that two objects are equally likely, the person points as in 'pointed' "
-                        "and it runs again: the service's 422 exchange) (default: pipeline)")
+    p.add_argument("--grounding", choices=GROUNDING_MODES, default="pipeline", help="end-to-end half, " + GROUNDING_HELP)
     p.add_argument("--edgegrasp-only", action="store_true",
                    help="add the paper's EdgeGrasp-only baseline row (VN-EdgeGrasp's best grasp; needs torch and "
                         "$LLM_HANDOVER_EDGEGRASP_DIR)")

@@ -43,12 +43,12 @@ from llm_handover.core.catalog import PAPER_PAIRS, ObjectTask
 from llm_handover.core.progress import progress as progress_bar
 from llm_handover.core.transforms import transform_points
 from llm_handover.core.types import Grasp, TablePlane
-from llm_handover.errors import (
-    AmbiguousTargetError,
-    ConfigError,
-    HandoverError,
-    InputError,
-    NoFeasibleGraspError,
+from llm_handover.errors import ConfigError, HandoverError, InputError, NoFeasibleGraspError
+from llm_handover.evaluation.grasps import (  # the same pointing oracle as eval grasps
+    GROUNDING_HELP,
+    GROUNDING_MODES,
+    oracle_target_pixel,
+    run_asking,
 )
 from llm_handover.io.jsonio import json_default
 
@@ -420,8 +420,6 @@ def _fill(rec: Record, res: Any) -> None:
 _PIPELINE_CACHE: dict[tuple, Any] = {}
 #: the cache keys whose run asked the person to point (``grounding="ask"``)
 _ASKED: set[tuple] = set()
-#: how a cluttered scene's target is found in pipeline mode (as evaluation.grasps.GROUNDING_MODES)
-GROUNDINGS = ("pipeline", "pointed", "ask")
 #: a cluttered scene's target counts as the right object when the pipeline's mask overlaps the true
 #: target's by at least this IoU (below it the grasp is planned on another object)
 WRONG_OBJECT_IOU = 0.3
@@ -479,29 +477,20 @@ def _cached_pipeline_run(case: Case, scene: Any, rec: Record, constraints_on: bo
     """The pipeline's result on ``case`` (or the HandoverError it raised, re-raised), computed once for
     the with/without-constraints runs. ``grounding``: ``pointed`` gives the true target's pixel; ``ask``
     gives it only after an AmbiguousTargetError (the person points; ``rec.asked``)."""
-    from llm_handover.evaluation.grasps import oracle_target_pixel  # the same oracle as eval grasps
     from llm_handover.pipeline import PipelineConfig, run_pipeline
 
     pair = case.pair
     key = (case.scene_id, pair.task, seed, parts_backend, grounding)
-    can_point = rec.n_objects > 1 and scene.object_mask is not None
-    pointed = {"target_pixel": oracle_target_pixel(scene.object_mask.data)} if grounding == "pointed" and can_point else {}
+    mask = scene.object_mask.data if rec.n_objects > 1 and scene.object_mask is not None else None
+    pointed = {"target_pixel": oracle_target_pixel(mask)} if grounding == "pointed" and mask is not None else {}
     if key not in _PIPELINE_CACHE:
         _PIPELINE_CACHE.clear()
         _ASKED.clear()
         cfg_run = PipelineConfig(seed=seed, constraints=constraints_on, write_artifacts=False,
                                  **({"parts_backend": parts_backend} if parts_backend else {}), **pointed)
         try:
-            try:
-                _PIPELINE_CACHE[key] = run_pipeline(scene, task_text(pair, scene.meta), pair.object, cfg_run)
-            except AmbiguousTargetError:
-                if grounding != "ask" or not can_point:
-                    raise
-                # the service's exchange: the person points at the one they mean, the pipeline runs again
-                _ASKED.add(key)
-                _PIPELINE_CACHE[key] = run_pipeline(
-                    scene, task_text(pair, scene.meta), pair.object,
-                    cfg_run.with_overrides({"target_pixel": oracle_target_pixel(scene.object_mask.data)}))
+            _PIPELINE_CACHE[key] = run_asking(lambda c: run_pipeline(scene, task_text(pair, scene.meta), pair.object, c),
+                                              cfg_run, grounding, mask, on_ask=lambda: _ASKED.add(key))
         except HandoverError as e:
             _PIPELINE_CACHE[key] = e
     rec.asked = key in _ASKED
@@ -670,8 +659,8 @@ def evaluate(
     cfg = sim_config or SimulationConfig()
     pairs = list(pairs or hardware_pairs())
     cases = build_cases(pairs, per_task, data, seed, **({"every_scene": True} if every_scene else {}))
-    if grounding not in GROUNDINGS:
-        raise ConfigError(f"unknown grounding {grounding!r}; use one of {list(GROUNDINGS)}")
+    if grounding not in GROUNDING_MODES:
+        raise ConfigError(f"unknown grounding {grounding!r}; use one of {list(GROUNDING_MODES)}")
     runner = run_gt_case if mode == "gt" else functools.partial(run_pipeline_case, parts_backend=parts_backend,
                                                                    grounding=grounding)
     records: list[Record] = []
@@ -927,11 +916,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only these pairs of the table: comma-separated OBJECT or OBJECT/TASK (e.g. bottle,screwdriver/hammer)")
     p.add_argument("--parts-backend", default=None,
                    help="pipeline mode: the part segmenter (geometric | learned | ...; default: the pipeline's)")
-    p.add_argument("--grounding", choices=GROUNDINGS, default="pipeline",
-                   help="pipeline mode, cluttered sets: the pipeline's grounding by name; 'pointed' (an oracle: "
-                        "--target-pixel at the true target's most interior pixel); or 'ask' (by name, and when the "
-                        "pipeline answers that two objects are equally likely, the person points as in 'pointed' "
-                        "and it runs again: the service's 422 exchange) (default: pipeline)")
+    p.add_argument("--grounding", choices=GROUNDING_MODES, default="pipeline", help="pipeline mode, " + GROUNDING_HELP)
     p.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
                    help="override a simulation setting (SimulationConfig field), e.g. --sim carry_velocity_limited=true; "
                         "repeatable")
